@@ -1,0 +1,213 @@
+"""Run configuration: one plain dataclass of hyperparameters, three profiles, ``--set`` overrides.
+
+Profiles differ only in budget and size. ``paper`` follows the OpenAI/stable-baselines HER + DDPG
+recipe the paper used (3x256 networks, batch 256, 40 updates per cycle of 2 episodes, gamma 0.98,
+polyak 0.95, noise 0.2, 30% random actions); Table I's "episodes" are read as HER *epochs* of
+``epoch_steps`` env steps (50 cycles x 2 episodes x 50 steps = 5000 with one worker), so checkpoint
+200 is 1M env steps. Every run records the env steps behind each checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+PAPER_CHECKPOINTS = (50, 100, 150, 200)
+ALGOS = ("ddpg", "td3", "sac")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every hyperparameter of a run; each field can be changed with ``--set field=value``."""
+
+    # Budget and evaluation.
+    epoch_steps: int = 5000
+    checkpoints: tuple[int, ...] = PAPER_CHECKPOINTS
+    eval_episodes: int = 100
+    primitive_epochs: int = 200
+    # Learner (SB3 DDPG by default; td3 and sac use the same networks and buffer).
+    algo: str = "ddpg"
+    net_arch: tuple[int, ...] = (256, 256, 256)
+    learning_rate: float = 1e-3
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    gamma: float = 0.98
+    tau: float = 0.05
+    learning_starts: int = 1000
+    episodes_per_cycle: int = 2
+    updates_per_cycle: int = 40
+    target_update: str = "cycle"
+    # HER.
+    n_sampled_goal: int = 4
+    goal_selection_strategy: str = "future"
+    # Exploration and the OpenAI recipe's extras (see dmfbench.ddpg).
+    noise_std: float = 0.2
+    random_eps: float = 0.3
+    action_l2: float = 1.0
+    clip_return: bool = True
+    obs_norm: bool = True
+    obs_clip: float = 5.0
+    # MGR (paper Eq. 4).
+    mgr_alpha: tuple[float, ...] = (0.3, 0.35, 0.35)
+    mgr_mu: float = 0.1
+    mgr_noise_std: float = 0.005
+    # DMF choices the paper leaves open.
+    dmf_freeze_branches: bool = False
+    dmf_branch_norm: str = "own"
+    dmf_critic_init: str = "scratch"
+    primitive_reward: str = "sparse"
+    # Transfer learning source primitive.
+    tl_source: str = "p1"
+    # Compute.
+    device: str = "auto"
+    torch_threads: int = 1
+
+    def checkpoint_steps(self) -> list[int]:
+        """Env steps behind each checkpoint label."""
+        return [label * self.epoch_steps for label in self.checkpoints]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (tuples as lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def digest(self) -> str:
+        """Short hash of the full config; runs with different configs never share a folder."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+
+
+_PAPER = TrainConfig()
+PROFILES: dict[str, TrainConfig] = {
+    # Seconds a run: plumbing checks and demos, not science.
+    "smoke": dataclasses.replace(
+        _PAPER, epoch_steps=4, eval_episodes=3, primitive_epochs=200, net_arch=(64, 64),
+        batch_size=64, buffer_size=20_000, learning_starts=100, updates_per_cycle=8),
+    # At most ~15 minutes a run on one core; enough for trends to start to show.
+    "quick": dataclasses.replace(
+        _PAPER, epoch_steps=300, eval_episodes=20, primitive_epochs=200, net_arch=(256, 256),
+        buffer_size=200_000),
+    "paper": _PAPER,
+}
+
+
+def get_profile(name: str) -> TrainConfig:
+    """The :class:`TrainConfig` of a profile; a one-line error lists the valid names otherwise."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ValueError(f"unknown profile {name!r}; valid: {', '.join(PROFILES)}") from None
+
+
+def _convert(name: str, raw: str, annotation: Any) -> Any:
+    origin = typing.get_origin(annotation)
+    if origin is tuple:
+        inner = typing.get_args(annotation)[0]
+        parts = [p for p in raw.strip("()[] ").split(",") if p.strip()]
+        return tuple(_convert(name, p.strip(), inner) for p in parts)
+    if annotation is bool:
+        lowered = raw.lower()
+        if lowered in ("true", "1", "yes", "on"):
+            return True
+        if lowered in ("false", "0", "no", "off"):
+            return False
+        raise ValueError(f"--set {name}={raw}: expected true or false")
+    try:
+        return annotation(raw)
+    except ValueError:
+        raise ValueError(f"--set {name}={raw}: expected {annotation.__name__}") from None
+
+
+_CHOICES = {
+    "algo": ALGOS,
+    "target_update": ("cycle", "step"),
+    "goal_selection_strategy": ("future", "final", "episode"),
+    "dmf_branch_norm": ("own", "target"),
+    "dmf_critic_init": ("scratch", "primitive"),
+    "primitive_reward": ("sparse", "mgr"),
+    "device": ("auto", "cpu", "cuda"),
+}
+_POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_epochs", "batch_size", "buffer_size",
+                 "episodes_per_cycle", "updates_per_cycle", "n_sampled_goal", "torch_threads"}
+
+
+def validate(config: TrainConfig) -> TrainConfig:
+    """Check value ranges and choices; raise ``ValueError`` naming the field."""
+    for name, valid in _CHOICES.items():
+        value = getattr(config, name)
+        if value not in valid:
+            raise ValueError(f"{name}={value!r}: valid: {', '.join(valid)}")
+    for name in _POSITIVE_INT:
+        if getattr(config, name) <= 0:
+            raise ValueError(f"{name}={getattr(config, name)}: must be > 0")
+    if not config.checkpoints or any(c <= 0 for c in config.checkpoints) or \
+            list(config.checkpoints) != sorted(set(config.checkpoints)):
+        raise ValueError(f"checkpoints={config.checkpoints}: need increasing positive labels")
+    if not config.net_arch or any(w <= 0 for w in config.net_arch):
+        raise ValueError(f"net_arch={config.net_arch}: need positive layer widths")
+    if not 0.0 <= config.random_eps <= 1.0:
+        raise ValueError(f"random_eps={config.random_eps}: must be in [0, 1]")
+    if not 0.0 < config.gamma < 1.0 or not 0.0 < config.tau <= 1.0:
+        raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
+    if len(config.mgr_alpha) != 3:
+        raise ValueError(f"mgr_alpha={config.mgr_alpha}: need 3 weights")
+    for name in ("learning_rate", "mgr_mu", "obs_clip"):
+        if getattr(config, name) <= 0:
+            raise ValueError(f"{name}={getattr(config, name)}: must be > 0")
+    for name in ("noise_std", "action_l2", "mgr_noise_std", "learning_starts"):
+        if getattr(config, name) < 0:
+            raise ValueError(f"{name}={getattr(config, name)}: must be >= 0")
+    return config
+
+
+def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) -> TrainConfig:
+    """Apply ``key=value`` strings (or a dict of typed values) to a config and validate it."""
+    hints = typing.get_type_hints(TrainConfig)
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    changes: dict[str, Any] = {}
+    items = overrides.items() if isinstance(overrides, dict) else [
+        _split(item) for item in overrides]
+    for key, value in items:
+        if key not in fields:
+            raise ValueError(f"--set {key}: unknown key; valid: {', '.join(sorted(fields))}")
+        annotation = hints[key]
+        if isinstance(value, str):
+            value = _convert(key, value, annotation)
+        elif isinstance(value, list):
+            value = tuple(value)
+        changes[key] = value
+    return validate(dataclasses.replace(config, **changes))
+
+
+def _split(item: str) -> tuple[str, str]:
+    if "=" not in item:
+        raise ValueError(f"--set {item!r}: expected key=value")
+    key, value = item.split("=", 1)
+    return key.strip(), value.strip()
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Rebuild a :class:`TrainConfig` from its ``to_dict`` form (unknown keys are errors)."""
+    return apply_overrides(TrainConfig(), {k: v for k, v in data.items()})
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What to run: a method on a task's variant with a seed, under a profile and config."""
+
+    method: str
+    task: str
+    env: str
+    seed: int
+    profile: str
+    config: TrainConfig
+    primitives: tuple[str, ...] | None = field(default=None)
+
+    @property
+    def run_id(self) -> str:
+        """Folder name of the run, unique per method, task, env, seed, profile and config."""
+        return (f"{self.task}_{self.env}_{self.method}_s{self.seed}_{self.profile}_"
+                f"{self.config.digest()}")
+

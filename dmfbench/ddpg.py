@@ -1,0 +1,113 @@
+"""DDPG with the OpenAI HER recipe's extras, on top of SB3's DDPG (same networks, buffer, losses).
+
+Each extra is a named option (see :class:`dmfbench.config.TrainConfig`) so its effect can be
+measured and switched off:
+
+* ``random_eps``: share of exploration steps that take a uniformly random action instead of
+  policy + Gaussian noise (OpenAI: 0.3);
+* ``action_l2``: weight of the penalty on the squared (tanh-scaled) actor output in the actor loss
+  (OpenAI: 1.0);
+* ``clip_return``: clip critic targets to [-1 / (1 - gamma), 0], the range of returns of rewards in
+  [-1, 0] (OpenAI: True);
+* ``target_update``: ``"cycle"`` updates the target networks once per training cycle, after all of
+  its gradient steps, as OpenAI does; ``"step"`` after every gradient step, as SB3 does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DDPG
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.utils import polyak_update
+
+TARGET_UPDATES = ("cycle", "step")
+
+
+class HerDDPG(DDPG):
+    """SB3 DDPG plus random-action exploration, action penalty, return clipping, cycle updates."""
+
+    def __init__(self, *args: Any, random_eps: float = 0.0, action_l2: float = 0.0,
+                 clip_return: bool = False, target_update: str = "step", **kwargs: Any) -> None:
+        if target_update not in TARGET_UPDATES:
+            raise ValueError(f"target_update {target_update!r}; valid: {', '.join(TARGET_UPDATES)}")
+        self.random_eps = float(random_eps)
+        self.action_l2 = float(action_l2)
+        self.clip_return = bool(clip_return)
+        self.target_update = target_update
+        super().__init__(*args, **kwargs)
+
+    def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.random_eps > 0 and self.num_timesteps >= learning_starts:
+            # One draw per env decides; the uniform action replaces policy + noise entirely.
+            take_random = self._explore_rng.uniform(size=n_envs) < self.random_eps
+            if take_random.any():
+                uniform = self._explore_rng.uniform(-1.0, 1.0, size=buffer_action.shape)
+                buffer_action = np.where(take_random[:, None], uniform, buffer_action)
+                action = self.policy.unscale_action(buffer_action)
+        return action, buffer_action
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed SB3's generators and the random-action draw."""
+        super().set_random_seed(seed)
+        self._explore_rng = np.random.default_rng(None if seed is None else seed + 7919)
+
+    def _setup_model(self) -> None:
+        if not hasattr(self, "_explore_rng"):
+            self._explore_rng = np.random.default_rng(self.seed)
+        super()._setup_model()
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        clip_low = -1.0 / (1.0 - self.gamma)
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            with th.no_grad():
+                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target_q = replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_q
+                if self.clip_return:
+                    target_q = target_q.clamp(clip_low, 0.0)
+            current_q = self.critic(replay_data.observations, replay_data.actions)
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            if self._n_updates % self.policy_delay == 0:
+                pi = self.actor(replay_data.observations)
+                actor_loss = -self.critic.q1_forward(replay_data.observations, pi).mean()
+                if self.action_l2 > 0:
+                    actor_loss = actor_loss + self.action_l2 * pi.pow(2).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                if self.target_update == "step":
+                    self._update_targets()
+        if self.target_update == "cycle":
+            self._update_targets()
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)

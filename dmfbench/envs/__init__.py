@@ -1,0 +1,36 @@
+"""The environment suite: FetchPush and FetchSlide variants as registered gymnasium environments."""
+
+from .registry import (
+    get_variant,
+    list_variants,
+    load_variants_file,
+    primitives,
+    register_builtin,
+    register_variant,
+)
+from .spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantError, VariantSpec
+from .tasks import TASK_SPECS, TaskSpec, get_task
+
+
+def __getattr__(name: str) -> object:
+    # The env class imports MuJoCo; load it only when asked, so that ``import dmfbench`` stays
+    # light and MUJOCO_GL can still be chosen before MuJoCo loads (headless rendering).
+    if name == "VariantFetchEnv":
+        from .fetch import VariantFetchEnv
+
+        return VariantFetchEnv
+    raise AttributeError(name)
+
+
+def make(task: str, env: str, **kwargs: object):  # noqa: ANN201 - a gymnasium.Env
+    """``gymnasium.make`` for the variant ``env`` of ``task`` (with its 50-step time limit)."""
+    import gymnasium as gym
+
+    return gym.make(get_variant(task, env).gym_id, **kwargs)
+
+
+__all__ = [
+    "TASK_SPECS", "ObjectSpec", "ObstacleSpec", "SurfaceSpec", "TaskSpec", "VariantError",
+    "VariantFetchEnv", "VariantSpec", "get_task", "get_variant", "list_variants",
+    "load_variants_file", "make", "primitives", "register_builtin", "register_variant",
+]

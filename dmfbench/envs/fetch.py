@@ -1,0 +1,121 @@
+"""The gymnasium environment of one variant: gymnasium-robotics' Fetch code on the variant's MJCF.
+
+Differences from stock FetchPush-v4 / FetchSlide-v4, and why:
+
+* the model is generated from the :class:`~dmfbench.envs.spec.VariantSpec` (object shape, surface,
+  obstacles);
+* object and goal sampling reject positions whose footprint would touch an obstacle, so an episode
+  never starts inside one; without obstacles the random draws are those of the stock code;
+* obstacles are fixed for a variant, so they are *not* in the observation (every variant of a task
+  has the stock 25-dimensional observation) but they are in ``info``;
+* ``info`` of ``reset`` and ``step`` carries what MGR needs: ``gripper_pos`` (3,), ``object_pos`` (3,)
+  and ``obstacle_pos`` (k, 3), k the number of obstacles (0 for none), besides ``is_success``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from typing import Any
+
+import numpy as np
+from gymnasium.utils.ezpickle import EzPickle
+
+# gymnasium-robotics prints a notice about Adroit envs (which dmfbench does not use) on import.
+with contextlib.redirect_stderr(io.StringIO()):
+    from gymnasium_robotics.envs.fetch import MujocoFetchEnv
+
+from .layout import is_free, obstacle_centres
+from .mjcf import materialise
+from .spec import VariantSpec
+from .tasks import get_task
+
+# The stock Fetch code keeps a new object at least this far (xy) from the gripper's start.
+MIN_OBJECT_GRIPPER_START = 0.1
+
+
+class VariantFetchEnv(MujocoFetchEnv, EzPickle):
+    """A Fetch push or slide environment built from a variant spec (see module docstring)."""
+
+    def __init__(self, variant: VariantSpec, reward_type: str = "sparse", **kwargs: Any) -> None:
+        self.variant = variant
+        self.task = get_task(variant.task)
+        task = self.task
+        self._obstacle_pos = obstacle_centres(variant, task)
+        object_z = task.table_top + variant.object.half_height + 0.001
+        initial_qpos = {
+            "robot0:slide0": task.robot_slide0,
+            "robot0:slide1": 0.48,
+            "robot0:slide2": 0.0,
+            "object0:joint": [*task.workspace_centre, object_z, 1.0, 0.0, 0.0, 0.0],
+        }
+        MujocoFetchEnv.__init__(
+            self,
+            model_path=str(materialise(variant)),
+            has_object=True,
+            block_gripper=True,
+            n_substeps=20,
+            gripper_extra_height=task.gripper_extra_height,
+            target_in_the_air=False,
+            target_offset=np.asarray(task.target_offset),
+            obj_range=task.obj_range,
+            target_range=task.target_range,
+            distance_threshold=task.distance_threshold,
+            initial_qpos=initial_qpos,
+            reward_type=reward_type,
+            **kwargs,
+        )
+        EzPickle.__init__(self, variant=variant, reward_type=reward_type, **kwargs)
+
+    @property
+    def obstacle_positions(self) -> np.ndarray:
+        """World xyz of the obstacles' centres, shape (k, 3)."""
+        return self._obstacle_pos.copy()
+
+    def _free(self, xy: np.ndarray) -> bool:
+        return bool(is_free(xy, self.variant, self.task, self.variant.object.footprint_radius))
+
+    def _reset_sim(self) -> bool:
+        self._mujoco.mj_resetData(self.model, self.data)
+        self.data.time = self.initial_time
+        self.data.qpos[:] = np.copy(self.initial_qpos)
+        self.data.qvel[:] = np.copy(self.initial_qvel)
+        if self.model.na != 0:
+            self.data.act[:] = None
+        start = self.initial_gripper_xpos[:2]
+        object_xpos = start
+        while (np.linalg.norm(object_xpos - start) < MIN_OBJECT_GRIPPER_START
+               or not self._free(object_xpos)):
+            object_xpos = start + self.np_random.uniform(-self.obj_range, self.obj_range, size=2)
+        object_qpos = self._utils.get_joint_qpos(self.model, self.data, "object0:joint")
+        object_qpos[:2] = object_xpos
+        self._utils.set_joint_qpos(self.model, self.data, "object0:joint", object_qpos)
+        self._mujoco.mj_forward(self.model, self.data)
+        return True
+
+    def _sample_goal(self) -> np.ndarray:
+        while True:
+            goal = super()._sample_goal()
+            if self._free(goal[:2]):
+                return goal
+
+    def _mgr_info(self) -> dict[str, np.ndarray]:
+        return {
+            "gripper_pos": self._utils.get_site_xpos(self.model, self.data, "robot0:grip").copy(),
+            "object_pos": self._utils.get_site_xpos(self.model, self.data, "object0").copy(),
+            "obstacle_pos": self._obstacle_pos.copy(),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Reset as the stock env; ``info`` also holds gripper, object and obstacle positions."""
+        obs, info = super().reset(seed=seed, options=options)
+        info.update(self._mgr_info())
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool,
+                                                dict[str, Any]]:
+        """Step as the stock env; ``info`` also holds gripper, object and obstacle positions."""
+        obs, reward, terminated, truncated, info = super().step(action)
+        info.update(self._mgr_info())
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,210 @@
+"""Variant specifications: plain dataclasses describing one environment variant, and their validation.
+
+A variant is everything that distinguishes one MuJoCo scene from another inside a task: the object's
+shape, size, mass and friction, the table surface, and fixed obstacles. Specs are immutable and
+hashable, so they can key caches and be written to JSON verbatim.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+TASKS = ("push", "slide")
+ROLES = ("primitive", "target")
+
+# Number of size parameters each shape takes, and what they mean (all in metres, half-extents).
+SHAPES: dict[str, tuple[str, ...]] = {
+    "box": ("half_x", "half_y", "half_z"),
+    "cylinder": ("radius", "half_height"),
+    "bread": ("half_length", "half_width", "half_height"),
+    "lemon": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
+    "cereal_box": ("half_depth", "half_width", "half_height"),
+}
+OBSTACLE_SHAPES: dict[str, tuple[str, ...]] = {
+    "box": ("half_x", "half_y", "half_z"),
+    "cylinder": ("radius", "half_height"),
+}
+
+
+class VariantError(ValueError):
+    """A variant specification is invalid; the message names the field and what is valid."""
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """The manipulated object: one of ``SHAPES``, with half-extents in metres."""
+
+    shape: str = "box"
+    size: tuple[float, ...] = (0.025, 0.025, 0.025)
+    mass: float = 2.0
+    friction: float = 1.0
+    damping: float = 0.01
+    rgba: tuple[float, float, float, float] = (0.8, 0.2, 0.2, 1.0)
+
+    @property
+    def half_height(self) -> float:
+        """Height of the object's centre above the table when resting upright."""
+        return self.size[-1] if self.shape != "cylinder" else self.size[1]
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of a circle on the table that contains the object's footprint in any yaw."""
+        if self.shape == "cylinder":
+            return self.size[0]
+        return math.hypot(self.size[0], self.size[1])
+
+
+@dataclass(frozen=True)
+class SurfaceSpec:
+    """The table top: a name for people and a sliding friction coefficient for MuJoCo."""
+
+    name: str = "wood"
+    friction: float = 1.0
+    rgba: tuple[float, float, float, float] = (0.6, 0.45, 0.3, 1.0)
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A fixed obstacle on the table; ``xy`` is its centre relative to the workspace centre."""
+
+    xy: tuple[float, float]
+    shape: str = "box"
+    size: tuple[float, ...] = (0.02, 0.02, 0.04)
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of a circle that contains the obstacle's footprint."""
+        if self.shape == "cylinder":
+            return self.size[0]
+        return math.hypot(self.size[0], self.size[1])
+
+
+@dataclass(frozen=True)
+class VariantSpec:
+    """One environment variant of a task (a primitive M_p or a target env-k)."""
+
+    name: str
+    task: str
+    role: str
+    description: str
+    object: ObjectSpec
+    surface: SurfaceSpec
+    obstacles: tuple[ObstacleSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def gym_id(self) -> str:
+        """The registered gymnasium id, e.g. ``dmfbench/Push-env-3-v0``."""
+        return f"dmfbench/{self.task.capitalize()}-{self.name}-v0"
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+
+def _fail(source: str, where: str, message: str) -> VariantError:
+    return VariantError(f"{source}: {where}: {message}")
+
+
+def _number(value: Any, source: str, where: str, *, minimum: float | None = None,
+            positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(source, where, f"expected a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise _fail(source, where, f"must be > 0, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise _fail(source, where, f"must be >= {minimum}, got {value!r}")
+    return float(value)
+
+
+def _numbers(value: Any, source: str, where: str, count: int | tuple[int, ...],
+             positive: bool = False) -> tuple[float, ...]:
+    counts = (count,) if isinstance(count, int) else count
+    if not isinstance(value, (list, tuple)) or len(value) not in counts:
+        want = " or ".join(str(c) for c in counts)
+        raise _fail(source, where, f"expected a list of {want} numbers, got {value!r}")
+    return tuple(_number(v, source, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
+
+
+def _string(value: Any, source: str, where: str, valid: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str) or not value:
+        raise _fail(source, where, f"expected a non-empty string, got {value!r}")
+    if valid is not None and value not in valid:
+        raise _fail(source, where, f"unknown value {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+def _check_keys(table: dict[str, Any], allowed: set[str], source: str, where: str) -> None:
+    if not isinstance(table, dict):
+        raise _fail(source, where, f"expected a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise _fail(source, where, f"unknown field {unknown[0]!r}; valid: {', '.join(sorted(allowed))}")
+
+
+def object_from_dict(data: dict[str, Any], source: str, where: str) -> ObjectSpec:
+    """Build and validate an :class:`ObjectSpec` from a plain dict (e.g. a TOML table)."""
+    default = ObjectSpec()
+    _check_keys(data, {f.name for f in dataclasses.fields(ObjectSpec)}, source, where)
+    shape = _string(data.get("shape", default.shape), source, f"{where}.shape", tuple(SHAPES))
+    size = _numbers(data.get("size", default.size), source, f"{where}.size", len(SHAPES[shape]),
+                    positive=True)
+    return ObjectSpec(
+        shape=shape,
+        size=size,
+        mass=_number(data.get("mass", default.mass), source, f"{where}.mass", positive=True),
+        friction=_number(data.get("friction", default.friction), source, f"{where}.friction",
+                         minimum=0.0),
+        damping=_number(data.get("damping", default.damping), source, f"{where}.damping",
+                        minimum=0.0),
+        rgba=_numbers(data.get("rgba", default.rgba), source, f"{where}.rgba", 4),  # type: ignore[arg-type]
+    )
+
+
+def surface_from_dict(data: dict[str, Any], source: str, where: str) -> SurfaceSpec:
+    """Build and validate a :class:`SurfaceSpec` from a plain dict."""
+    default = SurfaceSpec()
+    _check_keys(data, {f.name for f in dataclasses.fields(SurfaceSpec)}, source, where)
+    return SurfaceSpec(
+        name=_string(data.get("name", default.name), source, f"{where}.name"),
+        friction=_number(data.get("friction", default.friction), source, f"{where}.friction",
+                         minimum=0.0),
+        rgba=_numbers(data.get("rgba", default.rgba), source, f"{where}.rgba", 4),  # type: ignore[arg-type]
+    )
+
+
+def obstacle_from_dict(data: dict[str, Any], source: str, where: str) -> ObstacleSpec:
+    """Build and validate an :class:`ObstacleSpec` from a plain dict."""
+    _check_keys(data, {f.name for f in dataclasses.fields(ObstacleSpec)}, source, where)
+    if "xy" not in data:
+        raise _fail(source, f"{where}.xy", "missing; give the centre [dx, dy] in metres")
+    shape = _string(data.get("shape", "box"), source, f"{where}.shape", tuple(OBSTACLE_SHAPES))
+    size = _numbers(data.get("size", ObstacleSpec((0, 0)).size if shape == "box" else (0.02, 0.04)),
+                    source, f"{where}.size", len(OBSTACLE_SHAPES[shape]), positive=True)
+    xy = _numbers(data["xy"], source, f"{where}.xy", 2)
+    return ObstacleSpec(xy=(xy[0], xy[1]), shape=shape, size=size)
+
+
+def variant_from_dict(data: dict[str, Any], source: str, where: str) -> VariantSpec:
+    """Build and validate a :class:`VariantSpec` from a plain dict (one ``[[variant]]`` table)."""
+    allowed = {"name", "task", "role", "description", "object", "surface", "obstacles"}
+    _check_keys(data, allowed, source, where)
+    name = _string(data.get("name"), source, f"{where}.name")
+    if not all(c.isalnum() or c in "-_" for c in name):
+        raise _fail(source, f"{where}.name", f"{name!r} may use letters, digits, '-' and '_' only")
+    where = f"variant {name!r}"
+    obstacles = data.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise _fail(source, f"{where}.obstacles", "expected a list of tables")
+    return VariantSpec(
+        name=name,
+        task=_string(data.get("task"), source, f"{where}.task", TASKS),
+        role=_string(data.get("role", "target"), source, f"{where}.role", ROLES),
+        description=str(data.get("description", "")),
+        object=object_from_dict(data.get("object", {}), source, f"{where}.object"),
+        surface=surface_from_dict(data.get("surface", {}), source, f"{where}.surface"),
+        obstacles=tuple(obstacle_from_dict(o, source, f"{where}.obstacles[{i}]")
+                        for i, o in enumerate(obstacles)),
+    )

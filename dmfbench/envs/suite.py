@@ -1,0 +1,94 @@
+"""The built-in environment suite: primitives (sources for DMF) and the paper's targets env-1..env-3.
+
+Primitives keep the stock object and differ only in transition dynamics (surface friction, object
+mass, joint damping), as the paper's M_p1..M_pn. Targets change the object's shape (Fig. 4: bread,
+lemon, cereal box), the surface, and add fixed obstacles. Sizes are real-world proportions scaled so
+the Fetch gripper can push or slide them (a loaf 25x12x10 cm, a lemon 7x5x5 cm, a cereal box
+30x20x7 cm, each scaled to a few centimetres).
+"""
+
+from __future__ import annotations
+
+from .spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantSpec
+
+BREAD_RGBA = (0.82, 0.6, 0.3, 1.0)
+LEMON_RGBA = (0.95, 0.85, 0.15, 1.0)
+CEREAL_RGBA = (0.85, 0.15, 0.2, 1.0)
+BLOCK_RGBA = (0.2, 0.35, 0.8, 1.0)
+
+# Push: the stock FetchPush block is a 5 cm cube of 2 kg on a wooden table (friction 1).
+PUSH_BLOCK = ObjectSpec(shape="box", size=(0.025, 0.025, 0.025), mass=2.0, friction=1.0,
+                        rgba=BLOCK_RGBA)
+# Slide: the stock FetchSlide puck is a cylinder (r 2.5 cm) of 2 kg; table and puck friction 0.1.
+SLIDE_PUCK = ObjectSpec(shape="cylinder", size=(0.025, 0.02), mass=2.0, friction=0.1,
+                        rgba=BLOCK_RGBA)
+
+WOOD = SurfaceSpec(name="wood", friction=1.0, rgba=(0.6, 0.45, 0.3, 1.0))
+POLISHED = SurfaceSpec(name="polished-wood", friction=0.1, rgba=(0.55, 0.4, 0.28, 1.0))
+
+
+def _push_variants() -> list[VariantSpec]:
+    return [
+        VariantSpec("p1", "push", "primitive", "stock FetchPush: 2 kg block on wood (friction 1.0)",
+                    PUSH_BLOCK, WOOD),
+        VariantSpec("p2", "push", "primitive", "slippery: laminate (friction 0.5), 1 kg block",
+                    ObjectSpec("box", PUSH_BLOCK.size, mass=1.0, friction=0.5, rgba=BLOCK_RGBA),
+                    SurfaceSpec("laminate", 0.5, (0.85, 0.85, 0.8, 1.0))),
+        VariantSpec("p3", "push", "primitive",
+                    "grippy: rubber mat (friction 1.5), 4 kg block, damped joint (0.5)",
+                    ObjectSpec("box", PUSH_BLOCK.size, mass=4.0, friction=1.5, damping=0.5,
+                               rgba=BLOCK_RGBA),
+                    SurfaceSpec("rubber-mat", 1.5, (0.25, 0.25, 0.25, 1.0))),
+        VariantSpec("env-1", "push", "target", "a loaf of bread on a linen tablecloth",
+                    ObjectSpec("bread", (0.04, 0.022, 0.02), mass=1.0, friction=0.8,
+                               rgba=BREAD_RGBA),
+                    SurfaceSpec("linen", 0.8, (0.9, 0.88, 0.8, 1.0))),
+        VariantSpec("env-2", "push", "target", "a lemon on a ceramic counter, one obstacle",
+                    ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.9,
+                               rgba=LEMON_RGBA),
+                    SurfaceSpec("ceramic", 0.6, (0.75, 0.8, 0.85, 1.0)),
+                    (ObstacleSpec(xy=(0.12, 0.12), shape="cylinder", size=(0.02, 0.04)),)),
+        VariantSpec("env-3", "push", "target", "a cereal box on steel, two obstacles",
+                    ObjectSpec("cereal_box", (0.035, 0.0125, 0.05), mass=0.8, friction=0.7,
+                               rgba=CEREAL_RGBA),
+                    SurfaceSpec("steel", 0.4, (0.6, 0.62, 0.65, 1.0)),
+                    (ObstacleSpec(xy=(0.12, -0.12), shape="box", size=(0.02, 0.02, 0.04)),
+                     ObstacleSpec(xy=(-0.12, 0.12), shape="box", size=(0.02, 0.02, 0.04)))),
+    ]
+
+
+def _slide_variants() -> list[VariantSpec]:
+    return [
+        VariantSpec("p1", "slide", "primitive",
+                    "stock FetchSlide: 2 kg puck on polished wood (friction 0.1)",
+                    SLIDE_PUCK, POLISHED),
+        VariantSpec("p2", "slide", "primitive", "icy: friction 0.05, 1 kg puck",
+                    ObjectSpec("cylinder", SLIDE_PUCK.size, mass=1.0, friction=0.05,
+                               rgba=BLOCK_RGBA),
+                    SurfaceSpec("ice", 0.05, (0.8, 0.9, 1.0, 1.0))),
+        VariantSpec("p3", "slide", "primitive",
+                    "sticky: friction 0.2, 3 kg puck, damped joint (0.1)",
+                    ObjectSpec("cylinder", SLIDE_PUCK.size, mass=3.0, friction=0.2, damping=0.1,
+                               rgba=BLOCK_RGBA),
+                    SurfaceSpec("varnish", 0.2, (0.5, 0.35, 0.2, 1.0))),
+        VariantSpec("env-1", "slide", "target", "a loaf of bread on a waxed table",
+                    ObjectSpec("bread", (0.04, 0.022, 0.02), mass=1.0, friction=0.1,
+                               rgba=BREAD_RGBA),
+                    SurfaceSpec("waxed-wood", 0.08, (0.7, 0.5, 0.3, 1.0))),
+        VariantSpec("env-2", "slide", "target", "a lemon on glass, one obstacle",
+                    ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.12,
+                               rgba=LEMON_RGBA),
+                    SurfaceSpec("glass", 0.12, (0.7, 0.85, 0.85, 1.0)),
+                    (ObstacleSpec(xy=(0.45, 0.25), shape="cylinder", size=(0.02, 0.04)),)),
+        VariantSpec("env-3", "slide", "target", "a cereal box on laminate, two obstacles",
+                    ObjectSpec("cereal_box", (0.035, 0.0125, 0.05), mass=0.8, friction=0.1,
+                               rgba=CEREAL_RGBA),
+                    SurfaceSpec("laminate", 0.1, (0.85, 0.85, 0.8, 1.0)),
+                    (ObstacleSpec(xy=(0.35, -0.25), shape="box", size=(0.02, 0.02, 0.04)),
+                     ObstacleSpec(xy=(0.6, 0.2), shape="box", size=(0.02, 0.02, 0.04)))),
+    ]
+
+
+def builtin_variants() -> list[VariantSpec]:
+    """Every built-in variant, push first, in the documented order (primitives p1, p2, p3 first)."""
+    return _push_variants() + _slide_variants()

@@ -1,0 +1,229 @@
+"""Deep Model Fusion (DMF), paper Eqs. 1-2, as policies for SB3's DDPG, TD3 and SAC.
+
+The first layer of each of n primitive actors encodes low-level features of the (shared)
+observation space. DMF keeps those layers as branches and fuses their activations h_i:
+
+    h_f = (h_1 + ... + h_n) || (h_1 * ... * h_n) || FC(h_1 || ... || h_n)
+
+``FC`` maps n*d features to d, so h_f has 3d features; h_f feeds the rest of the actor, whose
+layers start from scratch. Choices the paper leaves open are options (see README):
+
+* ``freeze_branches``: keep the primitives' first layers fixed (True) or fine-tune them (False);
+* ``branch_norm``: each branch normalises the input with its own primitive's statistics
+  (``"own"``) or with the target run's running statistics (``"target"``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.sac.policies import SACPolicy
+from stable_baselines3.td3.policies import TD3Policy
+from torch import nn
+
+from .normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
+
+BRANCH_NORMS = ("own", "target")
+
+
+class FusionLayer(nn.Module):
+    """Eq. 2 over the first layers of n primitive actors.
+
+    ``first_layers[i]`` is an ``nn.Linear(D, d)``; ``activation`` is applied to each branch's output
+    (h_i = activation(first_layers[i](x_i))). ``forward`` takes one input for every branch or a list
+    of n inputs (one per branch, e.g. each normalised with its own primitive's statistics).
+    """
+
+    def __init__(self, first_layers: Sequence[nn.Linear],
+                 activation: type[nn.Module] | nn.Module = nn.ReLU) -> None:
+        super().__init__()
+        if len(first_layers) < 2:
+            raise ValueError(f"DMF fuses at least 2 first layers, got {len(first_layers)}")
+        shapes = {(layer.in_features, layer.out_features) for layer in first_layers}
+        if len(shapes) != 1:
+            raise ValueError(f"first layers must share (input, output) sizes, got {sorted(shapes)}")
+        self.branches = nn.ModuleList(first_layers)
+        self.activation = activation() if isinstance(activation, type) else activation
+        self.in_features, self.branch_features = shapes.pop()
+        n = len(first_layers)
+        self.fc = nn.Linear(n * self.branch_features, self.branch_features)
+        self.out_features = 3 * self.branch_features
+
+    def branch_outputs(self, x: torch.Tensor | Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        """h_1..h_n, each of shape (batch, d)."""
+        inputs = [x] * len(self.branches) if isinstance(x, torch.Tensor) else list(x)
+        return [self.activation(layer(xi)) for layer, xi in zip(self.branches, inputs)]
+
+    def forward(self, x: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
+        """h_f = sum || product || FC(concatenation), shape (batch, 3d)."""
+        h = self.branch_outputs(x)
+        total = torch.stack(h).sum(0)
+        product = torch.stack(h).prod(0)
+        return torch.cat([total, product, self.fc(torch.cat(h, dim=-1))], dim=-1)
+
+
+class NormalizedFusion(nn.Module):
+    """A :class:`FusionLayer` whose branch i first normalises the raw input with normaliser i."""
+
+    def __init__(self, fusion: FusionLayer, normalizers: Sequence[RunningNormalizer]) -> None:
+        super().__init__()
+        self.fusion = fusion
+        self.normalizers = nn.ModuleList(normalizers)
+        self.out_features = fusion.out_features
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise per branch, then fuse."""
+        return self.fusion([norm(x) for norm in self.normalizers])
+
+
+@dataclass
+class PrimitiveWeights:
+    """What DMF takes from one primitive: its actor's first layer and its input statistics."""
+
+    name: str
+    weight: torch.Tensor  # (d, D)
+    bias: torch.Tensor  # (d,)
+    obs_mean: torch.Tensor  # (D,)
+    obs_std: torch.Tensor  # (D,)
+    obs_clip: float = 5.0
+
+    def first_layer(self) -> nn.Linear:
+        """A fresh ``nn.Linear`` holding a copy of the primitive's first layer."""
+        d, big_d = self.weight.shape
+        layer = nn.Linear(big_d, d)
+        with torch.no_grad():
+            layer.weight.copy_(self.weight)
+            layer.bias.copy_(self.bias)
+        return layer
+
+    def normalizer(self) -> RunningNormalizer:
+        """A normaliser fixed at the primitive's statistics (never updated by the target run)."""
+        norm = RunningNormalizer(self.obs_mean.numel(), clip=self.obs_clip)
+        norm.mean.copy_(self.obs_mean)
+        norm.std.copy_(self.obs_std)
+        norm.count.fill_(1.0)
+        return norm
+
+
+def fuse_mlp(mlp: nn.Sequential, fusion: nn.Module, fusion_out: int) -> nn.Sequential:
+    """Replace an MLP's first Linear and its activation by ``fusion``; the next Linear is rebuilt
+    (fresh weights) to take the fused features."""
+    layers = list(mlp)
+    if len(layers) < 3 or not isinstance(layers[0], nn.Linear) or not isinstance(layers[2], nn.Linear):
+        raise ValueError("DMF needs an actor with at least two linear layers (net_arch of >= 1 "
+                         "hidden layer for DDPG/TD3, >= 2 for SAC)")
+    following = layers[2]
+    return nn.Sequential(fusion, nn.Linear(fusion_out, following.out_features), *layers[3:])
+
+
+def _normalizer_kwargs(observation_space: spaces.Dict, normalize: bool, obs_clip: float,
+                       kwargs: dict[str, Any]) -> RunningNormalizer:
+    normalizer = RunningNormalizer(goal_obs_dim(observation_space), clip=obs_clip,
+                                   enabled=normalize)
+    kwargs["features_extractor_class"] = GoalObsExtractor
+    kwargs["features_extractor_kwargs"] = {"normalizer": normalizer}
+    return normalizer
+
+
+class GoalTD3Policy(TD3Policy):
+    """SB3's TD3/DDPG policy on observation || goal, normalised by one shared running normaliser."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, normalize: bool = True, obs_clip: float = 5.0, **kwargs: Any) -> None:
+        normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        self.obs_normalizer = normalizer
+
+
+class GoalSACPolicy(SACPolicy):
+    """SB3's SAC policy on observation || goal, normalised by one shared running normaliser."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, normalize: bool = True, obs_clip: float = 5.0, **kwargs: Any) -> None:
+        normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        self.obs_normalizer = normalizer
+
+
+class _DMFMixin:
+    """Builds the actor of a Goal*Policy, then swaps its first layer for the fusion of primitives."""
+
+    _dmf_primitives: list[PrimitiveWeights]
+    _dmf_freeze: bool
+    _dmf_branch_norm: str
+    observation_space: spaces.Dict
+
+    def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
+                 branch_norm: str) -> None:
+        if len(primitives) < 2:
+            raise ValueError(f"DMF needs at least 2 primitives, got {len(primitives)}")
+        if branch_norm not in BRANCH_NORMS:
+            raise ValueError(f"branch_norm {branch_norm!r}; valid: {', '.join(BRANCH_NORMS)}")
+        self._dmf_primitives = list(primitives)
+        self._dmf_freeze = freeze_branches
+        self._dmf_branch_norm = branch_norm
+
+    def _fusion(self) -> tuple[nn.Module, int]:
+        layers = [p.first_layer() for p in self._dmf_primitives]
+        if self._dmf_freeze:
+            for layer in layers:
+                layer.requires_grad_(False)
+        fusion = FusionLayer(layers, nn.ReLU)
+        if self._dmf_branch_norm == "own":
+            return NormalizedFusion(fusion, [p.normalizer() for p in self._dmf_primitives]), \
+                fusion.out_features
+        return fusion, fusion.out_features
+
+    def _raw_extractor_if_own_norm(self, actor: BasePolicy) -> None:
+        if self._dmf_branch_norm == "own":
+            # Branches normalise with their primitives' statistics, so the actor sees raw input.
+            actor.features_extractor = GoalObsExtractor(self.observation_space, None)
+
+
+class DMFPolicy(_DMFMixin, GoalTD3Policy):
+    """DMF actor (fusion of primitives' first layers) for SB3's DDPG and TD3; critic from scratch."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, primitives: Sequence[PrimitiveWeights] = (),
+                 freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def make_actor(self, features_extractor: Any = None) -> Any:
+        """SB3's actor with ``mu``'s first layer replaced by the fusion layer."""
+        actor = super().make_actor(features_extractor)
+        self._raw_extractor_if_own_norm(actor)
+        fusion, out = self._fusion()
+        actor.mu = fuse_mlp(actor.mu, fusion, out)
+        return actor
+
+
+class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
+    """DMF actor for SB3's SAC: the first layer of ``latent_pi`` becomes the fusion layer."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, primitives: Sequence[PrimitiveWeights] = (),
+                 freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def make_actor(self, features_extractor: Any = None) -> Any:
+        """SB3's SAC actor with ``latent_pi``'s first layer replaced by the fusion layer."""
+        actor = super().make_actor(features_extractor)
+        self._raw_extractor_if_own_norm(actor)
+        fusion, out = self._fusion()
+        actor.latent_pi = fuse_mlp(actor.latent_pi, fusion, out)
+        return actor
+
+
+def fusion_of(policy: nn.Module) -> FusionLayer:
+    """The :class:`FusionLayer` inside a DMF policy's actor."""
+    for module in policy.actor.modules():  # type: ignore[union-attr]
+        if isinstance(module, FusionLayer):
+            return module
+    raise ValueError("this policy has no fusion layer")

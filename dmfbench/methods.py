@@ -1,0 +1,74 @@
+"""The methods of the paper's Table I and Figs. 5-6, by name.
+
+A method is a reward (sparse or MGR) and an initialisation (from scratch, transfer learning from
+one primitive, or deep model fusion of N primitives). ``dmfN`` and ``dmfN-mgr`` exist for any N >= 2
+up to the number of primitives of the task.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+REWARDS = ("sparse", "mgr")
+INITS = ("scratch", "tl", "dmf")
+
+
+@dataclass(frozen=True)
+class Method:
+    """A parsed method name."""
+
+    name: str
+    reward: str
+    init: str
+    n_primitives: int = 0
+
+    @property
+    def uses_mgr(self) -> bool:
+        """Whether training uses the MGR reward."""
+        return self.reward == "mgr"
+
+    @property
+    def description(self) -> str:
+        """One line for ``dmfbench methods list``."""
+        reward = "MGR reward (Eq. 4)" if self.uses_mgr else "sparse reward"
+        if self.init == "scratch":
+            return f"DDPG + HER from scratch, {reward} (the paper's TFS arm when sparse)"
+        if self.init == "tl":
+            return f"transfer learning: actor and critic from one primitive, fine-tuned, {reward}"
+        return (f"deep model fusion of the first layers of {self.n_primitives} primitives "
+                f"(Eq. 2), {reward}")
+
+
+_FIXED = {
+    "ddpg-her": Method("ddpg-her", "sparse", "scratch"),
+    "ddpg-her-mgr": Method("ddpg-her-mgr", "mgr", "scratch"),
+    "tl": Method("tl", "sparse", "tl", 1),
+    "tl-mgr": Method("tl-mgr", "mgr", "tl", 1),
+}
+_DMF = re.compile(r"^dmf(\d+)(-mgr)?$")
+# What ``methods list`` shows; dmfN[-mgr] for other N are accepted too.
+LISTED = ("ddpg-her", "ddpg-her-mgr", "tl", "tl-mgr", "dmf2", "dmf3", "dmf2-mgr", "dmf3-mgr")
+TABLE_METHODS = ("ddpg-her", "ddpg-her-mgr", "dmf2-mgr", "dmf3-mgr")
+
+
+def parse_method(name: str, available_primitives: int | None = None) -> Method:
+    """Parse a method name; errors name what was wrong and list the valid names."""
+    if name in _FIXED:
+        return _FIXED[name]
+    match = _DMF.match(name)
+    if not match:
+        raise ValueError(f"unknown method {name!r}; valid: {', '.join(LISTED)} "
+                         "(or dmfN / dmfN-mgr for N >= 2)")
+    n = int(match.group(1))
+    if n < 2:
+        raise ValueError(f"method {name!r}: DMF fuses N >= 2 primitives")
+    if available_primitives is not None and n > available_primitives:
+        raise ValueError(f"method {name!r}: needs {n} primitives, but only "
+                         f"{available_primitives} are available for this task")
+    return Method(name, "mgr" if match.group(2) else "sparse", "dmf", n)
+
+
+def listed_methods() -> list[Method]:
+    """The methods ``dmfbench methods list`` shows."""
+    return [parse_method(name) for name in LISTED]

@@ -1,0 +1,80 @@
+"""Running mean/std normalisation of observations and goals, as in OpenAI's HER baselines.
+
+The normaliser lives inside the policy (torch buffers), so acting, training and a saved model all
+apply the same statistics, and a DMF branch can carry the statistics of its own primitive.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+GOAL_OBS_KEYS = ("observation", "desired_goal")
+
+
+class RunningNormalizer(nn.Module):
+    """``clip((x - mean) / max(std, eps), -clip, clip)`` with statistics updated from data.
+
+    ``update`` accumulates exact sums (float64), as OpenAI's ``Normalizer`` does; ``eps`` bounds the
+    std from below (0.01) so constant inputs do not explode.
+    """
+
+    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-2,
+                 enabled: bool = True) -> None:
+        super().__init__()
+        self.clip, self.eps, self.enabled = float(clip), float(eps), enabled
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("sum", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("sumsq", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float32))
+        self.register_buffer("std", torch.ones(size, dtype=torch.float32))
+
+    @torch.no_grad()
+    def update(self, batch: np.ndarray | torch.Tensor) -> None:
+        """Add a batch (n, size) to the statistics and refresh mean and std."""
+        x = torch.as_tensor(np.asarray(batch), dtype=torch.float64).reshape(-1, self.sum.numel())
+        self.count += x.shape[0]
+        self.sum += x.sum(0)
+        self.sumsq += (x * x).sum(0)
+        mean = self.sum / self.count
+        var = torch.clamp(self.sumsq / self.count - mean * mean, min=0.0)
+        self.mean.copy_(mean.float())
+        self.std.copy_(torch.sqrt(torch.clamp(var, min=self.eps**2)).float())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise and clip ``x`` (identity when disabled)."""
+        if not self.enabled:
+            return x
+        return torch.clamp((x - self.mean) / self.std, -self.clip, self.clip)
+
+
+def goal_obs_dim(observation_space: spaces.Dict) -> int:
+    """Size of the policy input: the observation and the desired goal, concatenated."""
+    return sum(int(np.prod(observation_space[k].shape)) for k in GOAL_OBS_KEYS)
+
+
+def flatten_goal_obs(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """numpy twin of :class:`GoalObsExtractor`'s concatenation, for normaliser updates."""
+    return np.concatenate([np.asarray(obs[k]).reshape(len(obs[k]), -1) for k in GOAL_OBS_KEYS],
+                          axis=-1)
+
+
+class GoalObsExtractor(BaseFeaturesExtractor):
+    """Features = normaliser(observation || desired_goal).
+
+    ``achieved_goal`` is left out: in Fetch it is the object position, already in ``observation``.
+    ``normalizer=None`` gives the raw concatenation (DMF branches then normalise themselves).
+    """
+
+    def __init__(self, observation_space: spaces.Dict,
+                 normalizer: RunningNormalizer | None = None) -> None:
+        super().__init__(observation_space, features_dim=goal_obs_dim(observation_space))
+        self.normalizer = normalizer
+
+    def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Concatenate and (optionally) normalise."""
+        x = torch.cat([observations[k].float().flatten(1) for k in GOAL_OBS_KEYS], dim=1)
+        return x if self.normalizer is None else self.normalizer(x)

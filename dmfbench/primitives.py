@@ -1,0 +1,127 @@
+"""The primitive library: content-addressed models trained on a task's primitive variants.
+
+A primitive lives in ``<results>/primitives/<task>/<variant>/<key>/`` with ``model.safetensors``,
+``model.json``, ``config.json`` and ``checkpoints.csv``. The key hashes the task, variant, profile,
+seed and the parts of the config that shape a primitive (so DMF- or TL-only options do not force a
+retrain). DMF-N takes the first N primitives of the task in the suite's order (p1, p2, ...), or
+those named with ``--primitives``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .config import RunSpec, TrainConfig
+from .envs import get_variant, primitives
+from .methods import Method
+
+# Options that only matter for the run that *uses* primitives, not for training one.
+_USER_ONLY_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "tl_source",
+                     "primitive_epochs", "checkpoints", "eval_episodes")
+
+
+def primitive_config(config: TrainConfig) -> TrainConfig:
+    """The config a primitive is trained with: the run's, budget ``primitive_epochs``."""
+    defaults = TrainConfig()
+    reset = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
+    reset["checkpoints"] = (config.primitive_epochs,)
+    reset["eval_episodes"] = config.eval_episodes
+    return dataclasses.replace(config, **reset)
+
+
+def primitive_key(task: str, variant: str, profile: str, seed: int, config: TrainConfig) -> str:
+    """Content address of a primitive."""
+    payload = json.dumps({"task": task, "variant": variant, "profile": profile, "seed": seed,
+                          "config": primitive_config(config).to_dict()}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:12]
+
+
+def primitive_spec(task: str, variant: str, profile: str, seed: int,
+                   config: TrainConfig) -> RunSpec:
+    """The run that trains one primitive."""
+    method = "ddpg-her-mgr" if config.primitive_reward == "mgr" else "ddpg-her"
+    return RunSpec(method, task, variant, seed, profile, primitive_config(config))
+
+
+def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: int,
+                  config: TrainConfig) -> Path:
+    """Where a primitive is (or will be) stored."""
+    key = primitive_key(task, variant, profile, seed, config)
+    return results / "primitives" / task / variant / key
+
+
+def is_complete(folder: Path) -> bool:
+    """A run or primitive folder whose training finished and whose model was written."""
+    try:
+        record = json.loads((folder / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return record.get("status") == "done" and (folder / "model.safetensors").is_file()
+
+
+def needed_primitives(method: Method, task: str, config: TrainConfig,
+                      names: Sequence[str] | None = None) -> list[str]:
+    """Names of the primitives a method uses (empty for training from scratch)."""
+    if method.init == "scratch":
+        return []
+    available = [v.name for v in primitives(task)]
+    if method.init == "tl":
+        chosen = [names[0]] if names else [config.tl_source]
+    else:
+        if names:
+            if len(names) != method.n_primitives:
+                raise ValueError(f"method {method.name!r} fuses {method.n_primitives} primitives; "
+                                 f"--primitives names {len(names)}")
+            chosen = list(names)
+        else:
+            if method.n_primitives > len(available):
+                raise ValueError(f"method {method.name!r}: needs {method.n_primitives} "
+                                 f"primitives, but task {task!r} has {len(available)} "
+                                 f"({', '.join(available)})")
+            chosen = available[:method.n_primitives]
+    for name in chosen:
+        variant = get_variant(task, name)
+        if variant.role != "primitive":
+            raise ValueError(f"{name!r} is a target variant of {task!r}, not a primitive; "
+                             f"primitives: {', '.join(available)}")
+    return chosen
+
+
+def list_library(results: Path) -> list[dict[str, Any]]:
+    """Every primitive stored under ``results`` with its task, variant, seed, profile, state."""
+    rows = []
+    for meta in sorted((results / "primitives").glob("*/*/*/config.json")):
+        try:
+            record = json.loads(meta.read_text())
+        except (OSError, json.JSONDecodeError):
+            record = {"status": "corrupt"}
+        final = list(record.get("checkpoint_env_steps", {}).values())
+        rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
+                     "seed": record.get("seed"), "profile": record.get("profile"),
+                     "status": record.get("status") if is_complete(meta.parent) else
+                     record.get("status", "incomplete"),
+                     "env_steps": final[-1] if final else 0, "path": str(meta.parent)})
+    return rows
+
+
+def ensure_primitives(task: str, names: Sequence[str], profile: str, seed: int,
+                      config: TrainConfig, results: Path,
+                      train: Callable[[RunSpec, Path], Any],
+                      log: Callable[[str], None] = print) -> list[Path]:
+    """Folders of the named primitives, training (with ``train``) those that are missing."""
+    folders = []
+    for name in names:
+        folder = primitive_dir(results, task, name, profile, seed, config)
+        if is_complete(folder):
+            log(f"primitive {task}/{name} (seed {seed}, {profile}): found {folder}")
+        else:
+            log(f"primitive {task}/{name} (seed {seed}, {profile}): not in the library, "
+                "training it first")
+            train(primitive_spec(task, name, profile, seed, config), folder)
+        folders.append(folder)
+    return folders

@@ -1,0 +1,73 @@
+"""Running one method end to end: resolve and train its primitives, then train and record it."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from .config import RunSpec, apply_overrides, get_profile
+from .envs import get_task, get_variant, primitives
+from .methods import parse_method
+from .primitives import ensure_primitives, is_complete, needed_primitives
+from .training import CheckpointResult, train_run
+
+ProgressHook = Callable[[str, int, int], None]
+
+
+def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "smoke",
+              overrides: Sequence[str] | dict | None = None,
+              primitive_names: Sequence[str] | None = None) -> RunSpec:
+    """Validate every input of a run and return its :class:`RunSpec` (one-line errors)."""
+    get_task(task)
+    variant = get_variant(task, env)
+    parsed = parse_method(method, available_primitives=len(primitives(task)))
+    config = apply_overrides(get_profile(profile), overrides or [])
+    if seed < 0:
+        raise ValueError(f"seed {seed}: must be >= 0")
+    names = tuple(primitive_names) if primitive_names else None
+    needed_primitives(parsed, task, config, names)  # validates the primitive choice
+    del variant
+    return RunSpec(method, task, env, seed, profile, config, names)
+
+
+def read_checkpoints(folder: Path) -> list[CheckpointResult]:
+    """The rows of a run's ``checkpoints.csv``."""
+    with (folder / "checkpoints.csv").open() as handle:
+        return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
+                                 float(r["sparse_return"]), float(r["mgr_return"]),
+                                 int(r["eval_episodes"]), float(r["wall_s"]),
+                                 float(r["steps_per_s"]))
+                for r in csv.DictReader(handle)]
+
+
+def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
+            log: Callable[[str], None] = print) -> tuple[Path, list[CheckpointResult]]:
+    """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete."""
+    method = parse_method(spec.method)
+    folder = results / spec.run_id
+    if is_complete(folder):
+        log(f"{spec.run_id}: already complete, reusing {folder}")
+        return folder, read_checkpoints(folder)
+
+    def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
+        hook = None if progress is None else (
+            lambda steps, total: progress(f"{run.task}/{run.env} {run.method}", steps, total))
+        return train_run(run, out, train_primitives(run), on_progress=hook, log=log)
+
+    def train_primitives(run: RunSpec) -> list[Path]:
+        run_method = parse_method(run.method)
+        names = needed_primitives(run_method, run.task, run.config,
+                                  run.primitives if run is spec else None)
+        return ensure_primitives(run.task, names, run.profile, run.seed, run.config, results,
+                                 train, log)
+
+    rows = train(spec, folder)
+    del method
+    return folder, rows
+
+
+def describe(folder: Path) -> dict:
+    """A run's ``config.json``."""
+    return json.loads((folder / "config.json").read_text())

@@ -1,0 +1,289 @@
+"""One training run: build the method's SB3 model, train to each checkpoint, evaluate, record.
+
+A run folder holds ``config.json`` (full resolved config, seed, code version, env steps behind each
+checkpoint, wall time), ``checkpoints.csv`` (one row per checkpoint), the final policy
+(``model.safetensors`` + ``model.json``) and TensorBoard logs (``tb/``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import platform
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import SAC, TD3, HerReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import NormalActionNoise
+
+from . import __version__
+from .config import RunSpec, TrainConfig
+from .ddpg import HerDDPG
+from .envs import get_variant
+from .fusion import DMFPolicy, DMFSACPolicy, GoalSACPolicy, GoalTD3Policy, PrimitiveWeights
+from .methods import Method, parse_method
+from .mgr import MGRReplayBuffer, MGRWrapper
+from .models import atomic_write_text, load_state, save_policy
+from .normalize import flatten_goal_obs
+
+CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
+                     "eval_episodes", "wall_s", "steps_per_s")
+# Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
+# checkpoints are scored on the same initial states and goals.
+EVAL_SEED_BASE = 10_000
+
+
+@dataclass
+class CheckpointResult:
+    """The evaluation of one checkpoint."""
+
+    label: int
+    env_steps: int
+    success_rate: float
+    sparse_return: float
+    mgr_return: float
+    eval_episodes: int
+    wall_s: float
+    steps_per_s: float
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` is ``cuda`` when a GPU is present, else ``cpu``."""
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device=cuda: no CUDA GPU is available; use auto or cpu")
+    return name
+
+
+def code_version() -> str:
+    """Package version plus the git commit of the source tree when there is one."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5,
+                               cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = "", ""
+    if not commit:
+        return __version__
+    return f"{__version__}+g{commit}{'.dirty' if dirty else ''}"
+
+
+def make_env(task: str, env_name: str, config: TrainConfig, *, mgr: bool,
+             noise_std: float, seed: int | None = None) -> gym.Env:
+    """The variant's env, wrapped with MGR when ``mgr`` (noise ``noise_std`` on the distances)."""
+    env = gym.make(get_variant(task, env_name).gym_id)
+    if mgr:
+        env = MGRWrapper(env, alpha=config.mgr_alpha, mu=config.mgr_mu, noise_std=noise_std,
+                         seed=seed)
+    return env
+
+
+def primitive_weights(folder: Path) -> PrimitiveWeights:
+    """Read the first actor layer and input statistics of a saved primitive."""
+    state, meta = load_state(folder)
+    first = meta.get("first_layer", "actor.mu.0")
+    return PrimitiveWeights(
+        name=str(meta.get("variant", folder.name)),
+        weight=state[f"{first}.weight"], bias=state[f"{first}.bias"],
+        obs_mean=state["obs_normalizer.mean"], obs_std=state["obs_normalizer.std"],
+        obs_clip=float(meta.get("obs_clip", 5.0)))
+
+
+def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
+                primitive_dirs: Sequence[Path] = (), device: str = "cpu",
+                tensorboard_log: str | None = None) -> BaseAlgorithm:
+    """The SB3 model of a method: its policy, HER buffer, and initial weights (TL or DMF)."""
+    n_actions = int(np.prod(env.action_space.shape))
+    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch),
+                                     "normalize": config.obs_norm, "obs_clip": config.obs_clip}
+    sac = config.algo == "sac"
+    policy_class: type = GoalSACPolicy if sac else GoalTD3Policy
+    if method.init == "dmf":
+        if len(primitive_dirs) != method.n_primitives:
+            raise ValueError(f"{method.name} needs {method.n_primitives} primitives, "
+                             f"got {len(primitive_dirs)}")
+        policy_kwargs.update(primitives=[primitive_weights(p) for p in primitive_dirs],
+                             freeze_branches=config.dmf_freeze_branches,
+                             branch_norm=config.dmf_branch_norm)
+        policy_class = DMFSACPolicy if sac else DMFPolicy
+    common: dict[str, Any] = {
+        "learning_rate": config.learning_rate, "buffer_size": config.buffer_size,
+        "learning_starts": config.learning_starts, "batch_size": config.batch_size,
+        "tau": config.tau, "gamma": config.gamma,
+        "train_freq": (config.episodes_per_cycle, "episode"),
+        "gradient_steps": config.updates_per_cycle,
+        "replay_buffer_class": MGRReplayBuffer if method.uses_mgr else HerReplayBuffer,
+        "replay_buffer_kwargs": {"n_sampled_goal": config.n_sampled_goal,
+                                 "goal_selection_strategy": config.goal_selection_strategy},
+        "policy_kwargs": policy_kwargs, "seed": seed, "device": device, "verbose": 0,
+        "tensorboard_log": tensorboard_log,
+    }
+    noise = NormalActionNoise(np.zeros(n_actions), config.noise_std * np.ones(n_actions))
+    model: BaseAlgorithm
+    if config.algo == "ddpg":
+        model = HerDDPG(policy_class, env, action_noise=noise, random_eps=config.random_eps,
+                        action_l2=config.action_l2, clip_return=config.clip_return,
+                        target_update=config.target_update, **common)
+    elif config.algo == "td3":
+        model = TD3(policy_class, env, action_noise=noise, **common)
+    else:
+        model = SAC(policy_class, env, **common)
+    if method.init == "tl":
+        state, _ = load_state(primitive_dirs[0])
+        model.policy.load_state_dict(state, strict=True)
+    elif method.init == "dmf" and config.dmf_critic_init == "primitive":
+        state, _ = load_state(primitive_dirs[0])
+        critic = {k: v for k, v in state.items() if k.startswith(("critic.", "critic_target."))}
+        model.policy.load_state_dict(critic, strict=False)
+    return model
+
+
+class NormalizerCallback(BaseCallback):
+    """Feed every collected observation and goal to the policy's running normaliser."""
+
+    def _on_step(self) -> bool:
+        normalizer = getattr(self.model.policy, "obs_normalizer", None)
+        if normalizer is not None:
+            normalizer.update(flatten_goal_obs(self.locals["new_obs"]))
+        return True
+
+
+class ProgressCallback(BaseCallback):
+    """Call ``report(env_steps)`` every ``every`` env steps (a progress bar hooks in here)."""
+
+    def __init__(self, report: Callable[[int], None], every: int = 50) -> None:
+        super().__init__()
+        self.report, self.every = report, every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            self.report(self.num_timesteps)
+        return True
+
+
+def evaluate(model: BaseAlgorithm, env: MGRWrapper, episodes: int) -> tuple[float, float, float]:
+    """Deterministic policy on ``episodes`` seeded episodes: (success rate, sparse return, MGR
+    return). Success is ``is_success`` at the episode's last step."""
+    successes, sparse, shaped = [], [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
+        done, sparse_ret, mgr_ret, info = False, 0.0, 0.0, {}
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            sparse_ret += info["sparse_reward"]
+            mgr_ret += float(reward)
+            done = terminated or truncated
+        successes.append(float(info["is_success"]))
+        sparse.append(sparse_ret)
+        shaped.append(mgr_ret)
+    return float(np.mean(successes)), float(np.mean(sparse)), float(np.mean(shaped))
+
+
+def write_checkpoints(path: Path, rows: Sequence[CheckpointResult]) -> None:
+    """Rewrite ``checkpoints.csv`` atomically."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (round(v, 6) if isinstance(v, float) else v)
+                         for k, v in dataclasses.asdict(row).items()})
+    atomic_write_text(path, buffer.getvalue())
+
+
+def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], device: str,
+               status: str, rows: Sequence[CheckpointResult], wall_s: float) -> dict[str, Any]:
+    """The content of ``config.json``."""
+    import mujoco
+    import stable_baselines3
+
+    return {
+        "run_id": run.run_id, "status": status, "method": run.method, "task": run.task,
+        "env": run.env, "seed": run.seed, "profile": run.profile,
+        "config": run.config.to_dict(), "config_digest": run.config.digest(),
+        "reward": method.reward, "init": method.init,
+        "primitives": [str(p) for p in primitive_dirs],
+        "checkpoint_env_steps": {str(r.label): r.env_steps for r in rows},
+        "planned_env_steps": dict(zip(map(str, run.config.checkpoints),
+                                      run.config.checkpoint_steps())),
+        "wall_s": round(wall_s, 3), "device": device,
+        "code_version": code_version(),
+        "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                     "stable_baselines3": stable_baselines3.__version__,
+                     "mujoco": mujoco.__version__},
+        "host": {"machine": platform.machine(), "processor": platform.processor(),
+                 "node": platform.node()},
+    }
+
+
+def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
+              on_progress: Callable[[int, int], None] | None = None,
+              log: Callable[[str], None] = print) -> list[CheckpointResult]:
+    """Train ``run`` into the folder ``out`` and return its checkpoint results.
+
+    ``on_progress(env_steps, total_env_steps)`` is called during training.
+    """
+    config = run.config
+    method = parse_method(run.method)
+    device = resolve_device(config.device)
+    torch.set_num_threads(config.torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env(run.task, run.env, config, mgr=method.uses_mgr,
+                   noise_std=config.mgr_noise_std, seed=run.seed)
+    eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
+    assert isinstance(eval_env, MGRWrapper)
+    model = build_model(method, config, env, run.seed, primitive_dirs, device,
+                        tensorboard_log=str(out / "tb"))
+    total = config.checkpoint_steps()[-1]
+    callbacks: list[BaseCallback] = [NormalizerCallback()]
+    if on_progress is not None:
+        callbacks.append(ProgressCallback(lambda steps: on_progress(steps, total)))
+    rows: list[CheckpointResult] = []
+    start = time.perf_counter()
+    train_s = 0.0
+    atomic_write_text(out / "config.json", json.dumps(
+        run_record(run, method, primitive_dirs, device, "running", rows, 0.0), indent=2))
+    for label, target in zip(config.checkpoints, config.checkpoint_steps()):
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
+                    reset_num_timesteps=False, tb_log_name="run")
+        train_s += time.perf_counter() - t0
+        success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
+        row = CheckpointResult(label, int(model.num_timesteps), success, sparse_ret, mgr_ret,
+                               config.eval_episodes, time.perf_counter() - start,
+                               model.num_timesteps / max(train_s, 1e-9))
+        rows.append(row)
+        model.logger.record("eval/success_rate", success)
+        model.logger.record("eval/sparse_return", sparse_ret)
+        model.logger.record("eval/mgr_return", mgr_ret)
+        model.logger.dump(model.num_timesteps)
+        write_checkpoints(out / "checkpoints.csv", rows)
+        log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
+            f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
+            f"{row.steps_per_s:.0f} env steps/s")
+    first_layer = "actor.latent_pi.0" if config.algo == "sac" else "actor.mu.0"
+    save_policy(model.policy, out, {
+        "method": run.method, "task": run.task, "variant": run.env, "seed": run.seed,
+        "profile": run.profile, "algo": config.algo, "net_arch": list(config.net_arch),
+        "obs_clip": config.obs_clip, "first_layer": first_layer if method.init != "dmf" else None,
+        "env_steps": int(model.num_timesteps), "code_version": code_version()})
+    atomic_write_text(out / "config.json", json.dumps(
+        run_record(run, method, primitive_dirs, device, "done", rows,
+                   time.perf_counter() - start), indent=2))
+    env.close()
+    eval_env.close()
+    return rows
