@@ -66,20 +66,11 @@ class HerDDPG(DDPG):
         """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates."""
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-        clip_low = -1.0 / (1.0 - self.gamma)
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            with th.no_grad():
-                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
-                next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
-                target_q = replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_q
-                if self.clip_return:
-                    target_q = target_q.clamp(clip_low, 0.0)
+            target_q = self.critic_targets(replay_data)
             current_q = self.critic(replay_data.observations, replay_data.actions)
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             assert isinstance(critic_loss, th.Tensor)
@@ -105,6 +96,19 @@ class HerDDPG(DDPG):
         if actor_losses:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    @th.no_grad()
+    def critic_targets(self, replay_data: Any) -> th.Tensor:
+        """Bellman targets r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] if asked."""
+        noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+        next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
+        next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+        next_q, _ = th.min(next_q, dim=1, keepdim=True)
+        target_q = replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_q
+        if self.clip_return:
+            target_q = target_q.clamp(-1.0 / (1.0 - self.gamma), 0.0)
+        return target_q
 
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)

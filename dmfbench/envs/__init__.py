@@ -22,7 +22,7 @@ def __getattr__(name: str) -> object:
     raise AttributeError(name)
 
 
-def make(task: str, env: str, **kwargs: object):  # noqa: ANN201 - a gymnasium.Env
+def make(task: str, env: str, **kwargs: object):
     """``gymnasium.make`` for the variant ``env`` of ``task`` (with its 50-step time limit)."""
     import gymnasium as gym
 

@@ -6,11 +6,11 @@ Every variant is registered with gymnasium as ``dmfbench/<Task>-<name>-v0`` (``m
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import tomllib
 
 from .layout import validate_layout
 from .spec import ROLES, TASKS, VariantError, VariantSpec, variant_from_dict

@@ -1,0 +1,338 @@
+"""The ``dmfbench`` command line: parses arguments and delegates to the library modules."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from . import __version__
+
+app = typer.Typer(help="Reproduce and extend Deep Model Fusion RL (Wang et al., ROBIO 2019).",
+                  no_args_is_help=True, add_completion=False)
+envs_app = typer.Typer(help="The environment suite: FetchPush and FetchSlide variants.",
+                       no_args_is_help=True)
+methods_app = typer.Typer(help="The methods of the paper's Table I and Figs. 5-6.",
+                          no_args_is_help=True)
+primitives_app = typer.Typer(help="The primitive models DMF fuses and TL starts from.",
+                             no_args_is_help=True)
+app.add_typer(envs_app, name="envs")
+app.add_typer(methods_app, name="methods")
+app.add_typer(primitives_app, name="primitives")
+
+console = Console()
+err_console = Console(stderr=True)
+F = TypeVar("F", bound=Callable[..., Any])
+
+TaskOpt = Annotated[str, typer.Option("--task", "-t", help="push or slide")]
+VariantsOpt = Annotated[Path | None, typer.Option(
+    "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
+ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
+                                          help="results folder")]
+
+
+def user_errors(func: F) -> F:
+    """Turn the library's ValueErrors into a one-line error and exit status 2."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except (ValueError, RuntimeError, OSError) as exc:
+            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _load_variants(path: Path | None) -> None:
+    if path is not None:
+        from .envs import load_variants_file
+
+        load_variants_file(path)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"dmfbench {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="Print the version and exit.")] = False
+) -> None:
+    """dmfbench: DMF, MGR and DDPG-HER on FetchPush/FetchSlide variants.
+
+    Example: dmfbench run --method dmf3-mgr --task push --env env-1 --profile smoke
+    """
+
+
+# ----------------------------------------------------------------------------- envs
+
+
+@envs_app.command("list")
+@user_errors
+def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
+              as_json: Annotated[bool, typer.Option("--json", help="JSON for scripts")] = False,
+              variants: VariantsOpt = None) -> None:
+    """List every variant: task, name, role, object, surface friction, obstacles, gym id.
+
+    Example: dmfbench envs list --task push
+    """
+    from .envs import list_variants
+
+    _load_variants(variants)
+    rows = [{"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
+             "surface": v.surface.name, "surface_friction": v.surface.friction,
+             "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description}
+            for v in list_variants(task)]
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    table = Table(title="dmfbench environment suite")
+    for col in ("task", "name", "role", "object", "surface (friction)", "obstacles", "gym id"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["task"], r["name"], r["role"], r["object"],
+                      f"{r['surface']} ({r['surface_friction']:g})", str(r["obstacles"]),
+                      r["gym_id"])
+    console.print(table)
+
+
+@envs_app.command("show")
+@user_errors
+def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3")],
+              task: TaskOpt = "push", variants: VariantsOpt = None) -> None:
+    """Show a variant's full spec and its observation/action dimensions.
+
+    Example: dmfbench envs show env-3 --task push
+    """
+    import gymnasium as gym
+
+    from .envs import get_variant
+
+    _load_variants(variants)
+    spec = get_variant(task, name)
+    env = gym.make(spec.gym_id)
+    obs_space = env.observation_space
+    info = {**spec.to_dict(), "gym_id": spec.gym_id,
+            "observation_dims": {k: list(obs_space[k].shape) for k in obs_space},
+            "action_dims": list(env.action_space.shape),
+            "max_episode_steps": env.spec.max_episode_steps,
+            "success_threshold_m": env.unwrapped.distance_threshold,
+            "obstacle_positions": env.unwrapped.obstacle_positions.tolist()}
+    env.close()
+    typer.echo(json.dumps(info, indent=2))
+
+
+@envs_app.command("render")
+@user_errors
+def envs_render(name: Annotated[str, typer.Argument(help="variant name, e.g. env-1")],
+                task: TaskOpt = "push",
+                output: Annotated[Path, typer.Option("--output", "-o")] = Path("variant.png"),
+                width: int = 640, height: int = 480, seed: int = 0,
+                variants: VariantsOpt = None) -> None:
+    """Render a headless picture of a variant (needs OSMesa or EGL; the `render` extra).
+
+    Example: dmfbench envs render env-1 --task push -o bread.png
+    """
+    from .render import render_variant
+
+    _load_variants(variants)
+    path = render_variant(task, name, output, width, height, seed)
+    typer.echo(f"wrote {path}")
+
+
+@envs_app.command("xml")
+@user_errors
+def envs_xml(write: Annotated[bool, typer.Option(help="regenerate envs_xml/*.xml")] = False,
+             link: Annotated[bool, typer.Option(
+                 help="link envs_xml/fetch_assets to gymnasium-robotics' robot assets")] = False,
+             folder: Annotated[Path, typer.Option(help="the envs_xml folder")] = Path("envs_xml"),
+             variants: VariantsOpt = None) -> None:
+    """Check (default), regenerate or make viewable the variants' MuJoCo XML files.
+
+    Example: dmfbench envs xml --link && python -m mujoco.viewer --mjcf=envs_xml/push-env-3.xml
+    """
+    from .envs import load_variants_file
+    from .envs.mjcf import link_assets, variant_xml, xml_filename
+    from .envs.suite import builtin_variants
+
+    specs = builtin_variants() + (load_variants_file(variants) if variants else [])
+    stale = []
+    for spec in specs:
+        path = folder / xml_filename(spec)
+        text = variant_xml(spec)
+        if write:
+            folder.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+        elif not path.is_file() or path.read_text() != text:
+            stale.append(str(path))
+    if link:
+        typer.echo(f"linked {link_assets(folder)}")
+    if stale:
+        raise ValueError(f"out of date: {', '.join(stale)}; run `dmfbench envs xml --write`")
+    typer.echo(f"{len(specs)} variant files in {folder} are "
+               f"{'written' if write else 'up to date'}")
+
+
+# -------------------------------------------------------------------------- methods
+
+
+@methods_app.command("list")
+def methods_list() -> None:
+    """List the methods, one line each (dmfN / dmfN-mgr work for any N >= 2).
+
+    Example: dmfbench methods list
+    """
+    from .methods import listed_methods
+
+    table = Table(title="methods")
+    table.add_column("method")
+    table.add_column("what it is")
+    for method in listed_methods():
+        table.add_row(method.name, method.description)
+    console.print(table)
+
+
+# ------------------------------------------------------------------------ training
+
+
+def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("env steps"), TimeElapsedColumn(), TextColumn("ETA"),
+                  TimeRemainingColumn(), console=err_console, transient=False,
+                  disable=not err_console.is_terminal) as progress:
+        bars: dict[str, Any] = {}
+
+        def hook(label: str, steps: int, total: int) -> None:
+            if label not in bars:
+                bars[label] = progress.add_task(label, total=total)
+            progress.update(bars[label], completed=steps)
+
+        return func(hook)
+
+
+def _print_checkpoints(title: str, rows: list[Any]) -> None:
+    table = Table(title=title)
+    for col in ("checkpoint", "env steps", "success", "return (sparse)", "return (MGR)",
+                "env steps/s"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(str(r.label), str(r.env_steps), f"{r.success_rate:.3f}",
+                      f"{r.sparse_return:.1f}", f"{r.mgr_return:.1f}", f"{r.steps_per_s:.0f}")
+    console.print(table)
+
+
+@app.command("run")
+@user_errors
+def run_command(
+    method: Annotated[str, typer.Option("--method", "-m", help="e.g. ddpg-her, dmf3-mgr")],
+    task: TaskOpt = "push",
+    env: Annotated[str, typer.Option("--env", "-e", help="variant, e.g. env-1")] = "env-1",
+    seed: Annotated[int, typer.Option("--seed", "-s")] = 0,
+    profile: Annotated[str, typer.Option("--profile", "-p",
+                                         help="smoke, quick or paper")] = "smoke",
+    out: ResultsOpt = Path("results"),
+    overrides: Annotated[list[str] | None, typer.Option(
+        "--set", help="override a config field, key=value (repeatable)")] = None,
+    primitives: Annotated[str | None, typer.Option(
+        "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
+    variants: VariantsOpt = None,
+) -> None:
+    """Train one method on one variant, evaluated at checkpoints 50/100/150/200.
+
+    Example: dmfbench run --method dmf3-mgr --task push --env env-1 --profile smoke
+    """
+    from .runs import execute, make_spec
+
+    _load_variants(variants)
+    names = [p.strip() for p in primitives.split(",")] if primitives else None
+    spec = make_spec(method, task, env, seed, profile, overrides or [], names)
+    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print))
+    _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
+    typer.echo(f"results in {folder}")
+
+
+@primitives_app.command("train")
+@user_errors
+def primitives_train(task: TaskOpt = "push", seed: Annotated[int, typer.Option("--seed")] = 0,
+                     profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+                     out: ResultsOpt = Path("results"),
+                     overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                     variants: VariantsOpt = None) -> None:
+    """Train a model on every primitive variant of a task (missing ones only).
+
+    Example: dmfbench primitives train --task push --profile quick
+    """
+    from .config import apply_overrides, get_profile
+    from .envs import primitives as primitive_variants
+    from .primitives import ensure_primitives
+    from .training import train_run
+
+    _load_variants(variants)
+    config = apply_overrides(get_profile(profile), overrides or [])
+    names = [v.name for v in primitive_variants(task)]
+
+    def run(hook: Callable[[str, int, int], None]) -> list[Path]:
+        def train(spec: Any, folder: Path) -> Any:
+            return train_run(spec, folder, on_progress=lambda s, t: hook(
+                f"{spec.task}/{spec.env}", s, t), log=err_console.print)
+
+        return ensure_primitives(task, names, profile, seed, config, out, train,
+                                 err_console.print)
+
+    for folder in _progress_runner(run):
+        typer.echo(str(folder))
+
+
+@primitives_app.command("list")
+@user_errors
+def primitives_list(out: ResultsOpt = Path("results"),
+                    as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
+    """List the primitives in the library under the results folder.
+
+    Example: dmfbench primitives list --results results
+    """
+    from .primitives import list_library
+
+    rows = list_library(out)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    if not rows:
+        typer.echo(f"no primitives under {out / 'primitives'}")
+        return
+    table = Table(title=f"primitives in {out / 'primitives'}")
+    for col in ("task", "variant", "seed", "profile", "status", "env steps", "key"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["task"], r["variant"], str(r["seed"]), str(r["profile"]),
+                      str(r["status"]), str(r["env_steps"]), r["key"])
+    console.print(table)
+
+
+def main() -> None:
+    """Entry point of the ``dmfbench`` script."""
+    app()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""Headless pictures of variants (like the paper's Fig. 4) and rollouts of trained policies.
+
+MuJoCo picks its OpenGL backend when it is first imported, so :func:`choose_gl_backend` runs before
+that: it keeps ``MUJOCO_GL`` if set, else uses GLFW when a display exists, else OSMesa or EGL when
+their libraries are installed (``apt-get install libosmesa6`` gives OSMesa).
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+# A close view of the workspace, the way Fig. 4 shows the object on the table.
+CLOSE_CAMERA = {"distance": 1.1, "azimuth": 150.0, "elevation": -30.0}
+
+
+class RenderUnavailable(RuntimeError):
+    """No OpenGL backend can render here."""
+
+
+def choose_gl_backend() -> str:
+    """Select and export an OpenGL backend for MuJoCo; raise if there is none."""
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen:
+        return chosen
+    if "mujoco" in sys.modules:
+        return "default"  # too late to choose; MuJoCo uses what it found
+    if os.environ.get("DISPLAY"):
+        return "glfw"
+    for backend, library in (("osmesa", "OSMesa"), ("egl", "EGL")):
+        if ctypes.util.find_library(library):
+            os.environ["MUJOCO_GL"] = backend
+            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+            return backend
+    raise RenderUnavailable("no OpenGL backend for headless rendering: install OSMesa "
+                            "(apt-get install libosmesa6) or EGL, or set MUJOCO_GL")
+
+
+def _camera(task: str) -> dict:
+    from .envs import get_task
+
+    spec = get_task(task)
+    lookat = np.array([*spec.workspace_centre, spec.table_top + 0.05])
+    if task == "slide":
+        lookat[0] += 0.25
+    return {**CLOSE_CAMERA, "lookat": lookat}
+
+
+def render_variant(task: str, name: str, path: Path, width: int = 640, height: int = 480,
+                   seed: int = 0) -> Path:
+    """Write a PNG of the variant after a seeded reset (goal marked in red)."""
+    choose_gl_backend()
+    import gymnasium as gym
+    from PIL import Image
+
+    from .envs import get_variant
+
+    env = gym.make(get_variant(task, name).gym_id, render_mode="rgb_array", width=width,
+                   height=height, default_camera_config=_camera(task))
+    try:
+        env.reset(seed=seed)
+        frame = env.render()
+    except Exception as exc:  # MuJoCo raises plain errors when the GL context fails
+        raise RenderUnavailable(f"rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')}: "
+                                f"{exc}") from None
+    finally:
+        env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.asarray(frame)).save(path)
+    return path

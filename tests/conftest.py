@@ -1,0 +1,33 @@
+"""Shared fixtures: a tiny training budget and one primitive library for the whole session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+# Generated MJCF goes to a per-session cache, never to the user's home.
+os.environ.setdefault("DMFBENCH_CACHE", str(Path(__file__).parent.parent / ".pytest_cache"
+                                            / "dmfbench-cache"))
+
+import dmfbench  # noqa: F401  (registers the environments)
+
+# 2 env steps per checkpoint unit = one cycle of 2 episodes per checkpoint: 400 steps a run.
+TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_epochs=200", "learning_starts=50",
+        "updates_per_cycle=4", "net_arch=32,32", "batch_size=32", "buffer_size=5000"]
+
+
+@pytest.fixture(scope="session")
+def library(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A results folder whose primitive library holds the push primitives p1-p3 (seed 0)."""
+    from dmfbench.primitives import ensure_primitives
+    from dmfbench.runs import make_spec
+    from dmfbench.training import train_run
+
+    results = tmp_path_factory.mktemp("results")
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
+    ensure_primitives("push", ["p1", "p2", "p3"], "smoke", 0, spec.config, results,
+                      lambda run, folder: train_run(run, folder, log=lambda _: None),
+                      log=lambda _: None)
+    return results

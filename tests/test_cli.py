@@ -1,0 +1,80 @@
+"""The command line through Typer's CliRunner: listings, specs and clear errors."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from dmfbench import __version__
+from dmfbench.cli import app
+
+runner = CliRunner()
+
+
+def test_version() -> None:
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and __version__ in result.output
+
+
+def test_envs_list_json_has_suite() -> None:
+    result = runner.invoke(app, ["envs", "list", "--json"])
+    assert result.exit_code == 0
+    rows = json.loads(result.output)
+    for task in ("push", "slide"):
+        names = {r["name"] for r in rows if r["task"] == task}
+        assert {"p1", "p2", "p3", "env-1", "env-2", "env-3"} <= names
+    assert all(r["gym_id"].startswith("dmfbench/") for r in rows)
+
+
+def test_envs_show_dims() -> None:
+    result = runner.invoke(app, ["envs", "show", "env-3", "--task", "push"])
+    assert result.exit_code == 0
+    info = json.loads(result.output)
+    assert info["observation_dims"]["observation"] == [25]
+    assert info["action_dims"] == [4]
+    assert len(info["obstacle_positions"]) == 2
+
+
+def test_bad_env_name() -> None:
+    result = runner.invoke(app, ["envs", "show", "env-9", "--task", "push"])
+    assert result.exit_code == 2
+    assert "unknown env 'env-9'" in result.output and "env-1" in result.output
+
+
+def test_bad_task() -> None:
+    result = runner.invoke(app, ["envs", "list", "--task", "stack"])
+    assert result.exit_code == 2 and "valid: push, slide" in result.output
+
+
+def test_help_has_examples() -> None:
+    for command in (["envs", "list"], ["envs", "render"], ["run"], ["methods", "list"],
+                    ["primitives", "train"]):
+        result = runner.invoke(app, [*command, "--help"])
+        assert result.exit_code == 0 and "Example" in result.output
+
+
+def test_envs_xml_check_passes() -> None:
+    result = runner.invoke(app, ["envs", "xml"])
+    assert result.exit_code == 0 and "up to date" in result.output
+
+
+def test_methods_list() -> None:
+    result = runner.invoke(app, ["methods", "list"])
+    assert result.exit_code == 0
+    for name in ("ddpg-her", "ddpg-her-mgr", "tl", "tl-mgr", "dmf2-mgr", "dmf3-mgr"):
+        assert name in result.output
+
+
+def test_run_unknown_method_and_too_many_primitives(tmp_path) -> None:
+    result = runner.invoke(app, ["run", "--method", "ppo", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "unknown method 'ppo'" in result.output
+    result = runner.invoke(app, ["run", "--method", "dmf7-mgr", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "needs 7 primitives" in result.output
+    result = runner.invoke(app, ["run", "--method", "ddpg-her", "--profile", "huge",
+                                 "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "valid: smoke, quick, paper" in result.output
+    result = runner.invoke(app, ["run", "--method", "ddpg-her", "--set", "gama=0.9",
+                                 "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "unknown key" in result.output
+    assert list(tmp_path.iterdir()) == []

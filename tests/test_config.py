@@ -1,0 +1,36 @@
+"""Profiles and ``--set`` overrides."""
+
+from __future__ import annotations
+
+import pytest
+
+from dmfbench.config import PROFILES, apply_overrides, config_from_dict, get_profile
+
+
+def test_profiles_checkpoints_and_budgets() -> None:
+    for name, config in PROFILES.items():
+        assert config.checkpoints == (50, 100, 150, 200), name
+        # Every checkpoint falls on a whole training cycle.
+        cycle = config.episodes_per_cycle * 50
+        assert all(steps % cycle == 0 for steps in config.checkpoint_steps()), name
+    assert get_profile("paper").checkpoint_steps()[-1] == 1_000_000
+    assert get_profile("paper").net_arch == (256, 256, 256)
+
+
+def test_overrides_are_typed() -> None:
+    config = apply_overrides(get_profile("smoke"), ["net_arch=32,16", "clip_return=false",
+                                                    "gamma=0.9", "algo=sac"])
+    assert config.net_arch == (32, 16) and config.clip_return is False
+    assert config.gamma == 0.9 and config.algo == "sac"
+    assert config_from_dict(config.to_dict()) == config
+    assert config.digest() != get_profile("smoke").digest()
+
+
+@pytest.mark.parametrize(("item", "message"), [
+    ("gama=0.9", "unknown key"), ("gamma=high", "expected float"), ("gamma=2", "gamma"),
+    ("algo=ppo", "valid: ddpg, td3, sac"), ("batch_size=0", "must be > 0"),
+    ("clip_return=maybe", "true or false"), ("random_eps=1.5", "[0, 1]"), ("novalue", "key=value"),
+])
+def test_bad_overrides(item: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        apply_overrides(get_profile("smoke"), [item])

@@ -1,0 +1,158 @@
+"""The environment suite on real MuJoCo: every variant builds, steps and differs as declared."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from dmfbench.envs import get_variant, list_variants, primitives
+from dmfbench.envs.layout import is_free
+from dmfbench.envs.mjcf import link_assets, variant_xml, xml_filename
+from dmfbench.envs.tasks import get_task
+
+VARIANTS = [(v.task, v.name) for v in list_variants()]
+
+
+def _unwrapped(task: str, name: str):
+    return gym.make(get_variant(task, name).gym_id).unwrapped
+
+
+@pytest.mark.parametrize(("task", "name"), VARIANTS)
+def test_variant_builds_checks_and_steps(task: str, name: str) -> None:
+    spec = get_variant(task, name)
+    env = gym.make(spec.gym_id)
+    assert env.spec.max_episode_steps == 50
+    check_env(env.unwrapped, skip_render_check=True)
+    obs_a, info = env.reset(seed=123)
+    obs_b, _ = env.reset(seed=123)
+    for key in obs_a:
+        np.testing.assert_array_equal(obs_a[key], obs_b[key])
+    assert set(info) >= {"gripper_pos", "object_pos", "obstacle_pos"}
+    env.action_space.seed(0)
+    truncated = False
+    for _ in range(50):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert reward in (-1.0, 0.0)
+        assert not terminated
+        np.testing.assert_allclose(info["object_pos"], obs["achieved_goal"])
+        np.testing.assert_allclose(info["gripper_pos"], obs["observation"][:3])
+        assert info["obstacle_pos"].shape == (len(spec.obstacles), 3)
+    assert truncated  # the 50-step time limit
+    assert env.unwrapped.distance_threshold == 0.05
+
+
+@pytest.mark.parametrize("task", ["push", "slide"])
+def test_spaces_identical_within_task(task: str) -> None:
+    envs = [gym.make(v.gym_id) for v in list_variants(task)]
+    assert len(primitives(task)) >= 3
+    assert {v.name for v in list_variants(task, role="target")} >= {"env-1", "env-2", "env-3"}
+    first = envs[0]
+    for env in envs[1:]:
+        assert env.observation_space == first.observation_space
+        assert env.action_space == first.action_space
+
+
+def _object_geoms(model: mujoco.MjModel) -> list[tuple[int, tuple[float, ...]]]:
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object0")
+    return [(int(model.geom_type[g]), tuple(np.round(model.geom_size[g], 5)))
+            for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+
+
+def _table_friction(model: mujoco.MjModel) -> float:
+    return float(model.geom_friction[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM,
+                                                       "table0")][0])
+
+
+@pytest.mark.parametrize("task", ["push", "slide"])
+def test_compiled_models_really_differ(task: str) -> None:
+    models = {v.name: _unwrapped(task, v.name).model for v in list_variants(task)}
+    targets = [models[f"env-{i}"] for i in (1, 2, 3)]
+    shapes = {tuple(_object_geoms(m)) for m in targets}
+    assert len(shapes) == 3, "the three targets must have differently shaped objects"
+    assert len({_table_friction(m) for m in targets}) == 3
+    prims = [models[v.name] for v in primitives(task)]
+    # Primitives share the object's shape but differ in dynamics.
+    assert len({tuple(_object_geoms(m)) for m in prims}) == 1
+    dynamics = {(_table_friction(m), float(m.body_mass[mujoco.mj_name2id(
+        m, mujoco.mjtObj.mjOBJ_BODY, "object0")]), float(m.dof_damping[-1])) for m in prims}
+    assert len(dynamics) == len(prims)
+    # env-2 is a lemon (ellipsoid), env-1 a loaf with a domed crust, env-3 a box.
+    assert _object_geoms(models["env-2"])[0][0] == mujoco.mjtGeom.mjGEOM_ELLIPSOID
+    assert mujoco.mjtGeom.mjGEOM_ELLIPSOID in [g[0] for g in _object_geoms(models["env-1"])]
+    assert _object_geoms(models["env-3"])[0][0] == mujoco.mjtGeom.mjGEOM_BOX
+
+
+@pytest.mark.parametrize("task", ["push", "slide"])
+def test_obstacles_exist_where_declared(task: str) -> None:
+    with_obstacles = [v for v in list_variants(task, role="target") if v.obstacles]
+    assert with_obstacles, "at least one target per task has obstacles"
+    for v in list_variants(task):
+        model = _unwrapped(task, v.name).model
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(model.ngeom)]
+        assert sum(1 for n in names if n and n.startswith("obstacle")) == len(v.obstacles)
+
+
+def test_gripper_collides_with_obstacle() -> None:
+    env = gym.make("dmfbench/Push-env-2-v0")
+    _, info = env.reset(seed=0)
+    env = env.unwrapped
+    model, data = env.model, env.data
+    obstacle = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
+    target = info["obstacle_pos"][0]
+    touched = False
+    for _ in range(60):
+        direction = target - env._utils.get_site_xpos(model, data, "robot0:grip")
+        direction[2] = 0.0
+        env.step(np.array([*np.clip(direction * 20, -1, 1)[:2], -0.3, 0.0]))
+        for c in data.contact[: data.ncon]:
+            pair = {int(c.geom1), int(c.geom2)}
+            if obstacle in pair and any(model.geom_bodyid[g] > 0 and mujoco.mj_id2name(
+                    model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g]).startswith("robot0")
+                    for g in pair):
+                touched = True
+    assert touched, "the gripper should hit the obstacle, not pass through it"
+    grip = env._utils.get_site_xpos(model, data, "robot0:grip")
+    assert np.linalg.norm(grip[:2] - target[:2]) > 0.02
+
+
+@pytest.mark.parametrize(("task", "name"), [(v.task, v.name) for v in list_variants()
+                                            if v.obstacles])
+def test_sampling_never_lands_in_an_obstacle(task: str, name: str) -> None:
+    env = gym.make(get_variant(task, name).gym_id)
+    spec = env.unwrapped.variant
+    for seed in range(100):
+        obs, _ = env.reset(seed=seed)
+        for xy in (obs["achieved_goal"][:2], obs["desired_goal"][:2]):
+            assert is_free(xy, spec, get_task(task), spec.object.footprint_radius)
+
+
+@pytest.mark.parametrize(("task", "name"), VARIANTS)
+def test_envs_xml_files_are_current_and_load(task: str, name: str, tmp_path) -> None:
+    from pathlib import Path
+
+    spec = get_variant(task, name)
+    committed = Path(__file__).parent.parent / "envs_xml" / xml_filename(spec)
+    assert committed.read_text() == variant_xml(spec), "run `dmfbench envs xml --write`"
+    # Opened from a folder with the assets link, as a user does with the viewer.
+    copy = tmp_path / committed.name
+    copy.write_text(committed.read_text())
+    link_assets(tmp_path)
+    model = mujoco.MjModel.from_xml_path(str(copy))
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object0") >= 0
+
+
+def test_stock_primitive_matches_fetchpush() -> None:
+    """p1 of push is the stock FetchPush-v4 task: the same initial states and goals."""
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    stock = gym.make("FetchPush-v4")
+    ours = gym.make("dmfbench/Push-p1-v0")
+    for seed in range(5):
+        a, _ = stock.reset(seed=seed)
+        b, _ = ours.reset(seed=seed)
+        np.testing.assert_allclose(a["desired_goal"], b["desired_goal"], atol=2e-3)
+        np.testing.assert_allclose(a["observation"][:6], b["observation"][:6], atol=2e-3)

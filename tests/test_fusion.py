@@ -1,0 +1,104 @@
+"""DMF (paper Eqs. 1-2): the fusion layer's algebra, initial weights, freezing, and DMF on
+DDPG, TD3 and SAC."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+import torch
+from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
+from torch import nn
+
+from dmfbench.fusion import (
+    DMFPolicy,
+    DMFSACPolicy,
+    FusionLayer,
+    NormalizedFusion,
+    PrimitiveWeights,
+    fusion_of,
+)
+
+
+def test_fusion_layer_is_eq2() -> None:
+    torch.manual_seed(0)
+    layers = [nn.Linear(5, 4) for _ in range(3)]
+    fusion = FusionLayer(layers, nn.Tanh)
+    x = torch.randn(7, 5)
+    h = [torch.tanh(layer(x)) for layer in layers]
+    expected = torch.cat([h[0] + h[1] + h[2], h[0] * h[1] * h[2],
+                          fusion.fc(torch.cat(h, dim=1))], dim=1)
+    torch.testing.assert_close(fusion(x), expected)
+    assert fusion.out_features == 12 and fusion(x).shape == (7, 12)
+    assert fusion.fc.in_features == 12 and fusion.fc.out_features == 4
+
+
+def test_fusion_layer_rejects_mismatched_layers() -> None:
+    with pytest.raises(ValueError, match="at least 2"):
+        FusionLayer([nn.Linear(5, 4)])
+    with pytest.raises(ValueError, match="share"):
+        FusionLayer([nn.Linear(5, 4), nn.Linear(5, 3)])
+
+
+def _primitives(n: int, d: int = 32, big_d: int = 28) -> list[PrimitiveWeights]:
+    gen = torch.Generator().manual_seed(1)
+    return [PrimitiveWeights(f"p{i}", torch.randn(d, big_d, generator=gen),
+                             torch.randn(d, generator=gen), torch.randn(big_d, generator=gen),
+                             torch.rand(big_d, generator=gen) + 0.5) for i in range(n)]
+
+
+def _model(algo: type, policy: type, prims: list[PrimitiveWeights], **policy_kwargs):
+    env = gym.make("dmfbench/Push-env-1-v0")
+    return algo(policy, env, replay_buffer_class=HerReplayBuffer, learning_starts=100,
+                buffer_size=2000, batch_size=32, seed=0,
+                policy_kwargs={"net_arch": [32, 32], "primitives": prims, **policy_kwargs})
+
+
+def test_branch_weights_start_as_the_primitives_first_layers() -> None:
+    prims = _primitives(3)
+    model = _model(DDPG, DMFPolicy, prims)
+    for actor in (model.policy.actor, model.policy.actor_target):
+        fusion = fusion_of(model.policy) if actor is model.policy.actor else next(
+            m for m in actor.modules() if isinstance(m, FusionLayer))
+        for branch, prim in zip(fusion.branches, prims):
+            torch.testing.assert_close(branch.weight.data, prim.weight)
+            torch.testing.assert_close(branch.bias.data, prim.bias)
+    # Each branch normalises with its own primitive's statistics ("own", the default).
+    fused = model.policy.actor.mu[0]
+    assert isinstance(fused, NormalizedFusion)
+    for norm, prim in zip(fused.normalizers, prims):
+        torch.testing.assert_close(norm.mean, prim.obs_mean)
+        torch.testing.assert_close(norm.std, prim.obs_std)
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_freeze_option_controls_gradients(freeze: bool) -> None:
+    prims = _primitives(2)
+    model = _model(DDPG, DMFPolicy, prims, freeze_branches=freeze)
+    before = [b.weight.detach().clone() for b in fusion_of(model.policy).branches]
+    model.learn(400)
+    fusion = fusion_of(model.policy)
+    for branch, old in zip(fusion.branches, before):
+        assert branch.weight.requires_grad is not freeze
+        changed = not torch.equal(branch.weight.detach(), old)
+        assert changed is not freeze
+    # The fusion FC and the rest of the actor always learn.
+    assert fusion.fc.weight.requires_grad
+
+
+@pytest.mark.parametrize(("algo", "policy"), [(DDPG, DMFPolicy), (TD3, DMFPolicy),
+                                              (SAC, DMFSACPolicy)])
+def test_dmf_on_other_algorithms(algo: type, policy: type) -> None:
+    prims = _primitives(3)
+    model = _model(algo, policy, prims)
+    fusion = fusion_of(model.policy)
+    before = fusion.fc.weight.detach().clone()
+    model.learn(300)
+    assert not torch.equal(fusion.fc.weight.detach(), before), "the fusion layer trains"
+    action, _ = model.predict(model.env.reset(), deterministic=True)
+    assert action.shape == (1, 4)
+
+
+def test_target_normalisation_option() -> None:
+    model = _model(DDPG, DMFPolicy, _primitives(2), branch_norm="target")
+    assert isinstance(model.policy.actor.mu[0], FusionLayer)
+    assert model.policy.actor.features_extractor.normalizer is model.policy.obs_normalizer

@@ -1,0 +1,94 @@
+"""The DDPG-HER recipe's elements, each on its own: normaliser, random actions, return clipping,
+update schedule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dmfbench.config import apply_overrides, get_profile
+from dmfbench.ddpg import HerDDPG
+from dmfbench.methods import parse_method
+from dmfbench.normalize import RunningNormalizer
+from dmfbench.training import build_model, make_env
+
+
+def test_normaliser_statistics_and_clipping() -> None:
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, 2.0, size=(5000, 4))
+    norm = RunningNormalizer(4, clip=5.0)
+    for chunk in np.array_split(data, 7):
+        norm.update(chunk)
+    np.testing.assert_allclose(norm.mean.numpy(), data.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(norm.std.numpy(), data.std(0), rtol=1e-4)
+    out = norm(torch.tensor([[3.0, 3.0, 1000.0, -1000.0]]))
+    assert out[0, 0].abs() < 0.05
+    assert out[0, 2] == 5.0 and out[0, 3] == -5.0
+    constant = RunningNormalizer(1)
+    constant.update(np.ones((10, 1)))
+    assert constant.std.item() == pytest.approx(0.01)  # eps keeps constants finite
+    nines = torch.ones(1, 2) * 9
+    assert torch.equal(RunningNormalizer(2, enabled=False)(nines), nines)
+
+
+def _model(*overrides: str) -> HerDDPG:
+    config = apply_overrides(get_profile("smoke"), ["net_arch=16", "batch_size=16",
+                                                    "learning_starts=0", *overrides])
+    env = make_env("push", "p1", config, mgr=False, noise_std=0.0)
+    model = build_model(parse_method("ddpg-her"), config, env, seed=0)
+    assert isinstance(model, HerDDPG)
+    return model
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.3, 1.0])
+def test_random_action_share(eps: float) -> None:
+    model = _model(f"random_eps={eps}", "noise_std=0.0")
+    model.learn(1)  # sets up the model's last observation
+    policy_action = model.policy.scale_action(model.predict(model._last_obs, deterministic=True)[0])
+    draws = 2000
+    differs = 0
+    for _ in range(draws):
+        _, buffer_action = model._sample_action(0, None, 1)
+        differs += not np.allclose(buffer_action, policy_action)
+    assert differs / draws == pytest.approx(eps, abs=0.04)
+
+
+@pytest.mark.parametrize("clip", [True, False])
+def test_return_clipping_bounds(clip: bool) -> None:
+    model = _model(f"clip_return={clip}", "gamma=0.9")
+    model.learn(200)
+    batch = model.replay_buffer.sample(64)
+    for sign in (1.0, -1.0):
+        # A target critic that predicts huge values of either sign.
+        with torch.no_grad():
+            for p in model.critic_target.parameters():
+                p.fill_(sign * 100.0)
+        targets = model.critic_targets(batch)
+        bound = -1.0 / (1.0 - 0.9)
+        if clip:
+            assert targets.max() <= 0.0 and targets.min() >= bound - 1e-6
+        else:
+            assert targets.max() > 0.0 if sign > 0 else targets.min() < bound
+
+
+def test_updates_per_cycle_and_target_schedule() -> None:
+    # 400 env steps in cycles of 2 episodes (100 steps), 8 updates each, no warm-up.
+    model = _model("updates_per_cycle=8", "episodes_per_cycle=2", "target_update=cycle")
+    calls = []
+    original = model._update_targets
+    model._update_targets = lambda: (calls.append(model._n_updates), original())[1]
+    model.learn(400)
+    assert model._n_updates == 4 * 8
+    assert calls == [8, 16, 24, 32], "targets move once per cycle, after its updates"
+    per_step = _model("updates_per_cycle=8", "target_update=step")
+    calls.clear()
+    original_step = per_step._update_targets
+    per_step._update_targets = lambda: (calls.append(1), original_step())[1]
+    per_step.learn(200)
+    assert len(calls) == per_step._n_updates == 16
+
+
+def test_her_relabelling_fraction() -> None:
+    model = _model("n_sampled_goal=4")
+    assert model.replay_buffer.her_ratio == pytest.approx(0.8)

@@ -1,0 +1,30 @@
+"""Headless rendering of variants; skipped only where no OpenGL backend exists."""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HAVE_GL = bool(os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")
+               or ctypes.util.find_library("OSMesa") or ctypes.util.find_library("EGL"))
+
+
+@pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
+def test_render_writes_png(tmp_path: Path) -> None:
+    out = tmp_path / "bread.png"
+    # A fresh process: MuJoCo chooses its GL backend at import time.
+    result = subprocess.run([sys.executable, "-m", "dmfbench.cli", "envs", "render", "env-1",
+                             "--task", "push", "-o", str(out), "--width", "160",
+                             "--height", "120"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    from PIL import Image
+
+    image = Image.open(out)
+    assert image.size == (160, 120)
+    pixels = list(image.convert("RGB").getdata())
+    assert len(set(pixels)) > 50, "a real scene has many colours"

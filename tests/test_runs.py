@@ -1,0 +1,120 @@
+"""Every method end to end on a tiny budget, the run folder's records, TL initialisation, and
+saved models that act as the trained ones."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from dmfbench.cli import app
+from dmfbench.methods import LISTED, parse_method
+from dmfbench.models import ModelFileError, load_state
+from dmfbench.primitives import list_library, needed_primitives
+from dmfbench.runs import execute, make_spec
+from dmfbench.training import build_model, make_env
+
+from .conftest import TINY
+
+
+@pytest.mark.parametrize("method", LISTED)
+def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
+    spec = make_spec(method, "push", "env-2", 0, "smoke", TINY)
+    folder, rows = execute(spec, library, log=lambda _: None)
+    assert [r.label for r in rows] == [50, 100, 150, 200]
+    assert [r.env_steps for r in rows] == [100, 200, 300, 400]
+    assert all(0.0 <= r.success_rate <= 1.0 for r in rows)
+    assert all(-50.0 <= r.sparse_return <= 0.0 for r in rows)
+    record = json.loads((folder / "config.json").read_text())
+    assert record["status"] == "done" and record["seed"] == 0
+    assert record["checkpoint_env_steps"] == {"50": 100, "100": 200, "150": 300, "200": 400}
+    assert record["config"]["epoch_steps"] == 2 and record["code_version"]
+    assert record["wall_s"] > 0 and record["versions"]["mujoco"]
+    n_prims = parse_method(method).n_primitives
+    assert len(record["primitives"]) == n_prims
+    with (folder / "checkpoints.csv").open() as handle:
+        assert len(list(csv.DictReader(handle))) == 4
+    assert (folder / "model.safetensors").is_file() and list((folder / "tb").iterdir())
+
+
+def test_tl_starts_from_the_primitive(library: Path) -> None:
+    spec = make_spec("tl", "push", "env-1", 0, "smoke", TINY)
+    source = Path(next(r["path"] for r in list_library(library) if r["variant"] == "p1"))
+    state, _ = load_state(source)
+    env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0)
+    model = build_model(parse_method("tl"), spec.config, env, 0, [source])
+    for key, value in model.policy.state_dict().items():
+        torch.testing.assert_close(value, state[key])
+
+
+def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
+    spec = make_spec("dmf2-mgr", "push", "env-1", 1, "smoke", TINY, ["p1", "p3"])
+    # Seed 1 has no primitives yet: they are trained first.
+    folder, _ = execute(spec, library, log=lambda _: None)
+    record = json.loads((folder / "config.json").read_text())
+    assert [Path(p).parent.name for p in record["primitives"]] == ["p1", "p3"]
+    env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0)
+    dirs = [Path(p) for p in record["primitives"]]
+    fresh = build_model(parse_method("dmf2-mgr"), spec.config, env, 5, dirs)
+    state, meta = load_state(folder)
+    fresh.policy.load_state_dict(state, strict=True)
+    assert meta["env_steps"] == 400
+    obs, _ = env.reset(seed=3)
+    trained_norm = state["obs_normalizer.mean"]
+    assert float(trained_norm.abs().sum()) > 0, "the normaliser statistics are saved"
+    action, _ = fresh.predict(obs, deterministic=True)
+    again, _ = fresh.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(action, again)
+    # Acting with the loaded weights equals acting with the state dict's own actor.
+    with torch.no_grad():
+        obs_t = {k: torch.as_tensor(v[None], dtype=torch.float32) for k, v in obs.items()}
+        direct = fresh.policy.actor(obs_t).numpy()[0]
+    np.testing.assert_allclose(action, direct, atol=1e-6)
+
+
+def test_second_execution_reuses_the_run(library: Path) -> None:
+    spec = make_spec("ddpg-her", "push", "env-2", 0, "smoke", TINY)
+    messages: list[str] = []
+    execute(spec, library, log=messages.append)
+    assert any("already complete" in m for m in messages)
+
+
+def test_pickle_in_place_of_weights_is_refused(tmp_path: Path) -> None:
+    import pickle
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (Path.touch, (marker,))
+
+    (tmp_path / "model.safetensors").write_bytes(pickle.dumps(Payload()))
+    (tmp_path / "model.json").write_text("{}")
+    with pytest.raises(ModelFileError, match="not a valid safetensors"):
+        load_state(tmp_path)
+    assert not marker.exists(), "the pickle payload must never run"
+
+
+def test_primitive_choice_errors() -> None:
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
+    with pytest.raises(ValueError, match="target variant"):
+        needed_primitives(parse_method("dmf2"), "push", spec.config, ["p1", "env-1"])
+    with pytest.raises(ValueError, match="fuses 3 primitives"):
+        needed_primitives(parse_method("dmf3"), "push", spec.config, ["p1", "p2"])
+    with pytest.raises(ValueError, match="needs 4 primitives"):
+        make_spec("dmf4-mgr", "push", "env-1", 0, "smoke")
+
+
+def test_cli_run_prints_table(library: Path) -> None:
+    args = ["run", "--method", "ddpg-her-mgr", "--task", "push", "--env", "env-3", "--out",
+            str(library)]
+    for item in TINY:
+        args += ["--set", item]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "checkpoint" in result.output and "results in" in result.output
