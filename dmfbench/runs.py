@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -11,7 +10,7 @@ from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
 from .methods import parse_method
 from .primitives import ensure_primitives, is_complete, needed_primitives
-from .training import CheckpointResult, train_run
+from .training import CheckpointResult, read_rows, train_run
 
 ProgressHook = Callable[[str, int, int], None]
 
@@ -32,16 +31,6 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
     return RunSpec(method, task, env, seed, profile, config, names)
 
 
-def read_checkpoints(folder: Path) -> list[CheckpointResult]:
-    """The rows of a run's ``checkpoints.csv``."""
-    with (folder / "checkpoints.csv").open() as handle:
-        return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
-                                 float(r["sparse_return"]), float(r["mgr_return"]),
-                                 int(r["eval_episodes"]), float(r["wall_s"]),
-                                 float(r["steps_per_s"]))
-                for r in csv.DictReader(handle)]
-
-
 def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
             log: Callable[[str], None] = print) -> tuple[Path, list[CheckpointResult]]:
     """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete."""
@@ -49,7 +38,7 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     folder = results / spec.run_id
     if is_complete(folder):
         log(f"{spec.run_id}: already complete, reusing {folder}")
-        return folder, read_checkpoints(folder)
+        return folder, read_rows(folder)
 
     def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
         hook = None if progress is None else (

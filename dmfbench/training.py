@@ -12,10 +12,12 @@ import dataclasses
 import io
 import json
 import platform
+import shutil
 import subprocess
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +40,7 @@ from .models import atomic_write_text, load_state, save_policy
 from .normalize import flatten_goal_obs
 
 CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
-                     "eval_episodes", "wall_s", "steps_per_s")
+                     "eval_episodes")
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
 EVAL_SEED_BASE = 10_000
@@ -200,8 +202,9 @@ def write_checkpoints(path: Path, rows: Sequence[CheckpointResult]) -> None:
     writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: (round(v, 6) if isinstance(v, float) else v)
-                         for k, v in dataclasses.asdict(row).items()})
+        values = dataclasses.asdict(row)
+        writer.writerow({k: (round(values[k], 6) if isinstance(values[k], float) else values[k])
+                         for k in CHECKPOINT_FIELDS})
     atomic_write_text(path, buffer.getvalue())
 
 
@@ -221,6 +224,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "planned_env_steps": dict(zip(map(str, run.config.checkpoints),
                                       run.config.checkpoint_steps())),
         "wall_s": round(wall_s, 3), "device": device,
+        "updated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "code_version": code_version(),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__,
@@ -230,13 +234,60 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
     }
 
 
+class TrainingDiverged(RuntimeError):
+    """NaN or inf appeared in training; the message gives the env step."""
+
+
+def _check_finite(model: BaseAlgorithm) -> None:
+    for name, tensor in model.policy.state_dict().items():
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            raise TrainingDiverged(f"non-finite values in {name} at env step "
+                                   f"{model.num_timesteps}")
+
+
+def write_timing(path: Path, rows: Sequence[CheckpointResult]) -> None:
+    """Wall time and throughput per checkpoint (kept apart so checkpoints.csv is deterministic)."""
+    lines = ["label,env_steps,wall_s,steps_per_s"] + [
+        f"{r.label},{r.env_steps},{r.wall_s:.3f},{r.steps_per_s:.2f}" for r in rows]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def read_rows(folder: Path) -> list[CheckpointResult]:
+    """The checkpoint rows of a run folder, timing included when recorded."""
+    with (folder / "checkpoints.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    timing: dict[str, dict[str, str]] = {}
+    if (folder / "timing.csv").is_file():
+        with (folder / "timing.csv").open() as handle:
+            timing = {r["label"]: r for r in csv.DictReader(handle)}
+    return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
+                             float(r["sparse_return"]), float(r["mgr_return"]),
+                             int(r["eval_episodes"]),
+                             float(timing.get(r["label"], {}).get("wall_s", "nan")),
+                             float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
+            for r in rows]
+
+
+def _clear_partial(out: Path) -> None:
+    from .snapshot import POINTER
+
+    for path in out.glob("state-*"):
+        shutil.rmtree(path, ignore_errors=True)
+    for name in ("checkpoints.csv", "timing.csv", POINTER, "model.safetensors", "model.json"):
+        (out / name).unlink(missing_ok=True)
+
+
 def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
               on_progress: Callable[[int, int], None] | None = None,
-              log: Callable[[str], None] = print) -> list[CheckpointResult]:
+              log: Callable[[str], None] = print, resume: bool = False) -> list[CheckpointResult]:
     """Train ``run`` into the folder ``out`` and return its checkpoint results.
 
-    ``on_progress(env_steps, total_env_steps)`` is called during training.
+    ``on_progress(env_steps, total_env_steps)`` is called during training. With ``resume``, a
+    partial run continues from its last snapshot (identical results to an uninterrupted run);
+    otherwise partial files are cleared and training starts over.
     """
+    from .snapshot import load_snapshot, read_pointer, save_snapshot
+
     config = run.config
     method = parse_method(run.method)
     device = resolve_device(config.device)
@@ -253,15 +304,28 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     if on_progress is not None:
         callbacks.append(ProgressCallback(lambda steps: on_progress(steps, total)))
     rows: list[CheckpointResult] = []
-    start = time.perf_counter()
-    train_s = 0.0
+    done_label = 0
+    if resume and read_pointer(out) is not None:
+        done_label = load_snapshot(model, out)
+        rows = [r for r in read_rows(out) if r.label <= done_label]
+        log(f"resuming {run.run_id} after checkpoint {done_label} ({model.num_timesteps} env steps)")
+    else:
+        _clear_partial(out)
+    previous_wall = rows[-1].wall_s if rows and np.isfinite(rows[-1].wall_s) else 0.0
+    previous_train = (rows[-1].env_steps / rows[-1].steps_per_s
+                      if rows and np.isfinite(rows[-1].steps_per_s) else 0.0)
+    start = time.perf_counter() - previous_wall
+    train_s = previous_train
     atomic_write_text(out / "config.json", json.dumps(
-        run_record(run, method, primitive_dirs, device, "running", rows, 0.0), indent=2))
+        run_record(run, method, primitive_dirs, device, "running", rows, previous_wall), indent=2))
     for label, target in zip(config.checkpoints, config.checkpoint_steps()):
+        if label <= done_label:
+            continue
         t0 = time.perf_counter()
         model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
                     reset_num_timesteps=False, tb_log_name="run")
         train_s += time.perf_counter() - t0
+        _check_finite(model)
         success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
         row = CheckpointResult(label, int(model.num_timesteps), success, sparse_ret, mgr_ret,
                                config.eval_episodes, time.perf_counter() - start,
@@ -272,6 +336,9 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         model.logger.record("eval/mgr_return", mgr_ret)
         model.logger.dump(model.num_timesteps)
         write_checkpoints(out / "checkpoints.csv", rows)
+        write_timing(out / "timing.csv", rows)
+        if label != config.checkpoints[-1]:
+            save_snapshot(model, out, label)
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
@@ -284,6 +351,10 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     atomic_write_text(out / "config.json", json.dumps(
         run_record(run, method, primitive_dirs, device, "done", rows,
                    time.perf_counter() - start), indent=2))
+    # The snapshot (replay buffer included) is only needed to resume; a finished run drops it.
+    for path in out.glob("state-*"):
+        shutil.rmtree(path, ignore_errors=True)
+    (out / "state.json").unlink(missing_ok=True)
     env.close()
     eval_env.close()
     return rows

@@ -1,0 +1,96 @@
+"""Learning curves: success against env steps for a method on a variant over seeds, plotted beside
+the plain-SB3 anchor curve (``dmfbench/data/anchor_plain_sb3_fetchpush.csv``).
+
+    python benchmarks/learning.py --method ddpg-her --task push --env p1 --seeds 0 1 2 \\
+        --steps 250000 --every 10000 --out docs/learning
+
+Each seed is a normal dmfbench run (profile ``quick`` unless ``--profile``) whose checkpoints are
+every ``--every`` env steps; the CSV has one row per seed and checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from importlib import resources
+from pathlib import Path
+
+import pandas as pd
+
+
+def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
+    """Train one seed and return its curve."""
+    from dmfbench.runs import execute, make_spec
+
+    labels = list(range(1, args.steps // args.every + 1))
+    overrides = [f"epoch_steps={args.every}", f"checkpoints={','.join(map(str, labels))}",
+                 f"eval_episodes={args.eval_episodes}", *args.set]
+    spec = make_spec(args.method, args.task, args.env, seed, args.profile, overrides)
+    folder, rows = execute(spec, Path(args.results),
+                           log=lambda line: print(f"[seed {seed}] {line}", flush=True))
+    return pd.DataFrame([{"method": args.method, "task": args.task, "env": args.env, "seed": seed,
+                          "profile": args.profile, "env_steps": r.env_steps,
+                          "success_rate": r.success_rate, "sparse_return": r.sparse_return,
+                          "wall_s": r.wall_s, "run": folder.name} for r in rows])
+
+
+def plot(curves: pd.DataFrame, out: Path, title: str) -> Path:
+    """Success against env steps per seed, their mean, and the plain-SB3 anchor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with resources.files("dmfbench.data").joinpath("anchor_plain_sb3_fetchpush.csv").open() as f:
+        anchor = pd.read_csv(f)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for seed, group in curves.groupby("seed"):
+        ax.plot(group.env_steps, group.success_rate, alpha=0.4, label=f"seed {seed}")
+    mean = curves.groupby("env_steps").success_rate.mean()
+    ax.plot(mean.index, mean.values, color="black", lw=2, label="dmfbench (mean)")
+    ax.plot(anchor.env_steps, anchor.success_rate, "--", color="tab:red",
+            label="plain SB3 anchor (FetchPush-v4)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / f"{title.replace(' ', '_').replace('/', '-')}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments, train the seeds (in parallel with ``--workers``), write CSV and plot."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--method", default="ddpg-her")
+    parser.add_argument("--task", default="push")
+    parser.add_argument("--env", default="p1")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=250_000)
+    parser.add_argument("--every", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--profile", default="quick")
+    parser.add_argument("--set", action="append", default=[], help="config override key=value")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--results", default="results/learning")
+    parser.add_argument("--out", default="docs/learning")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(args.workers) as pool:
+        curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
+    name = f"{args.method}_{args.task}_{args.env}"
+    curves.to_csv(out / f"{name}.csv", index=False)
+    path = plot(curves, out, f"{args.method} {args.task}/{args.env}")
+    print(curves.pivot_table(index="env_steps", columns="seed", values="success_rate"))
+    print(f"wrote {out / (name + '.csv')} and {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

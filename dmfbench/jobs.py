@@ -1,0 +1,158 @@
+"""Jobs: the unit a grid schedules (train one run or one primitive into one folder).
+
+A job is plain JSON, so a local worker process or a Ray task can run it. Running a job takes the
+folder's lock, so two processes (or two grids) never train the same folder at once; a failure is
+appended to the folder's ``errors.log`` and re-raised.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import json
+import os
+import traceback
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .config import RunSpec, config_from_dict
+from .models import atomic_write_text
+
+LOCK = ".lock"
+PROGRESS = "progress.json"
+ERRORS = "errors.log"
+
+
+class FolderLocked(RuntimeError):
+    """Another process is training into this folder."""
+
+
+@dataclass
+class Job:
+    """Train ``spec`` into ``folder``, using the primitives in ``primitive_dirs``."""
+
+    kind: str  # "run" or "primitive"
+    spec: RunSpec
+    folder: Path
+    primitive_dirs: list[Path] = field(default_factory=list)
+    depends_on: list[str] = field(default_factory=list)  # keys of jobs that must finish first
+
+    @property
+    def key(self) -> str:
+        """Unique name of the job: its folder."""
+        return str(self.folder)
+
+    def to_json(self) -> str:
+        """Serialise (the config as its dict)."""
+        spec = dataclasses.asdict(self.spec)
+        spec["config"] = self.spec.config.to_dict()
+        return json.dumps({"kind": self.kind, "spec": spec, "folder": str(self.folder),
+                           "primitive_dirs": [str(p) for p in self.primitive_dirs],
+                           "depends_on": self.depends_on})
+
+    @classmethod
+    def from_json(cls, text: str) -> Job:
+        """Inverse of :meth:`to_json`."""
+        data = json.loads(text)
+        spec = dict(data["spec"])
+        spec["config"] = config_from_dict(spec["config"])
+        if spec.get("primitives") is not None:
+            spec["primitives"] = tuple(spec["primitives"])
+        return cls(data["kind"], RunSpec(**spec), Path(data["folder"]),
+                   [Path(p) for p in data["primitive_dirs"]], list(data["depends_on"]))
+
+
+@contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on a run folder; :class:`FolderLocked` if another process has it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    handle = open(folder / LOCK, "a+")  # noqa: SIM115 - held for the duration of the block
+    try:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderLocked(f"{folder} is being trained by another process (lock held); "
+                               "wait for it or stop it first") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield
+    finally:
+        handle.close()
+
+
+def is_locked(folder: Path) -> bool:
+    """Whether some process holds the folder's lock right now."""
+    path = folder / LOCK
+    if not path.exists():
+        return False
+    with open(path) as handle:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+    return False
+
+
+def write_progress(folder: Path, steps: int, total: int, steps_per_s: float) -> None:
+    """Record a run's progress for the grid's bar and ``dmfbench status``."""
+    atomic_write_text(folder / PROGRESS, json.dumps(
+        {"env_steps": steps, "total_env_steps": total, "steps_per_s": round(steps_per_s, 2)}))
+
+
+def read_progress(folder: Path) -> dict[str, Any] | None:
+    """A run's last progress record, if any."""
+    try:
+        return json.loads((folder / PROGRESS).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def execute_job(job: Job, resume: bool = False,
+                on_progress: Callable[[int, int], None] | None = None) -> None:
+    """Train a job's folder under its lock; failures are logged in the folder and re-raised."""
+    import time
+
+    from .training import train_run
+
+    with folder_lock(job.folder):
+        start = time.perf_counter()
+
+        def progress(steps: int, total: int) -> None:
+            write_progress(job.folder, steps, total, steps / max(time.perf_counter() - start, 1e-9))
+            if on_progress is not None:
+                on_progress(steps, total)
+
+        try:
+            train_run(job.spec, job.folder, job.primitive_dirs, on_progress=progress,
+                      log=lambda _: None, resume=resume)
+        except Exception:
+            with open(job.folder / ERRORS, "a") as handle:
+                handle.write(traceback.format_exc() + "\n")
+            raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dmfbench.jobs JOB.json [--resume]``: run one job in this process."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    job = Job.from_json(Path(args[0]).read_text())
+    try:
+        execute_job(job, resume="--resume" in args)
+    except FolderLocked as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 75  # EX_TEMPFAIL: someone else is on it
+    except Exception as exc:  # the traceback is in the folder's errors.log
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
