@@ -329,6 +329,202 @@ def primitives_list(out: ResultsOpt = Path("results"),
     console.print(table)
 
 
+def _split_list(value: str | None, default: list[str]) -> list[str]:
+    if not value:
+        return default
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
+def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: int,
+               profile: str, overrides: list[str] | None, variants: Path | None) -> Any:
+    from .grid import GridSpec
+    from .methods import TABLE_METHODS
+
+    if seeds < 1:
+        raise ValueError(f"--seeds {seeds}: need at least 1")
+    _load_variants(variants)
+    return GridSpec(methods=_split_list(methods, list(TABLE_METHODS)),
+                    tasks=_split_list(tasks, ["push", "slide"]),
+                    envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
+                    seeds=list(range(seeds)), profile=profile, overrides=overrides or [],
+                    variants_files=[str(variants.resolve())] if variants else [])
+
+
+def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, address: str | None,
+                  gpus_per_run: float, storage: str, retries: int, resume: bool) -> list[Any]:
+    import os
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from .grid import LocalBackend, RayBackend, plan, run_grid, write_plan
+
+    if backend not in ("local", "ray"):
+        raise ValueError(f"--backend {backend!r}; valid: local, ray")
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise ValueError(f"results folder {out} is not writable")
+    jobs = plan(grid, out)
+    write_plan(jobs, out)
+    runner = (LocalBackend(workers or os.cpu_count() or 1) if backend == "local"
+              else RayBackend(address, gpus_per_run, storage))
+    err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "
+                      f"primitives) on {backend} with {runner.workers} workers")
+    with Progress(TextColumn("grid"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TextColumn("env steps {task.completed:.0f}/{task.total:.0f}"),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress:
+        bar = progress.add_task("grid", total=sum(j.spec.config.checkpoint_steps()[-1]
+                                                  for j in jobs))
+
+        def event(state: str, job: Any, detail: str) -> None:
+            name = f"{job.spec.task}/{job.spec.env} {job.spec.method} s{job.spec.seed}"
+            if job.kind == "primitive":
+                name = f"primitive {job.spec.task}/{job.spec.env} s{job.spec.seed}"
+            colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow"}
+            progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
+                                   + (f": {detail}" if detail else ""), highlight=False)
+
+        outcomes = run_grid(jobs, runner, retries=retries, resume=resume, on_event=event,
+                            on_progress=lambda done, total: progress.update(bar, completed=done))
+    counts = {state: sum(o.state == state for o in outcomes) for state in ("done", "skipped",
+                                                                          "failed")}
+    err_console.print(f"grid finished: {counts['done']} done, {counts['skipped']} skipped, "
+                      f"{counts['failed']} failed")
+    for o in outcomes:
+        if o.state == "failed":
+            err_console.print(f"  failed {o.job.folder.name}: {o.reason}", highlight=False)
+    return outcomes
+
+
+GridMethods = Annotated[str | None, typer.Option("--methods", help="comma-separated methods")]
+GridTasks = Annotated[str | None, typer.Option("--tasks", help="comma-separated tasks")]
+GridEnvs = Annotated[str | None, typer.Option("--envs", help="comma-separated envs")]
+Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
+                                                                       "all cores)")]
+Backend = Annotated[str, typer.Option("--backend", help="local or ray")]
+Address = Annotated[str | None, typer.Option("--address", help="Ray cluster: auto or HOST:PORT")]
+GpusPerRun = Annotated[float, typer.Option("--gpus-per-run", help="GPU fraction per Ray task")]
+Storage = Annotated[str, typer.Option("--ray-storage", help="driver (files returned to the "
+                                                            "driver) or shared (common path)")]
+
+
+@app.command("grid")
+@user_errors
+def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: GridEnvs = None,
+                 seeds: Annotated[int, typer.Option("--seeds", help="seeds 0..N-1")] = 1,
+                 profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+                 out: ResultsOpt = Path("results"), workers: Workers = None,
+                 backend: Backend = "local", address: Address = None,
+                 gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
+                 retries: Annotated[int, typer.Option("--retries")] = 1,
+                 resume: Annotated[bool, typer.Option("--resume", help="continue partial runs "
+                                                      "from their last checkpoint")] = False,
+                 overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                 variants: VariantsOpt = None) -> None:
+    """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
+
+    Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
+    """
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, overrides, variants)
+    outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
+                             retries, resume)
+    if any(o.state == "failed" for o in outcomes):
+        raise typer.Exit(1)
+
+
+@app.command("status")
+@user_errors
+def status_command(out: ResultsOpt = Path("results"),
+                   as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
+    """Show the state of the last grid (done, running, failed, interrupted, missing).
+
+    Example: dmfbench status --results results
+    """
+    from .grid import status_rows
+
+    rows = status_rows(out)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    counts: dict[str, int] = {}
+    table = Table(title=f"grid status in {out}")
+    for col in ("state", "kind", "task", "env", "method", "seed", "env steps", "error"):
+        table.add_column(col)
+    for r in rows:
+        counts[r["state"]] = counts.get(r["state"], 0) + 1
+        table.add_row(r["state"], r["kind"], str(r["task"]), str(r["env"]), str(r["method"]),
+                      str(r["seed"]), f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
+    console.print(table)
+    typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
+
+
+def _print_report(report: Any) -> None:
+    console.print(f"[bold]Table I, measured (profile {report.profile})[/]")
+    typer.echo(report.table_markdown)
+    for verdict in report.verdicts:
+        typer.echo(f"[{verdict.status}] {verdict.claim}: {verdict.evidence}")
+    for name, why in report.skipped:
+        err_console.print(f"skipped {name}: {why}", highlight=False)
+
+
+@app.command("report")
+@user_errors
+def report_command(results: Annotated[Path, typer.Option("--results", "-r")] = Path("results"),
+                   out: Annotated[Path | None, typer.Option("--out", "-o", help="report folder "
+                                                            "(default RESULTS/report/PROFILE)")] = None,
+                   profile: Annotated[str | None, typer.Option("--profile", "-p")] = None) -> None:
+    """Regenerate Table I, the curves and the verdicts from the results folder alone.
+
+    Example: dmfbench report --results results --out report/
+    """
+    from .report import write_report
+
+    report = write_report(results, out, profile)
+    _print_report(report)
+    typer.echo(f"report in {report.files[-1].parent}")
+
+
+@app.command("reproduce")
+@user_errors
+def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+                      tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
+                      seeds: Annotated[int, typer.Option("--seeds")] = 1,
+                      workers: Workers = None, out: ResultsOpt = Path("results"),
+                      backend: Backend = "local", address: Address = None,
+                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None) -> None:
+    """Train what is missing (primitives, then runs), then write the report and print Table I.
+
+    Example: dmfbench reproduce                     # small profile, minutes on 2 cores
+    Example: dmfbench reproduce --profile paper --seeds 3 --backend ray --address auto
+    """
+    from .config import get_profile
+    from .report import write_report
+
+    get_profile(profile)
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, overrides, None)
+    _run_grid_cli(grid, out, workers, backend, address, 0.0, "driver", 1, True)
+    report = write_report(out, None, profile)
+    _print_report(report)
+    if profile != "paper":
+        typer.echo(f"\nNote: the '{profile}' profile is a tiny budget: these numbers are NOT "
+                   "comparable with the paper's. For the paper's budget run:\n"
+                   "  dmfbench reproduce --profile paper --seeds 3")
+    typer.echo(f"report in {report.files[-1].parent}")
+
+
+@app.command("render")
+@user_errors
+def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder")],
+                   output: Annotated[Path, typer.Option("--output", "-o")] = Path("rollout.gif"),
+                   episodes: int = 1, seed: int = 10_000) -> None:
+    """Render a rollout of a run's trained policy in its variant as a GIF (render extra).
+
+    Example: dmfbench render --run results/push_env-1_dmf3-mgr_s0_smoke_xxxx -o rollout.gif
+    """
+    from .render import render_rollout
+
+    typer.echo(f"wrote {render_rollout(run, output, episodes, seed)}")
+
+
 def main() -> None:
     """Entry point of the ``dmfbench`` script."""
     app()

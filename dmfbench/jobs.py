@@ -39,6 +39,7 @@ class Job:
     folder: Path
     primitive_dirs: list[Path] = field(default_factory=list)
     depends_on: list[str] = field(default_factory=list)  # keys of jobs that must finish first
+    variants_files: list[str] = field(default_factory=list)  # user variants the job needs
 
     @property
     def key(self) -> str:
@@ -51,7 +52,8 @@ class Job:
         spec["config"] = self.spec.config.to_dict()
         return json.dumps({"kind": self.kind, "spec": spec, "folder": str(self.folder),
                            "primitive_dirs": [str(p) for p in self.primitive_dirs],
-                           "depends_on": self.depends_on})
+                           "depends_on": self.depends_on,
+                           "variants_files": self.variants_files})
 
     @classmethod
     def from_json(cls, text: str) -> Job:
@@ -62,7 +64,15 @@ class Job:
         if spec.get("primitives") is not None:
             spec["primitives"] = tuple(spec["primitives"])
         return cls(data["kind"], RunSpec(**spec), Path(data["folder"]),
-                   [Path(p) for p in data["primitive_dirs"]], list(data["depends_on"]))
+                   [Path(p) for p in data["primitive_dirs"]], list(data["depends_on"]),
+                   list(data.get("variants_files", [])))
+
+    def load_variants(self) -> None:
+        """Register the user variants this job's env may come from (in a fresh worker)."""
+        from .envs import load_variants_file
+
+        for path in self.variants_files:
+            load_variants_file(path)
 
 
 @contextmanager
@@ -144,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     job = Job.from_json(Path(args[0]).read_text())
     try:
+        job.load_variants()
         execute_job(job, resume="--resume" in args)
     except FolderLocked as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -72,3 +72,42 @@ def render_variant(task: str, name: str, path: Path, width: int = 640, height: i
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.asarray(frame)).save(path)
     return path
+
+
+def render_rollout(run_folder: Path, path: Path, episodes: int = 1, seed: int = 10_000,
+                   width: int = 480, height: int = 360) -> Path:
+    """A GIF of a trained run's deterministic policy in its variant."""
+    choose_gl_backend()
+    import json
+
+    import gymnasium as gym
+    import imageio.v2 as imageio
+
+    from .config import config_from_dict
+    from .envs import get_variant
+    from .methods import parse_method
+    from .models import load_state
+    from .training import build_model
+
+    record = json.loads((run_folder / "config.json").read_text())
+    config = config_from_dict(record["config"])
+    state, _ = load_state(run_folder)
+    spec = get_variant(record["task"], record["env"])
+    env = gym.make(spec.gym_id, render_mode="rgb_array", width=width, height=height,
+                   default_camera_config=_camera(record["task"]))
+    model = build_model(parse_method(record["method"]), config, env, 0,
+                        [Path(p) for p in record.get("primitives", [])])
+    model.policy.load_state_dict(state, strict=True)
+    frames = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            frames.append(env.render())
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, duration=0.04, loop=0)
+    return path

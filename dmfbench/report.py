@@ -240,11 +240,12 @@ def verdicts(frame: pd.DataFrame, cells: pd.DataFrame) -> list[Verdict]:
             auc = _seed_scores(frame, dmf)
             for base in ("tl", "ddpg-her"):
                 other = _seed_scores(frame, base)
-                for cell in sorted(set(auc) & set(other)):
-                    total += 1
-                    wins += int(auc[cell].mean() > other[cell].mean())
-                parts.append(f"{dmf} vs {base}: P(improvement) "
-                             f"{probability_of_improvement([auc[c] for c in sorted(set(auc) & set(other))], [other[c] for c in sorted(set(auc) & set(other))]):.2f}")
+                common = sorted(set(auc) & set(other))
+                total += len(common)
+                wins += sum(int(auc[c].mean() > other[c].mean()) for c in common)
+                chance = probability_of_improvement([auc[c] for c in common],
+                                                    [other[c] for c in common])
+                parts.append(f"{dmf} vs {base}: P(improvement) {chance:.2f}")
         status = SUPPORTED if total and wins == total else NOT_SUPPORTED
         out.append(Verdict(claim, status, f"higher area under the success curve in {wins} of "
                                           f"{total} cells; " + "; ".join(parts)))

@@ -101,7 +101,8 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
     mixed = digests[digests > 1]
     if not mixed.empty:
         task, method = mixed.index[0]
-        raise ResultsError(f"{method} on {task} has runs with different configs "
-                           f"({', '.join(sorted(frame[(frame.task == task) & (frame.method == method)]['config_digest'].unique()))}); "
+        rows = frame[(frame.task == task) & (frame.method == method)]
+        configs = ", ".join(sorted(rows["config_digest"].unique()))
+        raise ResultsError(f"{method} on {task} has runs with different configs ({configs}); "
                            "report them from separate results folders")
     return frame.copy(), profile

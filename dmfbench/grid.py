@@ -1,0 +1,324 @@
+"""Grids of runs: methods x tasks x envs x seeds, with the primitives they need, in dependency
+order, on local worker processes or on Ray.
+
+* Local backend: one process per job (``python -m dmfbench.jobs``), ``workers`` at a time (all cores
+  by default), torch at 1 thread each. A killed or crashed worker only fails its job.
+* Ray backend: each job is a Ray task (1 CPU, ``gpus_per_run`` GPUs) on an existing cluster
+  (``address``) or a local Ray started for the grid. With ``storage="driver"`` (default) a task
+  trains in a temporary folder on its node and returns the files, which the driver writes into the
+  results folder, so no shared filesystem is needed; with ``storage="shared"`` tasks write straight
+  into the results folder, which every node must see at the same path.
+
+Complete jobs are skipped; failed ones are retried (``retries``), resuming from their last snapshot
+when ``resume``; their errors stay in the folder's ``errors.log``; one failure never stops the grid.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .jobs import ERRORS, Job, is_locked, read_progress
+from .methods import parse_method
+from .models import atomic_write_text
+from .primitives import is_complete, needed_primitives, primitive_dir, primitive_spec
+from .runs import make_spec
+
+PLAN = "grid.json"
+LOCKED_EXIT = 75
+
+
+@dataclass
+class GridSpec:
+    """What a grid covers."""
+
+    methods: Sequence[str]
+    tasks: Sequence[str]
+    envs: Sequence[str]
+    seeds: Sequence[int]
+    profile: str = "smoke"
+    overrides: Sequence[str] = ()
+    primitives: Sequence[str] | None = None
+    variants_files: Sequence[str] = ()
+
+
+@dataclass
+class Outcome:
+    """How one job of a grid ended."""
+
+    job: Job
+    state: str  # "done", "skipped" or "failed"
+    attempts: int = 0
+    reason: str = ""
+
+
+def plan(grid: GridSpec, results: Path) -> list[Job]:
+    """Every job of the grid, primitives first, each run depending on its primitives."""
+    jobs: dict[str, Job] = {}
+    runs: list[Job] = []
+    for task in grid.tasks:
+        for env in grid.envs:
+            for method in grid.methods:
+                for seed in grid.seeds:
+                    spec = make_spec(method, task, env, seed, grid.profile, list(grid.overrides),
+                                     grid.primitives)
+                    names = needed_primitives(parse_method(method), task, spec.config,
+                                              spec.primitives)
+                    deps = []
+                    for name in names:
+                        folder = primitive_dir(results, task, name, grid.profile, seed,
+                                               spec.config)
+                        job = Job("primitive", primitive_spec(task, name, grid.profile, seed,
+                                                              spec.config), folder)
+                        jobs.setdefault(job.key, job)
+                        deps.append(folder)
+                    runs.append(Job("run", spec, results / spec.run_id, deps,
+                                    [str(d) for d in deps]))
+    for job in [*jobs.values(), *runs]:
+        job.variants_files = list(grid.variants_files)
+    return [*jobs.values(), *runs]
+
+
+def write_plan(jobs: Sequence[Job], results: Path) -> None:
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing."""
+    atomic_write_text(results / PLAN, json.dumps(
+        {"jobs": [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
+                   "env": j.spec.env, "method": j.spec.method, "seed": j.spec.seed,
+                   "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]},
+        indent=1))
+
+
+def _last_error(folder: Path) -> str:
+    try:
+        lines = [ln for ln in (folder / ERRORS).read_text().splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
+class LocalBackend:
+    """Each job in its own ``python -m dmfbench.jobs`` process."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, workers)
+        self._tmp = tempfile.TemporaryDirectory(prefix="dmfbench-grid-")
+
+    def start(self, job: Job, resume: bool) -> Any:
+        """Launch a worker process for ``job``."""
+        path = Path(self._tmp.name) / f"{abs(hash(job.key))}-{time.monotonic_ns()}.json"
+        path.write_text(job.to_json())
+        args = [sys.executable, "-m", "dmfbench.jobs", str(path)] + (["--resume"] if resume else [])
+        return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def poll(self, handle: Any) -> tuple[int, str] | None:
+        """None while running, else (exit code, error text)."""
+        code = handle.poll()
+        if code is None:
+            return None
+        err = handle.stderr.read() if handle.stderr else ""
+        return code, err.strip().splitlines()[-1] if err.strip() else f"exit code {code}"
+
+    def close(self) -> None:
+        """Remove the job files."""
+        self._tmp.cleanup()
+
+
+def _ray_task(job_json: str, resume: bool, shared: bool,
+              inputs: dict[str, bytes]) -> dict[str, bytes]:
+    """Run a job inside a Ray worker; in driver-storage mode, in a temporary folder."""
+    from .jobs import execute_job
+
+    job = Job.from_json(job_json)
+    job.load_variants()
+    if shared:
+        execute_job(job, resume=resume)
+        return {}
+    with tempfile.TemporaryDirectory(prefix="dmfbench-ray-") as tmp:
+        root = Path(tmp)
+        deps = []
+        for index, folder in enumerate(job.primitive_dirs):
+            local = root / "primitives" / str(index)
+            local.mkdir(parents=True)
+            for name in ("model.safetensors", "model.json", "config.json"):
+                (local / name).write_bytes(inputs[f"{folder}/{name}"])
+            deps.append(local)
+        job.folder, job.primitive_dirs = root / "run", deps
+        execute_job(job, resume=False)
+        return {str(p.relative_to(job.folder)): p.read_bytes()
+                for p in sorted(job.folder.rglob("*"))
+                if p.is_file() and p.name != ".lock" and not p.name.startswith("progress")}
+
+
+class RayBackend:
+    """Each job a Ray task of 1 CPU (and ``gpus_per_run`` GPUs)."""
+
+    def __init__(self, address: str | None, gpus_per_run: float = 0.0,
+                 storage: str = "driver", num_cpus: int | None = None) -> None:
+        import ray
+
+        if storage not in ("driver", "shared"):
+            raise ValueError(f"storage {storage!r}; valid: driver, shared")
+        self.ray = ray
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=num_cpus, log_to_driver=False, include_dashboard=False)
+        self.shared = storage == "shared"
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.remote = ray.remote(num_cpus=1, num_gpus=gpus_per_run, max_retries=0)(_ray_task)
+
+    def start(self, job: Job, resume: bool) -> Any:
+        """Submit ``job`` as a Ray task."""
+        inputs: dict[str, bytes] = {}
+        if not self.shared:
+            for folder in job.primitive_dirs:
+                for name in ("model.safetensors", "model.json", "config.json"):
+                    inputs[f"{folder}/{name}"] = (folder / name).read_bytes()
+        return job, self.remote.remote(job.to_json(), resume, self.shared, inputs)
+
+    def poll(self, handle: Any) -> tuple[int, str] | None:
+        """None while running, else (exit code, error text); writes returned files."""
+        job, ref = handle
+        ready, _ = self.ray.wait([ref], timeout=0)
+        if not ready:
+            return None
+        try:
+            files = self.ray.get(ref)
+        except Exception as exc:  # the task's exception, re-raised by Ray
+            cause = getattr(exc, "cause", None) or exc
+            text = f"{type(cause).__name__}: {cause}".splitlines()[0]
+            if "FolderLocked" in text:
+                return LOCKED_EXIT, text
+            job.folder.mkdir(parents=True, exist_ok=True)
+            with open(job.folder / ERRORS, "a") as handle_:
+                handle_.write(f"{text}\n")
+            return 1, text
+        # config.json last: the run only counts as complete once everything else is in place.
+        for name in sorted(files, key=lambda n: n == "config.json"):
+            path = job.folder / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_bytes(files[name])
+            tmp.replace(path)
+        return 0, ""
+
+    def close(self) -> None:
+        """Leave Ray running if it was there before; shut down a Ray started for the grid."""
+
+
+def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool = False,
+             on_event: Callable[[str, Job, str], None] = lambda *_: None,
+             on_progress: Callable[[int, int], None] = lambda *_: None,
+             poll_s: float = 0.2) -> list[Outcome]:
+    """Run every job once its dependencies are complete; return how each ended."""
+    outcomes: dict[str, Outcome] = {}
+    pending = list(jobs)
+    running: dict[str, tuple[Job, Any]] = {}
+    attempts: dict[str, int] = {}
+    totals = {j.key: j.spec.config.checkpoint_steps()[-1] for j in jobs}
+    grand_total = sum(totals.values())
+    try:
+        while pending or running:
+            for job in list(pending):
+                if len(running) >= backend.workers:
+                    break
+                if is_complete(job.folder):
+                    pending.remove(job)
+                    state = "skipped" if attempts.get(job.key, 0) == 0 else "done"
+                    outcomes[job.key] = Outcome(job, state, attempts.get(job.key, 0))
+                    on_event(state, job, "")
+                    continue
+                failed_deps = [d for d in job.depends_on
+                               if d in outcomes and outcomes[d].state == "failed"]
+                if failed_deps:
+                    pending.remove(job)
+                    outcomes[job.key] = Outcome(job, "failed", 0, "a primitive it needs failed")
+                    on_event("failed", job, outcomes[job.key].reason)
+                    continue
+                if any(d not in outcomes for d in job.depends_on):
+                    continue
+                if is_locked(job.folder):
+                    continue  # another grid is training it; look again later
+                pending.remove(job)
+                attempts[job.key] = attempts.get(job.key, 0) + 1
+                again = resume or attempts[job.key] > 1
+                running[job.key] = (job, backend.start(job, again))
+                on_event("started", job, f"attempt {attempts[job.key]}")
+            for key, (job, handle) in list(running.items()):
+                status = backend.poll(handle)
+                if status is None:
+                    continue
+                del running[key]
+                code, message = status
+                if code == 0 and is_complete(job.folder):
+                    outcomes[key] = Outcome(job, "done", attempts[key])
+                    on_event("done", job, "")
+                elif code == LOCKED_EXIT:
+                    attempts[key] -= 1
+                    pending.append(job)  # someone else has it: wait for them
+                elif attempts[key] <= retries:
+                    on_event("retry", job, message or _last_error(job.folder))
+                    pending.insert(0, job)
+                else:
+                    reason = message or _last_error(job.folder) or f"exit code {code}"
+                    outcomes[key] = Outcome(job, "failed", attempts[key], reason)
+                    on_event("failed", job, reason)
+            done_steps = sum(totals[k] for k, o in outcomes.items() if o.state != "failed")
+            for key, (job, _) in running.items():
+                progress = read_progress(job.folder) or {}
+                done_steps += min(int(progress.get("env_steps", 0)), totals[key])
+            on_progress(done_steps, grand_total)
+            if pending or running:
+                time.sleep(poll_s)
+    finally:
+        for _, handle in running.values():
+            if isinstance(handle, subprocess.Popen):
+                handle.kill()
+        backend.close()
+    return [outcomes[j.key] for j in jobs]
+
+
+def folder_state(folder: Path) -> str:
+    """done, running, failed, interrupted (resumable) or missing, from the folder alone."""
+    if is_complete(folder):
+        return "done"
+    if not folder.exists():
+        return "missing"
+    if is_locked(folder):
+        return "running"
+    if (folder / ERRORS).exists():
+        return "failed"
+    if (folder / "state.json").exists():
+        return "interrupted"
+    return "missing" if not (folder / "config.json").exists() else "interrupted"
+
+
+def status_rows(results: Path) -> list[dict[str, Any]]:
+    """The state of every job of the last grid under ``results`` (or of every run folder)."""
+    try:
+        planned = json.loads((results / PLAN).read_text())["jobs"]
+    except (OSError, json.JSONDecodeError, KeyError):
+        planned = [{"kind": "run", "folder": str(p), "task": "?", "env": "?", "method": "?",
+                    "seed": "?", "total_env_steps": 0}
+                   for p in sorted(results.iterdir()) if (p / "config.json").exists()] \
+            if results.is_dir() else []
+    rows = []
+    for entry in planned:
+        folder = Path(entry["folder"])
+        state = folder_state(folder)
+        progress = read_progress(folder) or {}
+        rows.append({**entry, "state": state, "env_steps": progress.get("env_steps", 0),
+                     "error": _last_error(folder) if state == "failed" else ""})
+    return rows
+
+
+__all__ = ["GridSpec", "LocalBackend", "Outcome", "RayBackend", "plan", "run_grid",
+           "status_rows", "write_plan"]

@@ -1,0 +1,126 @@
+"""Grids on real worker processes and a real local Ray: completion, identical results on both
+backends, skipping, retry after a killed worker, and a failing run that spares the others."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from dmfbench.cli import app
+from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid, status_rows, write_plan
+from dmfbench.primitives import is_complete
+
+from .conftest import TINY
+
+GRID = GridSpec(methods=["ddpg-her", "dmf2-mgr"], tasks=["push"], envs=["env-1", "env-2"],
+                seeds=[0], profile="smoke", overrides=TINY)
+
+
+def _checkpoints(results: Path) -> dict[str, str]:
+    return {p.parent.name: p.read_text() for p in sorted(results.glob("*/checkpoints.csv"))}
+
+
+@pytest.fixture(scope="module")
+def local_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The 2 x 2 grid run once on local worker processes."""
+    results = tmp_path_factory.mktemp("local")
+    jobs = plan(GRID, results)
+    write_plan(jobs, results)
+    outcomes = run_grid(jobs, LocalBackend(2))
+    assert [o.state for o in outcomes] == ["done"] * 6
+    return results
+
+
+def test_local_grid_completes_then_skips(local_results: Path) -> None:
+    results = local_results
+    jobs = plan(GRID, results)
+    assert [j.kind for j in jobs] == ["primitive", "primitive", "run", "run", "run", "run"]
+    assert len(_checkpoints(results)) == 4
+    assert {r["state"] for r in status_rows(results)} == {"done"}
+    again = run_grid(plan(GRID, results), LocalBackend(2))
+    assert [o.state for o in again] == ["skipped"] * 6
+
+
+def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> None:
+    results = tmp_path / "faults"
+    jobs = plan(GRID, results)
+    # One run is given a primitive folder that does not exist: it must fail, alone.
+    broken = jobs[-1]
+    broken.primitive_dirs = [tmp_path / "nowhere", tmp_path / "nowhere2"]
+    broken.depends_on = []
+    events: list[tuple[str, str]] = []
+    killed = {}
+
+    class KillingBackend(LocalBackend):
+        def start(self, job, resume):
+            handle = super().start(job, resume)
+            if job.kind == "run" and not killed and "ddpg-her" in job.spec.method:
+                killed["job"] = job.key
+                deadline = time.monotonic() + 120
+                while not (job.folder / "state.json").exists() and handle.poll() is None:
+                    assert time.monotonic() < deadline
+                    time.sleep(0.05)
+                os.kill(handle.pid, signal.SIGKILL)
+            return handle
+
+    outcomes = run_grid(jobs, KillingBackend(2), retries=1,
+                        on_event=lambda state, job, detail: events.append((state, job.key)))
+    states = {o.job.key: o.state for o in outcomes}
+    assert states[broken.key] == "failed"
+    assert "ModelFileError" in next(o.reason for o in outcomes if o.job.key == broken.key)
+    assert (broken.folder / "errors.log").exists()
+    assert all(s == "done" for k, s in states.items() if k != broken.key)
+    assert ("retry", killed["job"]) in events
+    assert is_complete(Path(killed["job"]))
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) -> None:
+    from dmfbench.grid import RayBackend
+
+    on_ray = tmp_path / "ray"
+    # Driver storage: tasks train in temporary folders and return the files.
+    outcomes = run_grid(plan(GRID, on_ray), RayBackend(None, storage="driver"))
+    assert [o.state for o in outcomes] == ["done"] * 6
+    assert _checkpoints(on_ray) == _checkpoints(local_results)
+    record = json.loads(next(on_ray.glob("push_env-1_dmf2-mgr*/config.json")).read_text())
+    assert record["status"] == "done"
+    assert [o.state for o in run_grid(plan(GRID, on_ray), RayBackend(None))] == ["skipped"] * 6
+
+
+def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> None:
+    from dmfbench.grid import RayBackend
+
+    small = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                     profile="smoke", overrides=TINY)
+    outcomes = run_grid(plan(small, tmp_path), RayBackend(None, storage="shared"))
+    assert [o.state for o in outcomes] == ["done"]
+    assert _checkpoints(tmp_path) == {k: v for k, v in _checkpoints(local_results).items()
+                                      if k.startswith("push_env-1_ddpg-her_")}
+
+
+def test_cli_grid_and_status(tmp_path: Path) -> None:
+    args = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-3", "--out",
+            str(tmp_path), "--workers", "2"]
+    for item in TINY:
+        args += ["--set", item]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "1 done, 0 skipped, 0 failed" in result.output
+    status = CliRunner().invoke(app, ["status", "--results", str(tmp_path)])
+    assert status.exit_code == 0 and "1 done" in status.output
+    bad = CliRunner().invoke(app, ["grid", "--methods", "ddpg-her,ppo", "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "unknown method 'ppo'" in bad.output

@@ -1,0 +1,182 @@
+"""The report from results folders built with known numbers: statistics, tables, verdicts, and
+clear messages for empty, partial and mixed results."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from dmfbench.cli import app
+from dmfbench.report import (
+    NO_DATA,
+    NOT_SUPPORTED,
+    SUPPORTED,
+    TARGET_ENVS,
+    cell_statistics,
+    table_latex,
+    write_report,
+)
+from dmfbench.results import ResultsError, load_results
+from dmfbench.stats import mean_ci, stratified_iqm_ci
+
+LABELS = (50, 100, 150, 200)
+
+
+def make_run(root: Path, task: str, env: str, method: str, seed: int, success: list[float],
+             profile: str = "quick", digest: str = "abc12345") -> Path:
+    """A run folder as dmfbench writes it, with the given success at each checkpoint."""
+    folder = root / f"{task}_{env}_{method}_s{seed}_{profile}_{digest}"
+    folder.mkdir(parents=True)
+    rows = ["label,env_steps,success_rate,sparse_return,mgr_return,eval_episodes"]
+    rows += [f"{label},{label * 300},{s},{-50 * (1 - s)},{-20 * (1 - s)},20"
+             for label, s in zip(LABELS, success)]
+    (folder / "checkpoints.csv").write_text("\n".join(rows) + "\n")
+    (folder / "config.json").write_text(json.dumps({
+        "run_id": folder.name, "status": "done", "task": task, "env": env, "method": method,
+        "seed": seed, "profile": profile, "config_digest": digest,
+        "config": {"checkpoints": list(LABELS)}, "code_version": "test",
+        "updated_at": "2026-01-01T00:00:00+00:00"}))
+    return folder
+
+
+def grid(root: Path, levels: dict[str, float], seeds: int = 3, noise: float = 0.02) -> None:
+    """Every Table I cell for each method, success rising to ``levels[method]``."""
+    rng = np.random.default_rng(0)
+    for task in ("push", "slide"):
+        for env in TARGET_ENVS:
+            for method, level in levels.items():
+                for seed in range(seeds):
+                    curve = [level * f + rng.normal(0, noise) for f in (0.4, 0.7, 0.9, 1.0)]
+                    make_run(root, task, env, method, seed, [float(np.clip(c, 0, 1))
+                                                             for c in curve])
+
+
+def test_numbers_equal_a_direct_pandas_computation(tmp_path: Path) -> None:
+    grid(tmp_path, {"ddpg-her": 0.4, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7, "dmf3-mgr": 0.8})
+    write_report(tmp_path, tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table.csv")
+    frame = load_results(tmp_path).frame
+    direct = frame.groupby(["task", "env", "method", "label"]).success_rate.mean().reset_index()
+    merged = table.merge(direct, left_on=["task", "env", "method", "checkpoint"],
+                         right_on=["task", "env", "method", "label"])
+    assert len(merged) == 2 * 3 * 4 * 4
+    np.testing.assert_allclose(merged["mean"], merged["success_rate"], atol=1e-5)  # 6 digits
+    assert (merged.seeds == 3).all()
+    assert (merged.ci_low <= merged["mean"] + 1e-12).all()
+    assert (merged["mean"] <= merged.ci_high + 1e-12).all()
+    assert set(table.env_steps) == {15000, 30000, 45000, 60000}
+    versus = pd.read_csv(tmp_path / "out" / "paper_vs_measured.csv")
+    assert len(versus) == 96 and versus.paper.notna().all()
+    np.testing.assert_allclose(versus["difference"], versus["mean"] - versus["paper"], atol=1e-5)
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "profile `quick`" in report and "not comparable" in report
+    for name in ("curves_success_rate.png", "curves_success_rate.svg", "aggregate_iqm.png",
+                 "table.tex", "table.md"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+
+
+def test_same_results_same_report(tmp_path: Path) -> None:
+    grid(tmp_path, {"ddpg-her": 0.4, "dmf3-mgr": 0.8}, seeds=2)
+    write_report(tmp_path, tmp_path / "a")
+    write_report(tmp_path, tmp_path / "b")
+    for name in ("table.csv", "paper_vs_measured.csv", "report.md", "verdicts.json"):
+        assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
+
+
+def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:
+    rng = np.random.default_rng(1)
+    widths = []
+    for repeats in (1, 4, 33):
+        values = np.tile([0.3, 0.5, 0.7], repeats)  # the same spread, more seeds
+        mean, low, high = mean_ci(values)
+        assert low <= mean <= high
+        widths.append(high - low)
+    assert widths[0] > widths[1] > widths[2]
+    cells = [rng.normal(m, 0.05, size=10) for m in (0.2, 0.5, 0.8)]
+    point, low, high = stratified_iqm_ci(cells)
+    assert low <= point <= high
+    assert np.isnan(mean_ci([0.3])[1])
+
+
+def _status(tmp_path: Path, levels: dict[str, float], seeds: int = 3) -> dict[str, str]:
+    grid(tmp_path, levels, seeds=seeds, noise=0.0)
+    report = write_report(tmp_path, tmp_path / "out")
+    return {v.claim[:3]: v.status for v in report.verdicts}
+
+
+def test_verdicts_supported(tmp_path: Path) -> None:
+    status = _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
+                                "dmf3-mgr": 0.8, "dmf2": 0.6, "dmf3": 0.65, "tl": 0.4})
+    assert status == {"(1)": SUPPORTED, "(2)": SUPPORTED, "(3)": SUPPORTED, "(4)": SUPPORTED}
+
+
+def test_verdicts_not_supported(tmp_path: Path) -> None:
+    status = _status(tmp_path, {"ddpg-her": 0.6, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
+                                "dmf3-mgr": 0.55, "dmf2": 0.2, "dmf3": 0.2, "tl": 0.4})
+    assert status == {"(1)": NOT_SUPPORTED, "(2)": NOT_SUPPORTED, "(3)": NOT_SUPPORTED,
+                      "(4)": NOT_SUPPORTED}
+
+
+def test_verdicts_not_enough_data(tmp_path: Path) -> None:
+    status = _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
+                                "dmf3-mgr": 0.8}, seeds=2)
+    assert set(status.values()) == {NO_DATA}
+
+
+def test_latex_table_has_the_papers_rows_and_columns(tmp_path: Path) -> None:
+    grid(tmp_path, {"ddpg-her": 0.4, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7, "dmf3-mgr": 0.8},
+         seeds=1)
+    cells = cell_statistics(load_results(tmp_path).frame)
+    tex = table_latex(cells, ["ddpg-her", "ddpg-her-mgr", "dmf2-mgr", "dmf3-mgr"], list(LABELS))
+    assert r"\toprule" in tex and r"\bottomrule" in tex and r"\midrule" in tex
+    for title in ("DDPG-HER", "DDPG-HER + MGR", "DMF-2 + MGR", "DMF-3 + MGR", "Push", "Sliding"):
+        assert title in tex
+    body = [line for line in tex.splitlines() if "env-" in line]
+    assert len(body) == 6
+    assert all(line.count("&") == 1 + 16 for line in body)
+
+
+def test_empty_partial_and_mixed_results(tmp_path: Path) -> None:
+    with pytest.raises(ResultsError, match="does not exist"):
+        write_report(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ResultsError, match="no complete runs"):
+        write_report(tmp_path / "empty")
+    partial = tmp_path / "partial"
+    good = make_run(partial, "push", "env-1", "ddpg-her", 0, [0.1, 0.2, 0.3, 0.4])
+    broken = make_run(partial, "push", "env-1", "ddpg-her", 1, [0.1, 0.2, 0.3, 0.4])
+    (broken / "checkpoints.csv").write_text("label,env_steps,succ")  # truncated
+    corrupt = make_run(partial, "push", "env-1", "ddpg-her", 2, [0.1, 0.2, 0.3, 0.4])
+    (corrupt / "config.json").write_text('{"status": "do')
+    report = write_report(partial, tmp_path / "out")
+    skipped = dict(report.skipped)
+    assert set(skipped) == {broken.name, corrupt.name}
+    assert "corrupted" in skipped[corrupt.name]
+    assert good.name not in skipped
+    make_run(partial, "push", "env-1", "ddpg-her", 5, [0.1] * 4, profile="paper")
+    with pytest.raises(ResultsError, match="mix profiles paper, quick; choose one"):
+        write_report(partial)
+    assert write_report(partial, tmp_path / "p", profile="paper").profile == "paper"
+    result = CliRunner().invoke(app, ["report", "--results", str(partial)])
+    assert result.exit_code == 2 and "--profile" in result.output
+
+
+def test_reproduce_end_to_end(tmp_path: Path) -> None:
+    from .conftest import TINY
+
+    args = ["reproduce", "--tasks", "push", "--envs", "env-1", "--methods",
+            "ddpg-her,dmf2-mgr", "--out", str(tmp_path), "--workers", "2"]
+    for item in TINY:
+        args += ["--set", item]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "Table I" in result.output and "not enough data" in result.output
+    assert "NOT comparable" in result.output
+    assert (tmp_path / "report" / "smoke" / "report.md").is_file()
+    again = CliRunner().invoke(app, args)
+    assert "0 done, 4 skipped" in again.output
