@@ -357,12 +357,11 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from .grid import LocalBackend, RayBackend, plan, run_grid, write_plan
+    from .models import ensure_writable
 
     if backend not in ("local", "ray"):
         raise ValueError(f"--backend {backend!r}; valid: local, ray")
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise ValueError(f"results folder {out} is not writable")
+    ensure_writable(out)
     jobs = plan(grid, out)
     write_plan(jobs, out)
     runner = (LocalBackend(workers or os.cpu_count() or 1) if backend == "local"

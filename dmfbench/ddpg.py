@@ -27,6 +27,10 @@ from stable_baselines3.common.utils import polyak_update
 TARGET_UPDATES = ("cycle", "step")
 
 
+class TrainingDiverged(RuntimeError):
+    """NaN or inf appeared in training; the message gives the env step."""
+
+
 class HerDDPG(DDPG):
     """SB3 DDPG plus random-action exploration, action penalty, return clipping, cycle updates."""
 
@@ -75,6 +79,9 @@ class HerDDPG(DDPG):
             critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
             assert isinstance(critic_loss, th.Tensor)
             critic_losses.append(critic_loss.item())
+            if not np.isfinite(critic_losses[-1]):
+                raise TrainingDiverged(f"critic loss is {critic_losses[-1]} at env step "
+                                       f"{self.num_timesteps} (update {self._n_updates})")
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()

@@ -33,6 +33,7 @@ from .runs import make_spec
 
 PLAN = "grid.json"
 LOCKED_EXIT = 75
+COMPLETE_EXIT = 76
 
 
 @dataclass
@@ -197,6 +198,8 @@ class RayBackend:
             text = f"{type(cause).__name__}: {cause}".splitlines()[0]
             if "FolderLocked" in text:
                 return LOCKED_EXIT, text
+            if "AlreadyComplete" in text:
+                return COMPLETE_EXIT, text
             job.folder.mkdir(parents=True, exist_ok=True)
             with open(job.folder / ERRORS, "a") as handle_:
                 handle_.write(f"{text}\n")
@@ -258,7 +261,11 @@ def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool =
                     continue
                 del running[key]
                 code, message = status
-                if code == 0 and is_complete(job.folder):
+                if code == COMPLETE_EXIT:
+                    attempts[key] -= 1
+                    outcomes[key] = Outcome(job, "skipped", attempts[key])
+                    on_event("skipped", job, "completed by another process")
+                elif code == 0 and is_complete(job.folder):
                     outcomes[key] = Outcome(job, "done", attempts[key])
                     on_event("done", job, "")
                 elif code == LOCKED_EXIT:

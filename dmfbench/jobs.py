@@ -30,6 +30,10 @@ class FolderLocked(RuntimeError):
     """Another process is training into this folder."""
 
 
+class AlreadyComplete(RuntimeError):
+    """The folder was completed (by another process) before this one got its lock."""
+
+
 @dataclass
 class Job:
     """Train ``spec`` into ``folder``, using the primitives in ``primitive_dirs``."""
@@ -130,7 +134,11 @@ def execute_job(job: Job, resume: bool = False,
 
     from .training import train_run
 
+    from .primitives import is_complete
+
     with folder_lock(job.folder):
+        if is_complete(job.folder):
+            raise AlreadyComplete(f"{job.folder} is already complete")
         start = time.perf_counter()
 
         def progress(steps: int, total: int) -> None:
@@ -159,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     except FolderLocked as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 75  # EX_TEMPFAIL: someone else is on it
+    except AlreadyComplete:
+        return 76
     except Exception as exc:  # the traceback is in the folder's errors.log
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

@@ -56,12 +56,29 @@ def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: in
 
 
 def is_complete(folder: Path) -> bool:
-    """A run or primitive folder whose training finished and whose model was written."""
+    """A run or primitive folder whose training finished and whose files are all intact:
+    ``config.json`` says done, ``checkpoints.csv`` holds every planned checkpoint and the weights
+    file has a valid safetensors header. A truncated or corrupted file makes it incomplete, so a
+    grid trains it again."""
+    import csv
+
+    from safetensors import safe_open
+
     try:
         record = json.loads((folder / "config.json").read_text())
-    except (OSError, json.JSONDecodeError):
+        if not isinstance(record, dict) or record.get("status") != "done":
+            return False
+        with (folder / "checkpoints.csv").open() as handle:
+            labels = sorted(int(row["label"]) for row in csv.DictReader(handle))
+        planned = sorted(int(c) for c in record.get("config", {}).get("checkpoints", []))
+        if labels != planned:
+            return False
+        with safe_open(str(folder / "model.safetensors"), framework="pt") as weights:
+            weights.keys()
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError, UnicodeDecodeError,
+            Exception):  # safetensors raises its own error type on a corrupted header
         return False
-    return record.get("status") == "done" and (folder / "model.safetensors").is_file()
+    return True
 
 
 def needed_primitives(method: Method, task: str, config: TrainConfig,

@@ -9,6 +9,7 @@ from pathlib import Path
 from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
 from .methods import parse_method
+from .models import ensure_writable
 from .primitives import ensure_primitives, is_complete, needed_primitives
 from .training import CheckpointResult, read_rows, train_run
 
@@ -35,6 +36,7 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
             log: Callable[[str], None] = print) -> tuple[Path, list[CheckpointResult]]:
     """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete."""
     method = parse_method(spec.method)
+    ensure_writable(results)
     folder = results / spec.run_id
     if is_complete(folder):
         log(f"{spec.run_id}: already complete, reusing {folder}")

@@ -31,7 +31,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from . import __version__
 from .config import RunSpec, TrainConfig
-from .ddpg import HerDDPG
+from .ddpg import HerDDPG, TrainingDiverged
 from .envs import get_variant
 from .fusion import DMFPolicy, DMFSACPolicy, GoalSACPolicy, GoalTD3Policy, PrimitiveWeights
 from .methods import Method, parse_method
@@ -234,10 +234,6 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
     }
 
 
-class TrainingDiverged(RuntimeError):
-    """NaN or inf appeared in training; the message gives the env step."""
-
-
 def _check_finite(model: BaseAlgorithm) -> None:
     for name, tensor in model.policy.state_dict().items():
         if tensor.is_floating_point() and not torch.isfinite(tensor).all():
@@ -277,6 +273,40 @@ def _clear_partial(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: MGRWrapper,
+                       callbacks: list[BaseCallback], rows: list[CheckpointResult],
+                       done_label: int, start: float, train_s: float,
+                       log: Callable[[str], None]) -> None:
+    """Train to each remaining checkpoint, evaluate, record and snapshot."""
+    from .snapshot import save_snapshot
+
+    config = run.config
+    for label, target in zip(config.checkpoints, config.checkpoint_steps()):
+        if label <= done_label:
+            continue
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
+                    reset_num_timesteps=False, tb_log_name="run")
+        train_s += time.perf_counter() - t0
+        _check_finite(model)
+        success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
+        row = CheckpointResult(label, int(model.num_timesteps), success, sparse_ret, mgr_ret,
+                               config.eval_episodes, time.perf_counter() - start,
+                               model.num_timesteps / max(train_s, 1e-9))
+        rows.append(row)
+        model.logger.record("eval/success_rate", success)
+        model.logger.record("eval/sparse_return", sparse_ret)
+        model.logger.record("eval/mgr_return", mgr_ret)
+        model.logger.dump(model.num_timesteps)
+        write_checkpoints(out / "checkpoints.csv", rows)
+        write_timing(out / "timing.csv", rows)
+        if label != config.checkpoints[-1]:
+            save_snapshot(model, out, label)
+        log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
+            f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
+            f"{row.steps_per_s:.0f} env steps/s")
+
+
 def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
               on_progress: Callable[[int, int], None] | None = None,
               log: Callable[[str], None] = print, resume: bool = False) -> list[CheckpointResult]:
@@ -286,7 +316,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     partial run continues from its last snapshot (identical results to an uninterrupted run);
     otherwise partial files are cleared and training starts over.
     """
-    from .snapshot import load_snapshot, read_pointer, save_snapshot
+    from .snapshot import load_snapshot, read_pointer
 
     config = run.config
     method = parse_method(run.method)
@@ -318,30 +348,17 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     train_s = previous_train
     atomic_write_text(out / "config.json", json.dumps(
         run_record(run, method, primitive_dirs, device, "running", rows, previous_wall), indent=2))
-    for label, target in zip(config.checkpoints, config.checkpoint_steps()):
-        if label <= done_label:
-            continue
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
-                    reset_num_timesteps=False, tb_log_name="run")
-        train_s += time.perf_counter() - t0
-        _check_finite(model)
-        success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
-        row = CheckpointResult(label, int(model.num_timesteps), success, sparse_ret, mgr_ret,
-                               config.eval_episodes, time.perf_counter() - start,
-                               model.num_timesteps / max(train_s, 1e-9))
-        rows.append(row)
-        model.logger.record("eval/success_rate", success)
-        model.logger.record("eval/sparse_return", sparse_ret)
-        model.logger.record("eval/mgr_return", mgr_ret)
-        model.logger.dump(model.num_timesteps)
-        write_checkpoints(out / "checkpoints.csv", rows)
-        write_timing(out / "timing.csv", rows)
-        if label != config.checkpoints[-1]:
-            save_snapshot(model, out, label)
-        log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
-            f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
-            f"{row.steps_per_s:.0f} env steps/s")
+    try:
+        _train_checkpoints(model, run, out, eval_env, callbacks, rows, done_label, start,
+                           train_s, log)
+    except BaseException as exc:
+        status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+        record = run_record(run, method, primitive_dirs, device, status, rows,
+                            time.perf_counter() - start)
+        record["error"] = f"{type(exc).__name__}: {exc}"
+        record["failed_at_env_step"] = int(model.num_timesteps)
+        atomic_write_text(out / "config.json", json.dumps(record, indent=2))
+        raise
     first_layer = "actor.latent_pi.0" if config.algo == "sac" else "actor.mu.0"
     save_policy(model.policy, out, {
         "method": run.method, "task": run.task, "variant": run.env, "seed": run.seed,

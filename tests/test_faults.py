@@ -90,3 +90,99 @@ def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) ->
             with folder_lock(job.folder):
                 pass
     assert not (job.folder / "checkpoints.csv").exists()
+
+
+def test_nan_in_training_marks_the_run_failed(tmp_path: Path, library: Path) -> None:
+    from dmfbench.ddpg import TrainingDiverged
+
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke",
+                     [*TINY, "learning_rate=1e30", "obs_norm=false"])
+    with pytest.raises(TrainingDiverged, match="env step"):
+        execute(spec, tmp_path, log=lambda _: None)
+    record = json.loads((tmp_path / spec.run_id / "config.json").read_text())
+    assert record["status"] == "failed" and record["failed_at_env_step"] > 0
+    assert "TrainingDiverged" in record["error"]
+
+
+def test_unwritable_results_folder(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    result = CliRunner().invoke(app, ["run", "--method", "ddpg-her", "--out",
+                                      str(blocker / "results")])
+    assert result.exit_code == 2
+    assert "not writable" in result.output and str(blocker) in result.output.replace("\n", "")
+
+
+def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, library: Path,
+                                                             monkeypatch) -> None:
+    import errno
+
+    import dmfbench.models as models
+
+    done = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
+    folder, _ = execute(done, tmp_path, log=lambda _: None)
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    original = models.tempfile.mkstemp
+    calls = {"n": 0}
+
+    def full_disk(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 3:  # a few writes succeed, then the disk is full
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(models.tempfile, "mkstemp", full_disk)
+    other = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
+    with pytest.raises(OSError, match="No space left"):
+        execute(other, tmp_path, log=lambda _: None)
+    monkeypatch.undo()
+    after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    assert after == before
+
+
+def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
+    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+    from dmfbench.models import ModelFileError, load_state
+    from dmfbench.primitives import is_complete
+
+    grid = GridSpec(["ddpg-her"], ["push"], ["env-1"], [0], "smoke", TINY)
+    run_grid(plan(grid, tmp_path), LocalBackend(1))
+    folder = next(p for p in tmp_path.iterdir() if p.name.startswith("push_env-1"))
+    weights = folder / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])  # truncated
+    assert not is_complete(folder)
+    with pytest.raises(ModelFileError, match=str(weights)):
+        load_state(folder)
+    (folder / "model.json").write_text("{truncated")
+    # The grid trains the damaged run again instead of reporting it.
+    outcomes = run_grid(plan(grid, tmp_path), LocalBackend(1))
+    assert [o.state for o in outcomes] == ["done"]
+    assert is_complete(folder)
+    load_state(folder)
+    csv_path = folder / "checkpoints.csv"
+    csv_path.write_text(csv_path.read_text().splitlines()[0] + "\n50,100,0.0")
+    assert not is_complete(folder)
+
+
+def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
+    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+
+    grid = GridSpec(["ddpg-her", "ddpg-her-mgr"], ["push"], ["env-1", "env-3"], [0], "smoke",
+                    TINY)
+    import threading
+
+    results: list = []
+    threads = [threading.Thread(target=lambda: results.append(
+        run_grid(plan(grid, tmp_path), LocalBackend(1)))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=600)
+    first, second = results
+    trained = sum(o.state == "done" for o in first) + sum(o.state == "done" for o in second)
+    assert trained == 4, "each run trained exactly once across the two grids"
+    assert all(o.state in ("done", "skipped") for o in first + second)
