@@ -132,9 +132,8 @@ def execute_job(job: Job, resume: bool = False,
     """Train a job's folder under its lock; failures are logged in the folder and re-raised."""
     import time
 
-    from .training import train_run
-
     from .primitives import is_complete
+    from .training import train_run
 
     with folder_lock(job.folder):
         if is_complete(job.folder):

@@ -86,9 +86,8 @@ def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) ->
         proc = _run_job(job, tmp_path)
         assert proc.wait(timeout=120) == 75
         assert "another process" in proc.stderr.read()
-        with pytest.raises(FolderLocked):
-            with folder_lock(job.folder):
-                pass
+        with pytest.raises(FolderLocked), folder_lock(job.folder):
+            pass
     assert not (job.folder / "checkpoints.csv").exists()
 
 
