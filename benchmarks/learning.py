@@ -5,7 +5,8 @@ the plain-SB3 anchor curve (``dmfbench/data/anchor_plain_sb3_fetchpush.csv``).
         --steps 250000 --every 10000 --out docs/learning
 
 Each seed is a normal dmfbench run (profile ``quick`` unless ``--profile``) whose checkpoints are
-every ``--every`` env steps; the CSV has one row per seed and checkpoint.
+every ``--every`` env steps; the CSV has one row per seed and checkpoint. Interrupted runs resume
+from their last checkpoint; ``--no-train`` plots what the run folders hold so far.
 """
 
 from __future__ import annotations
@@ -27,8 +28,14 @@ def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
     overrides = [f"epoch_steps={args.every}", f"checkpoints={','.join(map(str, labels))}",
                  f"eval_episodes={args.eval_episodes}", *args.set]
     spec = make_spec(args.method, args.task, args.env, seed, args.profile, overrides)
-    folder, rows = execute(spec, Path(args.results),
-                           log=lambda line: print(f"[seed {seed}] {line}", flush=True))
+    if args.no_train:
+        from dmfbench.training import read_rows
+
+        folder = Path(args.results) / spec.run_id
+        rows = read_rows(folder) if (folder / "checkpoints.csv").exists() else []
+    else:
+        folder, rows = execute(spec, Path(args.results), resume=True,
+                               log=lambda line: print(f"[seed {seed}] {line}", flush=True))
     return pd.DataFrame([{"method": args.method, "task": args.task, "env": args.env, "seed": seed,
                           "profile": args.profile, "env_steps": r.env_steps,
                           "success_rate": r.success_rate, "sparse_return": r.sparse_return,
@@ -49,8 +56,9 @@ def plot(curves: pd.DataFrame, out: Path, title: str) -> Path:
         ax.plot(group.env_steps, group.success_rate, alpha=0.4, label=f"seed {seed}")
     mean = curves.groupby("env_steps").success_rate.mean()
     ax.plot(mean.index, mean.values, color="black", lw=2, label="dmfbench (mean)")
-    ax.plot(anchor.env_steps, anchor.success_rate, "--", color="tab:red",
-            label="plain SB3 anchor (FetchPush-v4)")
+    for (config, group), style in zip(anchor.groupby("config"), ("--", ":", "-.")):
+        ax.plot(group.env_steps, group.success_rate, style, color="tab:red",
+                label=f"plain SB3 anchor: {config}")
     ax.set_xlabel("env steps")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.02, 1.02)
@@ -79,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--results", default="results/learning")
     parser.add_argument("--out", default="docs/learning")
+    parser.add_argument("--no-train", action="store_true",
+                        help="only plot what the run folders hold (partial runs included)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

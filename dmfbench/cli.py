@@ -255,6 +255,8 @@ def run_command(
         "--set", help="override a config field, key=value (repeatable)")] = None,
     primitives: Annotated[str | None, typer.Option(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue a partial run from its "
+                                         "last checkpoint")] = False,
     variants: VariantsOpt = None,
 ) -> None:
     """Train one method on one variant, evaluated at checkpoints 50/100/150/200.
@@ -266,7 +268,8 @@ def run_command(
     _load_variants(variants)
     names = [p.strip() for p in primitives.split(",")] if primitives else None
     spec = make_spec(method, task, env, seed, profile, overrides or [], names)
-    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print))
+    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
+                                                         resume=resume))
     _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
     typer.echo(f"results in {folder}")
 

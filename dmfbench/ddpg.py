@@ -87,6 +87,11 @@ class HerDDPG(DDPG):
             self.critic.optimizer.step()
 
             if self._n_updates % self.policy_delay == 0:
+                # The actor loss needs gradients w.r.t. the actions only: freezing the critic's
+                # weights skips computing their gradients (which SB3 computes and then discards).
+                critic_params = [p for p in self.critic.parameters() if p.requires_grad]
+                for p in critic_params:
+                    p.requires_grad_(False)
                 pi = self.actor(replay_data.observations)
                 actor_loss = -self.critic.q1_forward(replay_data.observations, pi).mean()
                 if self.action_l2 > 0:
@@ -95,6 +100,8 @@ class HerDDPG(DDPG):
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor.optimizer.step()
+                for p in critic_params:
+                    p.requires_grad_(True)
                 if self.target_update == "step":
                     self._update_targets()
         if self.target_update == "cycle":

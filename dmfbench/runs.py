@@ -33,8 +33,10 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
 
 
 def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
-            log: Callable[[str], None] = print) -> tuple[Path, list[CheckpointResult]]:
-    """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete."""
+            log: Callable[[str], None] = print,
+            resume: bool = False) -> tuple[Path, list[CheckpointResult]]:
+    """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete.
+    With ``resume``, a partial run continues from its last snapshot."""
     method = parse_method(spec.method)
     ensure_writable(results)
     folder = results / spec.run_id
@@ -45,7 +47,11 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
         hook = None if progress is None else (
             lambda steps, total: progress(f"{run.task}/{run.env} {run.method}", steps, total))
-        return train_run(run, out, train_primitives(run), on_progress=hook, log=log)
+        from .jobs import folder_lock
+
+        with folder_lock(out):
+            return train_run(run, out, train_primitives(run), on_progress=hook, log=log,
+                             resume=resume)
 
     def train_primitives(run: RunSpec) -> list[Path]:
         run_method = parse_method(run.method)

@@ -156,3 +156,21 @@ def test_stock_primitive_matches_fetchpush() -> None:
         b, _ = ours.reset(seed=seed)
         np.testing.assert_allclose(a["desired_goal"], b["desired_goal"], atol=2e-3)
         np.testing.assert_allclose(a["observation"][:6], b["observation"][:6], atol=2e-3)
+
+
+@pytest.mark.parametrize(("task", "name"), [("push", "env-3"), ("slide", "env-2"), ("push", "p1")])
+def test_fast_observations_equal_the_stock_code(task: str, name: str) -> None:
+    """dmfbench computes the Fetch observation from cached indices; it must equal the stock
+    gymnasium-robotics computation exactly."""
+    from gymnasium_robotics.envs.fetch import MujocoFetchEnv
+
+    env = gym.make(get_variant(task, name).gym_id)
+    env.reset(seed=7)
+    env.action_space.seed(7)
+    base = env.unwrapped
+    for _ in range(60):
+        env.step(env.action_space.sample())
+        ours = base.generate_mujoco_observations()
+        stock = MujocoFetchEnv.generate_mujoco_observations(base)
+        for a, b in zip(ours, stock):
+            np.testing.assert_array_equal(np.asarray(a).ravel(), np.asarray(b).ravel())

@@ -18,12 +18,14 @@ import contextlib
 import io
 from typing import Any
 
+import mujoco
 import numpy as np
 from gymnasium.utils.ezpickle import EzPickle
 
 # gymnasium-robotics prints a notice about Adroit envs (which dmfbench does not use) on import.
 with contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.fetch import MujocoFetchEnv
+    from gymnasium_robotics.utils import rotations
 
 from .layout import is_free, obstacle_centres
 from .mjcf import materialise
@@ -67,6 +69,51 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
         )
         EzPickle.__init__(self, variant=variant, reward_type=reward_type, **kwargs)
 
+    def _initialize_simulation(self) -> None:
+        super()._initialize_simulation()
+        self._cache_indices()
+
+    def _cache_indices(self) -> None:
+        """Look names up once. The stock Fetch code resolves every site and joint by name at every
+        step (``mj_name2id`` in Python loops), which costs about as much as the physics."""
+        m = self.model
+        self._grip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "robot0:grip")
+        self._object_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "object0")
+        robot = [n for n in self._model_names.joint_names if n.startswith("robot")]
+        fingers = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot[-2:]]
+        self._finger_qpos = np.array([m.jnt_qposadr[j] for j in fingers])
+        self._finger_qvel = np.array([m.jnt_dofadr[j] for j in fingers])
+        self._block_qpos = np.array([m.jnt_qposadr[mujoco.mj_name2id(
+            m, mujoco.mjtObj.mjOBJ_JOINT, f"robot0:{side}_gripper_finger_joint")]
+            for side in ("l", "r")])
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+
+    def _site_velocities(self, site: int) -> tuple[np.ndarray, np.ndarray]:
+        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, site)
+        return self._jacp @ self.data.qvel, self._jacr @ self.data.qvel
+
+    def generate_mujoco_observations(self) -> tuple[np.ndarray, ...]:
+        """The stock observation, computed from cached indices (identical values; a test checks)."""
+        data = self.data
+        dt = self.n_substeps * self.model.opt.timestep
+        grip_pos = data.site_xpos[self._grip_site].copy()
+        grip_velp = self._site_velocities(self._grip_site)[0] * dt
+        object_pos = data.site_xpos[self._object_site].copy()
+        object_rot = rotations.mat2euler(data.site_xmat[self._object_site].reshape(3, 3))
+        object_velp, object_velr = self._site_velocities(self._object_site)
+        object_velp = object_velp * dt - grip_velp
+        object_velr = object_velr * dt
+        gripper_state = data.qpos[self._finger_qpos].copy()
+        gripper_vel = data.qvel[self._finger_qvel] * dt
+        return (grip_pos, object_pos, object_pos - grip_pos, gripper_state, object_rot,
+                object_velp, object_velr, grip_velp, gripper_vel)
+
+    def _step_callback(self) -> None:
+        # As the stock code: keep the blocked fingers closed (by cached address), then forward.
+        self.data.qpos[self._block_qpos] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
     @property
     def obstacle_positions(self) -> np.ndarray:
         """World xyz of the obstacles' centres, shape (k, 3)."""
@@ -99,23 +146,22 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
             if self._free(goal[:2]):
                 return goal
 
-    def _mgr_info(self) -> dict[str, np.ndarray]:
-        return {
-            "gripper_pos": self._utils.get_site_xpos(self.model, self.data, "robot0:grip").copy(),
-            "object_pos": self._utils.get_site_xpos(self.model, self.data, "object0").copy(),
-            "obstacle_pos": self._obstacle_pos.copy(),
-        }
+    def _mgr_info(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        # The observation starts with the gripper's and the object's positions.
+        return {"gripper_pos": obs["observation"][:3].copy(),
+                "object_pos": obs["observation"][3:6].copy(),
+                "obstacle_pos": self._obstacle_pos.copy()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Reset as the stock env; ``info`` also holds gripper, object and obstacle positions."""
         obs, info = super().reset(seed=seed, options=options)
-        info.update(self._mgr_info())
+        info.update(self._mgr_info(obs))
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool,
                                                 dict[str, Any]]:
         """Step as the stock env; ``info`` also holds gripper, object and obstacle positions."""
         obs, reward, terminated, truncated, info = super().step(action)
-        info.update(self._mgr_info())
+        info.update(self._mgr_info(obs))
         return obs, reward, terminated, truncated, info

@@ -1,0 +1,241 @@
+"""Training throughput: env steps per second of dmfbench against plain stable-baselines3 and
+against the physics limit, with the same learning settings.
+
+    python benchmarks/throughput.py --profile quick --steps 3000
+    python benchmarks/throughput.py --profile paper --steps 2000 --append docs/PERFORMANCE.md
+
+Measured, each in its own process (so peak RSS is per run), on the same variant (push p1, which
+is stock FetchPush-v4) for the same number of env steps after the same warm-up:
+
+1. the limit: random-action env steps (t_env) and the pure cost of one learner update with the
+   same networks and batch on a fixed batch (t_update): 1 / (t_env + updates_per_step * t_update);
+2. plain SB3: ``DDPG("MultiInputPolicy")`` + ``HerReplayBuffer`` on gymnasium-robotics'
+   FetchPush-v4 with the profile's updates per env step, batch, networks, buffer, HER settings and
+   Gaussian noise;
+3. dmfbench's own training path for ``ddpg-her``, ``ddpg-her-mgr`` and ``dmf3-mgr``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import platform
+import resource
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+
+def _settings(profile: str) -> Any:
+    from dmfbench.config import get_profile
+
+    return get_profile(profile)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def measure_limit(profile: str, steps: int) -> dict[str, float]:
+    """t_env and t_update, and the limit they imply."""
+    import gymnasium as gym
+    import torch
+
+    import dmfbench  # noqa: F401
+    from dmfbench.methods import parse_method
+    from dmfbench.training import NormalizerCallback, build_model, make_env
+
+    torch.set_num_threads(1)
+    config = _settings(profile)
+    env = gym.make("dmfbench/Push-p1-v0")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    t_env = (time.perf_counter() - start) / steps
+    model = build_model(parse_method("ddpg-her"), config,
+                        make_env("push", "p1", config, mgr=False, noise_std=0.0), 0)
+    model.learn(max(config.learning_starts, 500), callback=NormalizerCallback())
+    batch = model.replay_buffer.sample(config.batch_size)
+    n = 100
+    start = time.perf_counter()
+    for _ in range(n):
+        target = model.critic_targets(batch)
+        current = model.critic(batch.observations, batch.actions)
+        loss = sum(torch.nn.functional.mse_loss(q, target) for q in current)
+        model.critic.optimizer.zero_grad()
+        loss.backward()
+        model.critic.optimizer.step()
+        for p in model.critic.parameters():
+            p.requires_grad_(False)
+        pi = model.actor(batch.observations)
+        actor_loss = -model.critic.q1_forward(batch.observations, pi).mean() + pi.pow(2).mean()
+        model.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        model.actor.optimizer.step()
+        for p in model.critic.parameters():
+            p.requires_grad_(True)
+    t_update = (time.perf_counter() - start) / n
+    ratio = config.updates_per_cycle / (config.episodes_per_cycle * 50)
+    return {"t_env_ms": t_env * 1e3, "t_update_ms": t_update * 1e3, "updates_per_step": ratio,
+            "steps_per_s": 1.0 / (t_env + ratio * t_update), "peak_rss_mb": _peak_rss_mb()}
+
+
+def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
+    """Plain SB3 DDPG + HerReplayBuffer on stock FetchPush-v4 with the profile's settings."""
+    import gymnasium as gym
+    import gymnasium_robotics
+    import numpy as np
+    import torch
+    from stable_baselines3 import DDPG, HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    torch.set_num_threads(1)
+    gym.register_envs(gymnasium_robotics)
+    c = _settings(profile)
+    model = DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), learning_rate=c.learning_rate,
+                 buffer_size=c.buffer_size, learning_starts=c.learning_starts,
+                 batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                 train_freq=(c.episodes_per_cycle, "episode"), gradient_steps=c.updates_per_cycle,
+                 action_noise=NormalActionNoise(np.zeros(4), c.noise_std * np.ones(4)),
+                 replay_buffer_class=HerReplayBuffer,
+                 replay_buffer_kwargs={"n_sampled_goal": c.n_sampled_goal,
+                                       "goal_selection_strategy": c.goal_selection_strategy},
+                 policy_kwargs={"net_arch": list(c.net_arch)}, seed=0, verbose=0)
+    return _timed_learn(model, c, steps, callback=None)
+
+
+def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str, float]:
+    cycle = config.episodes_per_cycle * 50
+    warmup = ((config.learning_starts + cycle) // cycle + 1) * cycle
+    model.learn(warmup, callback=callback)
+    steps = max(cycle, steps // cycle * cycle)
+    start = time.perf_counter()
+    model.learn(steps, callback=callback, reset_num_timesteps=False)
+    elapsed = time.perf_counter() - start
+    return {"steps_per_s": steps / elapsed, "seconds": elapsed, "peak_rss_mb": _peak_rss_mb()}
+
+
+def measure_dmfbench(profile: str, steps: int, method: str) -> dict[str, float]:
+    """dmfbench's training path (build_model + its callbacks) for ``method`` on push p1."""
+    import tempfile
+
+    import torch
+
+    import dmfbench  # noqa: F401
+    from dmfbench.methods import parse_method
+    from dmfbench.models import save_policy
+    from dmfbench.training import NormalizerCallback, build_model, make_env
+
+    torch.set_num_threads(1)
+    config = _settings(profile)
+    parsed = parse_method(method)
+    env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
+                   seed=0)
+    folders = []
+    # Throughput does not depend on what primitives learned: untrained ones will do.
+    tmp = Path(tempfile.mkdtemp(prefix="dmfbench-bench-"))
+    for i in range(parsed.n_primitives):
+        donor = build_model(parse_method("ddpg-her"), config,
+                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
+        save_policy(donor.policy, tmp / f"p{i}", {"variant": f"p{i}", "first_layer": "actor.mu.0"})
+        folders.append(tmp / f"p{i}")
+    model = build_model(parsed, config, env, 0, folders)
+    return _timed_learn(model, config, steps, callback=NormalizerCallback())
+
+
+def _child(queue: Any, name: str, args: tuple) -> None:
+    functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3,
+                 "dmfbench": measure_dmfbench}
+    try:
+        queue.put((name, functions[args[0]](*args[1:])))
+    except Exception as exc:  # report, do not hang the parent
+        queue.put((name, {"error": f"{type(exc).__name__}: {exc}"}))
+
+
+def run_isolated(name: str, *args: Any) -> dict[str, float]:
+    """Run one measurement in a fresh process (spawned: clean memory, one thread)."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_child, args=(queue, name, args))
+    proc.start()
+    _, result = queue.get()
+    proc.join()
+    return result
+
+
+def versions() -> dict[str, str]:
+    """Library versions and the CPU."""
+    import mujoco
+    import stable_baselines3
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__,
+            "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run every measurement, print the table, optionally append it to a Markdown file."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profile", default="quick", choices=["smoke", "quick", "paper"])
+    parser.add_argument("--steps", type=int, default=3000, help="timed env steps per path")
+    parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
+    args = parser.parse_args(argv)
+    config = _settings(args.profile)
+    limit = run_isolated("limit", "limit", args.profile, args.steps)
+    rows = {"plain SB3 DDPG+HER": run_isolated("plain", "plain-sb3", args.profile, args.steps)}
+    for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
+        rows[f"dmfbench {method}"] = run_isolated(method, "dmfbench", args.profile, args.steps,
+                                                  method)
+    plain = rows["plain SB3 DDPG+HER"].get("steps_per_s", float("nan"))
+    base = rows["dmfbench ddpg-her"].get("steps_per_s", float("nan"))
+    info = versions()
+    lines = [
+        f"### {args.profile} profile, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+        "",
+        f"net_arch {list(config.net_arch)}, batch {config.batch_size}, "
+        f"{config.updates_per_cycle} updates per {config.episodes_per_cycle} episodes "
+        f"({limit['updates_per_step']:.2f} per env step), buffer {config.buffer_size}, "
+        f"{args.steps} timed env steps after warm-up, 1 torch thread. torch {info['torch']}, "
+        f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
+        f"CPU: {info['cpu']}.",
+        "",
+        f"Limit: t_env {limit['t_env_ms']:.2f} ms, t_update {limit['t_update_ms']:.2f} ms -> "
+        f"{limit['steps_per_s']:.0f} env steps/s.",
+        "",
+        "| path | env steps/s | vs plain SB3 | vs limit | vs dmfbench ddpg-her | peak RSS (MB) |",
+        "|---|---|---|---|---|---|",
+        f"| limit | {limit['steps_per_s']:.0f} | {limit['steps_per_s'] / plain:.2f}x | 1.00 | – "
+        f"| {limit['peak_rss_mb']:.0f} |",
+    ]
+    for name, row in rows.items():
+        if "error" in row:
+            lines.append(f"| {name} | error: {row['error']} | | | | |")
+            continue
+        sps = row["steps_per_s"]
+        lines.append(f"| {name} | {sps:.0f} | {sps / plain:.2f}x | "
+                     f"{sps / limit['steps_per_s']:.2f} | {sps / base:.2f} | "
+                     f"{row['peak_rss_mb']:.0f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.append:
+        with args.append.open("a") as handle:
+            handle.write("\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
