@@ -36,6 +36,15 @@ VariantsOpt = Annotated[Path | None, typer.Option(
     "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
 ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
                                           help="results folder")]
+ConfigOpt = Annotated[Path | None, typer.Option(
+    "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
+
+
+def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[str]:
+    from .config import read_config_file
+
+    items = read_config_file(config_file) if config_file else {}
+    return [f"{k}={v}" for k, v in items.items()] + list(overrides or [])
 
 
 def user_errors(func: F) -> F:
@@ -257,6 +266,7 @@ def run_command(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue a partial run from its "
                                          "last checkpoint")] = False,
+    config_file: ConfigOpt = None,
     variants: VariantsOpt = None,
 ) -> None:
     """Train one method on one variant, evaluated at checkpoints 50/100/150/200.
@@ -267,7 +277,7 @@ def run_command(
 
     _load_variants(variants)
     names = [p.strip() for p in primitives.split(",")] if primitives else None
-    spec = make_spec(method, task, env, seed, profile, overrides or [], names)
+    spec = make_spec(method, task, env, seed, profile, _overrides(config_file, overrides), names)
     folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
                                                          resume=resume))
     _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
@@ -421,12 +431,14 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
                  resume: Annotated[bool, typer.Option("--resume", help="continue partial runs "
                                                       "from their last checkpoint")] = False,
                  overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                 config_file: ConfigOpt = None,
                  variants: VariantsOpt = None) -> None:
     """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
 
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
     """
-    grid = _grid_spec(methods, tasks, envs, seeds, profile, overrides, variants)
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
+                      variants)
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume)
     if any(o.state == "failed" for o in outcomes):
@@ -492,7 +504,8 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
                       seeds: Annotated[int, typer.Option("--seeds")] = 1,
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
-                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None) -> None:
+                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                      config_file: ConfigOpt = None) -> None:
     """Train what is missing (primitives, then runs), then write the report and print Table I.
 
     Example: dmfbench reproduce                     # small profile, minutes on 2 cores
@@ -502,7 +515,8 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
     from .report import write_report
 
     get_profile(profile)
-    grid = _grid_spec(methods, tasks, envs, seeds, profile, overrides, None)
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
+                      None)
     _run_grid_cli(grid, out, workers, backend, address, 0.0, "driver", 1, True)
     report = write_report(out, None, profile)
     _print_report(report)

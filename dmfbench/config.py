@@ -14,6 +14,7 @@ import hashlib
 import json
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 PAPER_CHECKPOINTS = (50, 100, 150, 200)
@@ -186,6 +187,34 @@ def _split(item: str) -> tuple[str, str]:
         raise ValueError(f"--set {item!r}: expected key=value")
     key, value = item.split("=", 1)
     return key.strip(), value.strip()
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """Overrides from a TOML or YAML file of ``key = value`` lines (the same keys as ``--set``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"config file {path} not found")
+    text = path.read_text()
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except Exception as exc:  # TOML and YAML parsers raise their own error types
+        raise ValueError(f"config file {path}: not valid: {str(exc).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"config file {path}: expected key = value pairs")
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    for key in data:
+        if key not in fields:
+            raise ValueError(f"config file {path}: unknown key {key!r}; valid: "
+                             f"{', '.join(sorted(fields))}")
+    return {k: (str(v).lower() if isinstance(v, bool) else
+                ",".join(map(str, v)) if isinstance(v, list) else str(v)) for k, v in data.items()}
 
 
 def config_from_dict(data: dict[str, Any]) -> TrainConfig:

@@ -34,3 +34,21 @@ def test_overrides_are_typed() -> None:
 def test_bad_overrides(item: str, message: str) -> None:
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
         apply_overrides(get_profile("smoke"), [item])
+
+
+def test_config_file(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+    from dmfbench.config import read_config_file
+
+    path = tmp_path / "cfg.toml"
+    path.write_text('net_arch = [32, 16]\nclip_return = false\ngamma = 0.9\n')
+    items = read_config_file(path)
+    config = apply_overrides(get_profile("smoke"), [f"{k}={v}" for k, v in items.items()])
+    assert config.net_arch == (32, 16) and config.clip_return is False and config.gamma == 0.9
+    path.write_text('gama = 0.9\n')
+    result = CliRunner().invoke(app, ["run", "--method", "ddpg-her", "--config", str(path),
+                                      "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "unknown key 'gama'" in result.output
+    assert not (tmp_path / "r").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -66,7 +67,7 @@ def test_sigkill_then_resume_equals_uninterrupted(method: str, library: Path,
         assert proc.poll() is None, "the run ended before it could be killed"
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    time.sleep(0.3)
+    time.sleep(random.Random(method).uniform(0.0, 1.0))  # a random point after the snapshot
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     record = json.loads((victim.folder / "config.json").read_text())

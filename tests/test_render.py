@@ -28,3 +28,21 @@ def test_render_writes_png(tmp_path: Path) -> None:
     assert image.size == (160, 120)
     pixels = list(image.convert("RGB").getdata())
     assert len(set(pixels)) > 50, "a real scene has many colours"
+
+
+@pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
+def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
+    from dmfbench.runs import execute, make_spec
+
+    from .conftest import TINY
+
+    spec = make_spec("dmf2-mgr", "push", "env-1", 0, "smoke", TINY)
+    folder, _ = execute(spec, library, log=lambda _: None)
+    out = tmp_path / "rollout.gif"
+    result = subprocess.run([sys.executable, "-m", "dmfbench.cli", "render", "--run", str(folder),
+                             "-o", str(out)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    from PIL import Image
+
+    gif = Image.open(out)
+    assert gif.n_frames == 50  # one 50-step episode
