@@ -21,7 +21,6 @@ from typing import Any
 
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
@@ -156,6 +155,7 @@ class _DMFMixin:
     _dmf_primitives: list[PrimitiveWeights]
     _dmf_freeze: bool
     _dmf_branch_norm: str
+    _fused_mlp: str
     observation_space: spaces.Dict
 
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
@@ -179,46 +179,41 @@ class _DMFMixin:
                 fusion.out_features
         return fusion, fusion.out_features
 
-    def _raw_extractor_if_own_norm(self, actor: BasePolicy) -> None:
+    def make_actor(self, features_extractor: Any = None) -> Any:
+        """SB3's actor with its MLP's first layer replaced by the fusion layer."""
+        actor = super().make_actor(features_extractor)  # type: ignore[misc]
         if self._dmf_branch_norm == "own":
             # Branches normalise with their primitives' statistics, so the actor sees raw input.
             actor.features_extractor = GoalObsExtractor(self.observation_space, None)
+        fusion, out = self._fusion()
+        setattr(actor, self._fused_mlp, fuse_mlp(getattr(actor, self._fused_mlp), fusion, out))
+        return actor
 
 
 class DMFPolicy(_DMFMixin, GoalTD3Policy):
-    """DMF actor (fusion of primitives' first layers) for SB3's DDPG and TD3; critic from scratch."""
+    """DMF actor (fusion of primitives' first layers) for SB3's DDPG and TD3; critic from scratch.
+
+    The first layer of the actor's ``mu`` MLP becomes the fusion layer."""
+
+    _fused_mlp = "mu"
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
         self._set_dmf(primitives, freeze_branches, branch_norm)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-
-    def make_actor(self, features_extractor: Any = None) -> Any:
-        """SB3's actor with ``mu``'s first layer replaced by the fusion layer."""
-        actor = super().make_actor(features_extractor)
-        self._raw_extractor_if_own_norm(actor)
-        fusion, out = self._fusion()
-        actor.mu = fuse_mlp(actor.mu, fusion, out)
-        return actor
 
 
 class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
     """DMF actor for SB3's SAC: the first layer of ``latent_pi`` becomes the fusion layer."""
 
+    _fused_mlp = "latent_pi"
+
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
         self._set_dmf(primitives, freeze_branches, branch_norm)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-
-    def make_actor(self, features_extractor: Any = None) -> Any:
-        """SB3's SAC actor with ``latent_pi``'s first layer replaced by the fusion layer."""
-        actor = super().make_actor(features_extractor)
-        self._raw_extractor_if_own_norm(actor)
-        fusion, out = self._fusion()
-        actor.latent_pi = fuse_mlp(actor.latent_pi, fusion, out)
-        return actor
 
 
 def fusion_of(policy: nn.Module) -> FusionLayer:

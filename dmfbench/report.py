@@ -8,6 +8,7 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -252,6 +253,20 @@ def verdicts(frame: pd.DataFrame, cells: pd.DataFrame) -> list[Verdict]:
     return out
 
 
+def _save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
+    """PNG and SVG of a figure; SVG without a date, so the same results give the same files."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    paths = []
+    for suffix in ("png", "svg"):
+        path = out / f"{stem}.{suffix}"
+        fig.savefig(path, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
+        paths.append(path)
+    plt.close(fig)
+    return paths
+
+
 def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> list[Path]:
     import matplotlib
 
@@ -284,14 +299,7 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> lis
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
     axes.ravel()[0].legend(fontsize=7)
-    fig.tight_layout()
-    paths = []
-    for suffix in ("png", "svg"):
-        path = out / f"curves_{value}.{suffix}"
-        fig.savefig(path, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
-        paths.append(path)
-    plt.close(fig)
-    return paths
+    return _save_figure(fig, out, f"curves_{value}")
 
 
 def _plot_aggregate(table: pd.DataFrame, out: Path, label: int) -> list[Path]:
@@ -309,14 +317,7 @@ def _plot_aggregate(table: pd.DataFrame, out: Path, label: int) -> list[Path]:
     ax.set_xlabel(f"IQM success at checkpoint {label} (95% stratified bootstrap CI)")
     ax.set_xlim(0, 1)
     ax.invert_yaxis()
-    fig.tight_layout()
-    paths = []
-    for suffix in ("png", "svg"):
-        path = out / f"aggregate_iqm.{suffix}"
-        fig.savefig(path, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
-        paths.append(path)
-    plt.close(fig)
-    return paths
+    return _save_figure(fig, out, "aggregate_iqm")
 
 
 @dataclass

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
+from .jobs import folder_lock
 from .methods import parse_method
 from .models import ensure_writable
 from .primitives import ensure_primitives, is_complete, needed_primitives
@@ -21,14 +21,13 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
               primitive_names: Sequence[str] | None = None) -> RunSpec:
     """Validate every input of a run and return its :class:`RunSpec` (one-line errors)."""
     get_task(task)
-    variant = get_variant(task, env)
+    get_variant(task, env)  # validates the env name
     parsed = parse_method(method, available_primitives=len(primitives(task)))
     config = apply_overrides(get_profile(profile), overrides or [])
     if seed < 0:
         raise ValueError(f"seed {seed}: must be >= 0")
     names = tuple(primitive_names) if primitive_names else None
     needed_primitives(parsed, task, config, names)  # validates the primitive choice
-    del variant
     return RunSpec(method, task, env, seed, profile, config, names)
 
 
@@ -37,7 +36,6 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
             resume: bool = False) -> tuple[Path, list[CheckpointResult]]:
     """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete.
     With ``resume``, a partial run continues from its last snapshot."""
-    method = parse_method(spec.method)
     ensure_writable(results)
     folder = results / spec.run_id
     if is_complete(folder):
@@ -47,8 +45,6 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
         hook = None if progress is None else (
             lambda steps, total: progress(f"{run.task}/{run.env} {run.method}", steps, total))
-        from .jobs import folder_lock
-
         with folder_lock(out):
             return train_run(run, out, train_primitives(run), on_progress=hook, log=log,
                              resume=resume)
@@ -60,11 +56,4 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
         return ensure_primitives(run.task, names, run.profile, run.seed, run.config, results,
                                  train, log)
 
-    rows = train(spec, folder)
-    del method
-    return folder, rows
-
-
-def describe(folder: Path) -> dict:
-    """A run's ``config.json``."""
-    return json.loads((folder / "config.json").read_text())
+    return folder, train(spec, folder)

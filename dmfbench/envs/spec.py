@@ -29,6 +29,13 @@ OBSTACLE_SHAPES: dict[str, tuple[str, ...]] = {
 }
 
 
+def footprint_radius(shape: str, size: tuple[float, ...]) -> float:
+    """Radius of a circle containing a shape's footprint on the table, in any yaw."""
+    if shape == "cylinder":
+        return size[0]
+    return math.hypot(size[0], size[1])
+
+
 class VariantError(ValueError):
     """A variant specification is invalid; the message names the field and what is valid."""
 
@@ -52,9 +59,7 @@ class ObjectSpec:
     @property
     def footprint_radius(self) -> float:
         """Radius of a circle on the table that contains the object's footprint in any yaw."""
-        if self.shape == "cylinder":
-            return self.size[0]
-        return math.hypot(self.size[0], self.size[1])
+        return footprint_radius(self.shape, self.size)
 
 
 @dataclass(frozen=True)
@@ -77,9 +82,7 @@ class ObstacleSpec:
     @property
     def footprint_radius(self) -> float:
         """Radius of a circle that contains the obstacle's footprint."""
-        if self.shape == "cylinder":
-            return self.size[0]
-        return math.hypot(self.size[0], self.size[1])
+        return footprint_radius(self.shape, self.size)
 
 
 @dataclass(frozen=True)
