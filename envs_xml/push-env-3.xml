@@ -32,7 +32,7 @@
 			<site name="obstacle1" pos="0 0 0" size="0.01" rgba="0 0 0 0"/>
 		</body>
 
-		<body name="object0" pos="1.3631 0.7491 0.45">
+		<body name="object0" pos="1.25 0.53 0.45">
 			<!-- object: cereal_box, half-extents 0.035 0.0125 0.05 m, 0.8 kg -->
 			<joint name="object0:joint" type="free" damping="0.01"/>
 			<geom name="object0" type="box" size="0.035 0.0125 0.05" mass="0.8" condim="3" friction="0.7 0.005 0.0001" rgba="0.85 0.15 0.2 1"/>

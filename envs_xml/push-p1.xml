@@ -24,7 +24,7 @@
 			<geom name="table0" size="0.25 0.35 0.2" type="box" condim="3" mass="2000" friction="1 0.005 0.0001" rgba="0.6 0.45 0.3 1"/>
 		</body>
 
-		<body name="object0" pos="1.3631 0.7491 0.425">
+		<body name="object0" pos="1.25 0.53 0.425">
 			<!-- object: box, half-extents 0.025 0.025 0.025 m, 2 kg -->
 			<joint name="object0:joint" type="free" damping="0.01"/>
 			<geom name="object0" type="box" size="0.025 0.025 0.025" mass="2" condim="3" friction="1 0.005 0.0001" rgba="0.2 0.35 0.8 1"/>

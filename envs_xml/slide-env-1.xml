@@ -24,7 +24,7 @@
 			<geom name="table0" size="0.625 0.45 0.2" type="box" condim="3" mass="2000" friction="0.08 0.005 0.0001" rgba="0.7 0.5 0.3 1"/>
 		</body>
 
-		<body name="object0" pos="1.0133 0.7492 0.42">
+		<body name="object0" pos="1.7 1.1 0.42">
 			<!-- object: bread, half-extents 0.04 0.022 0.02 m, 1 kg -->
 			<joint name="object0:joint" type="free" damping="0.01"/>
 			<geom name="object0" type="box" size="0.04 0.022 0.012" pos="0 0 -0.008" mass="0.7" condim="3" friction="0.1 0.005 0.0001" rgba="0.82 0.6 0.3 1"/>

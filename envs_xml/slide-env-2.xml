@@ -28,7 +28,7 @@
 			<site name="obstacle0" pos="0 0 0" size="0.01" rgba="0 0 0 0"/>
 		</body>
 
-		<body name="object0" pos="1.0133 0.7492 0.425">
+		<body name="object0" pos="1.7 1.1 0.425">
 			<!-- object: lemon, half-extents 0.035 0.025 0.025 m, 0.5 kg -->
 			<joint name="object0:joint" type="free" damping="0.01"/>
 			<geom name="object0" type="ellipsoid" size="0.035 0.025 0.025" mass="0.48" condim="3" friction="0.12 0.005 0.0001" rgba="0.95 0.85 0.15 1"/>

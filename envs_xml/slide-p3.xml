@@ -24,7 +24,7 @@
 			<geom name="table0" size="0.625 0.45 0.2" type="box" condim="3" mass="2000" friction="0.2 0.005 0.0001" rgba="0.5 0.35 0.2 1"/>
 		</body>
 
-		<body name="object0" pos="1.0133 0.7492 0.42">
+		<body name="object0" pos="1.7 1.1 0.42">
 			<!-- object: cylinder, half-extents 0.025 0.02 m, 3 kg -->
 			<joint name="object0:joint" type="free" damping="0.1"/>
 			<geom name="object0" type="cylinder" size="0.025 0.02" mass="3" condim="3" friction="0.2 0.005 0.0001" rgba="0.2 0.35 0.8 1"/>

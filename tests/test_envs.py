@@ -145,17 +145,22 @@ def test_envs_xml_files_are_current_and_load(task: str, name: str, tmp_path) -> 
 
 
 def test_stock_primitive_matches_fetchpush() -> None:
-    """p1 of push is the stock FetchPush-v4 task: the same initial states and goals."""
-    import gymnasium_robotics
+    """p1 of push is the stock FetchPush-v4 task: the same states, goals and dynamics."""
+    import gymnasium_robotics  # noqa: F401
 
     gym.register_envs(gymnasium_robotics)
     stock = gym.make("FetchPush-v4")
     ours = gym.make("dmfbench/Push-p1-v0")
-    for seed in range(5):
+    for seed in range(3):
         a, _ = stock.reset(seed=seed)
         b, _ = ours.reset(seed=seed)
-        np.testing.assert_allclose(a["desired_goal"], b["desired_goal"], atol=2e-3)
-        np.testing.assert_allclose(a["observation"][:6], b["observation"][:6], atol=2e-3)
+        np.testing.assert_allclose(a["desired_goal"], b["desired_goal"], atol=1e-6)
+        stock.action_space.seed(seed)
+        for _ in range(50):
+            action = stock.action_space.sample()
+            a, *_ = stock.step(action)
+            b, *_ = ours.step(action)
+            np.testing.assert_allclose(a["observation"], b["observation"], atol=1e-6)
 
 
 @pytest.mark.parametrize(("task", "name"), [("push", "env-3"), ("slide", "env-2"), ("push", "p1")])

@@ -49,7 +49,7 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
             "robot0:slide0": task.robot_slide0,
             "robot0:slide1": 0.48,
             "robot0:slide2": 0.0,
-            "object0:joint": [*task.workspace_centre, object_z, 1.0, 0.0, 0.0, 0.0],
+            "object0:joint": [*task.object_park_xy, object_z, 1.0, 0.0, 0.0, 0.0],
         }
         MujocoFetchEnv.__init__(
             self,

@@ -115,7 +115,7 @@ def variant_xml(variant: VariantSpec) -> str:
 \t\t\t<geom name="table0" size="{_fmt(task.table_size)}" type="box" condim="3" mass="2000" friction="{surface.friction:.6g} 0.005 0.0001" rgba="{_fmt(surface.rgba)}"/>
 \t\t</body>
 {obstacles}
-\t\t<body name="object0" pos="{task.workspace_centre[0]:.6g} {task.workspace_centre[1]:.6g} {object_z:.6g}">
+\t\t<body name="object0" pos="{task.object_park_xy[0]:.6g} {task.object_park_xy[1]:.6g} {object_z:.6g}">
 \t\t\t<!-- object: {obj.shape}, half-extents {_fmt(obj.size)} m, {obj.mass:.6g} kg -->
 \t\t\t<joint name="object0:joint" type="free" damping="{obj.damping:.6g}"/>
 {geoms}

@@ -31,6 +31,9 @@ class TaskSpec:
     # Initial gripper xy after the robot's setup (measured from gymnasium-robotics); object and goal
     # sampling are centred on it, and obstacle ``xy`` offsets are relative to it.
     workspace_centre: tuple[float, float]
+    # Where the object waits while the robot moves into place at setup (as in the stock XML's
+    # initial qpos), so the gripper never knocks it over; each reset then moves it.
+    object_park_xy: tuple[float, float] = (1.25, 0.53)
     max_episode_steps: int = 50
 
     @property
@@ -79,6 +82,7 @@ SLIDE = TaskSpec(
     table_pos=(1.32441906, 0.75018422, 0.2),
     table_size=(0.625, 0.45, 0.2),
     workspace_centre=(1.0133, 0.7492),
+    object_park_xy=(1.7, 1.1),
 )
 
 TASK_SPECS: dict[str, TaskSpec] = {"push": PUSH, "slide": SLIDE}
