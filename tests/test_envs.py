@@ -146,7 +146,7 @@ def test_envs_xml_files_are_current_and_load(task: str, name: str, tmp_path) -> 
 
 def test_stock_primitive_matches_fetchpush() -> None:
     """p1 of push is the stock FetchPush-v4 task: the same states, goals and dynamics."""
-    import gymnasium_robotics  # noqa: F401
+    import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
     stock = gym.make("FetchPush-v4")
