@@ -87,8 +87,9 @@ PROFILES: dict[str, TrainConfig] = {
         _PAPER, epoch_steps=4, eval_episodes=3, primitive_epochs=200, net_arch=(64, 64),
         batch_size=64, buffer_size=20_000, learning_starts=100, updates_per_cycle=8),
     # At most ~15 minutes a run on one core; enough for trends to start to show.
+    # (dmf3-mgr, the slowest method at ~50 env steps/s, needs about 14 minutes for 40k steps.)
     "quick": dataclasses.replace(
-        _PAPER, epoch_steps=300, eval_episodes=20, primitive_epochs=200, net_arch=(256, 256),
+        _PAPER, epoch_steps=200, eval_episodes=20, primitive_epochs=200, net_arch=(256, 256),
         buffer_size=200_000),
     "paper": _PAPER,
 }
