@@ -167,7 +167,8 @@ class RayBackend:
         if storage not in ("driver", "shared"):
             raise ValueError(f"storage {storage!r}; valid: driver, shared")
         self.ray = ray
-        if not ray.is_initialized():
+        self.started_ray = not ray.is_initialized()
+        if self.started_ray:
             if address:
                 ray.init(address=address, log_to_driver=False)
             else:
@@ -215,6 +216,8 @@ class RayBackend:
 
     def close(self) -> None:
         """Leave Ray running if it was there before; shut down a Ray started for the grid."""
+        if self.started_ray:
+            self.ray.shutdown()
 
 
 def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool = False,
