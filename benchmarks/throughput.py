@@ -63,23 +63,10 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
     model.learn(max(config.learning_starts, 500), callback=NormalizerCallback())
     batch = model.replay_buffer.sample(config.batch_size)
     n = 100
+    model.gradient_step(batch)  # warm-up (allocations, optimiser state)
     start = time.perf_counter()
     for _ in range(n):
-        target = model.critic_targets(batch)
-        current = model.critic(batch.observations, batch.actions)
-        loss = sum(torch.nn.functional.mse_loss(q, target) for q in current)
-        model.critic.optimizer.zero_grad()
-        loss.backward()
-        model.critic.optimizer.step()
-        for p in model.critic.parameters():
-            p.requires_grad_(False)
-        pi = model.actor(batch.observations)
-        actor_loss = -model.critic.q1_forward(batch.observations, pi).mean() + pi.pow(2).mean()
-        model.actor.optimizer.zero_grad()
-        actor_loss.backward()
-        model.actor.optimizer.step()
-        for p in model.critic.parameters():
-            p.requires_grad_(True)
+        model.gradient_step(batch)
     t_update = (time.perf_counter() - start) / n
     ratio = config.updates_per_cycle / (config.episodes_per_cycle * 50)
     return {"t_env_ms": t_env * 1e3, "t_update_ms": t_update * 1e3, "updates_per_step": ratio,
@@ -121,19 +108,21 @@ def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str
     return {"steps_per_s": steps / elapsed, "seconds": elapsed, "peak_rss_mb": _peak_rss_mb()}
 
 
-def measure_dmfbench(profile: str, steps: int, method: str) -> dict[str, float]:
+def measure_dmfbench(profile: str, steps: int, method: str,
+                     overrides: dict[str, Any] | None = None) -> dict[str, float]:
     """dmfbench's training path (build_model + its callbacks) for ``method`` on push p1."""
     import tempfile
 
     import torch
 
     import dmfbench  # noqa: F401
+    from dmfbench.config import apply_overrides
     from dmfbench.methods import parse_method
     from dmfbench.models import save_policy
     from dmfbench.training import NormalizerCallback, build_model, make_env
 
     torch.set_num_threads(1)
-    config = _settings(profile)
+    config = apply_overrides(_settings(profile), overrides or {})
     parsed = parse_method(method)
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
@@ -200,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
         rows[f"dmfbench {method}"] = run_isolated(method, "dmfbench", args.profile, args.steps,
                                                   method)
+    if not config.adam_fused:
+        rows["dmfbench ddpg-her, adam_fused=true"] = run_isolated(
+            "fused", "dmfbench", args.profile, args.steps, "ddpg-her", {"adam_fused": True})
     plain = rows["plain SB3 DDPG+HER"].get("steps_per_s", float("nan"))
     base = rows["dmfbench ddpg-her"].get("steps_per_s", float("nan"))
     info = versions()

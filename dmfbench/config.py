@@ -63,7 +63,9 @@ class TrainConfig:
     primitive_reward: str = "sparse"
     # Transfer learning source primitive.
     tl_source: str = "p1"
-    # Compute.
+    # Compute. ``adam_fused`` uses torch's fused Adam kernel: the same update in one pass over
+    # memory (~2x faster optimiser steps), equal to the default kernel up to float rounding.
+    adam_fused: bool = False
     device: str = "auto"
     torch_threads: int = 1
 

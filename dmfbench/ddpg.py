@@ -67,41 +67,23 @@ class HerDDPG(DDPG):
         super()._setup_model()
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates."""
+        """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates.
+
+        Same computation as SB3's ``TD3.train`` (plus the recipe's extras), organised to do less
+        work for identical numbers: each batch's observations go through the (parameter-free)
+        features extractors once instead of five times, and the critic's weights are frozen
+        during the actor's backward pass, so their gradients are never computed.
+        """
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            target_q = self.critic_targets(replay_data)
-            current_q = self.critic(replay_data.observations, replay_data.actions)
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
-            critic_losses.append(critic_loss.item())
-            if not np.isfinite(critic_losses[-1]):
-                raise TrainingDiverged(f"critic loss is {critic_losses[-1]} at env step "
-                                       f"{self.num_timesteps} (update {self._n_updates})")
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            if self._n_updates % self.policy_delay == 0:
-                # The actor loss needs gradients w.r.t. the actions only: freezing the critic's
-                # weights skips computing their gradients (which SB3 computes and then discards).
-                critic_params = [p for p in self.critic.parameters() if p.requires_grad]
-                for p in critic_params:
-                    p.requires_grad_(False)
-                pi = self.actor(replay_data.observations)
-                actor_loss = -self.critic.q1_forward(replay_data.observations, pi).mean()
-                if self.action_l2 > 0:
-                    actor_loss = actor_loss + self.action_l2 * pi.pow(2).mean()
-                actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                self.actor.optimizer.step()
-                for p in critic_params:
-                    p.requires_grad_(True)
+            critic_loss, actor_loss = self.gradient_step(replay_data)
+            critic_losses.append(critic_loss)
+            if actor_loss is not None:
+                actor_losses.append(actor_loss)
                 if self.target_update == "step":
                     self._update_targets()
         if self.target_update == "cycle":
@@ -111,13 +93,57 @@ class HerDDPG(DDPG):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
-    @th.no_grad()
+    def gradient_step(self, replay_data: Any) -> tuple[float, float | None]:
+        """One critic step and (every ``policy_delay`` updates) one actor step on a batch.
+
+        Returns the critic loss and the actor loss (None when the actor did not step).
+        """
+        features = _BatchFeatures(self, replay_data)
+        target_q = self._targets(replay_data, features)
+        critic_input = th.cat([features.critic_obs, replay_data.actions], dim=1)
+        current_q = [q_net(critic_input) for q_net in self.critic.q_networks]
+        critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+        assert isinstance(critic_loss, th.Tensor)
+        critic_value = critic_loss.item()
+        if not np.isfinite(critic_value):
+            raise TrainingDiverged(f"critic loss is {critic_value} at env step "
+                                   f"{self.num_timesteps} (update {self._n_updates})")
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        if self._n_updates % self.policy_delay != 0:
+            return critic_value, None
+        # The actor loss needs gradients w.r.t. the actions only: freezing the critic's weights
+        # skips computing their gradients (which SB3 computes and then discards).
+        critic_params = [p for p in self.critic.parameters() if p.requires_grad]
+        for p in critic_params:
+            p.requires_grad_(False)
+        pi = self.actor.mu(features.actor_obs)
+        actor_loss = -self.critic.q_networks[0](th.cat([features.critic_obs, pi], dim=1)).mean()
+        if self.action_l2 > 0:
+            actor_loss = actor_loss + self.action_l2 * pi.pow(2).mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        for p in critic_params:
+            p.requires_grad_(True)
+        return critic_value, actor_loss.item()
+
     def critic_targets(self, replay_data: Any) -> th.Tensor:
         """Bellman targets r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] if asked."""
-        noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
-        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-        next_actions = (self.actor_target(replay_data.next_observations) + noise).clamp(-1, 1)
-        next_q = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+        return self._targets(replay_data, _BatchFeatures(self, replay_data))
+
+    @th.no_grad()
+    def _targets(self, replay_data: Any, features: _BatchFeatures) -> th.Tensor:
+        next_actions = self.actor_target.mu(features.actor_next)
+        if self.target_noise_clip > 0:  # TD3's target smoothing; DDPG's clip is 0 (no noise)
+            noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (next_actions + noise).clamp(-1, 1)
+        else:
+            next_actions = next_actions.clamp(-1, 1)
+        target_input = th.cat([features.critic_next, next_actions], dim=1)
+        next_q = th.cat([q_net(target_input) for q_net in self.critic_target.q_networks], dim=1)
         next_q, _ = th.min(next_q, dim=1, keepdim=True)
         target_q = replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_q
         if self.clip_return:
@@ -129,3 +155,30 @@ class HerDDPG(DDPG):
         polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
         polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+
+class _BatchFeatures:
+    """The features of one batch for the actor, critic and their targets, each computed once.
+
+    The features extractors hold no trainable parameters (normalisation and concatenation), so
+    their outputs do not change during an update; extractors that compute the same function (the
+    same class and normaliser) share one result.
+    """
+
+    def __init__(self, model: HerDDPG, replay_data: Any) -> None:
+        cache: dict[Any, th.Tensor] = {}
+
+        def features(module: Any, obs: Any) -> th.Tensor:
+            extractor = module.features_extractor
+            if any(True for _ in extractor.parameters()):
+                raise ValueError("HerDDPG needs parameter-free features extractors")
+            key = (type(extractor), id(getattr(extractor, "normalizer", extractor)), id(obs))
+            if key not in cache:
+                with th.no_grad():
+                    cache[key] = module.extract_features(obs, extractor)
+            return cache[key]
+
+        self.critic_obs = features(model.critic, replay_data.observations)
+        self.actor_obs = features(model.actor, replay_data.observations)
+        self.critic_next = features(model.critic_target, replay_data.next_observations)
+        self.actor_next = features(model.actor_target, replay_data.next_observations)

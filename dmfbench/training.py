@@ -112,6 +112,8 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     n_actions = int(np.prod(env.action_space.shape))
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch),
                                      "normalize": config.obs_norm, "obs_clip": config.obs_clip}
+    if config.adam_fused:
+        policy_kwargs["optimizer_kwargs"] = {"fused": True}
     sac = config.algo == "sac"
     policy_class: type = GoalSACPolicy if sac else GoalTD3Policy
     if method.init == "dmf":

@@ -92,3 +92,47 @@ def test_updates_per_cycle_and_target_schedule() -> None:
 def test_her_relabelling_fraction() -> None:
     model = _model("n_sampled_goal=4")
     assert model.replay_buffer.her_ratio == pytest.approx(0.8)
+
+
+def _reference_step(model: HerDDPG, batch: object) -> None:
+    """SB3's TD3/DDPG update through the modules' forward (features recomputed at each call), with
+    the critic's weights frozen during the actor's backward as HerDDPG does (which changes float
+    rounding of the actor's gradient, not its value)."""
+    with torch.no_grad():
+        next_actions = model.actor_target(batch.next_observations).clamp(-1, 1)
+        next_q = torch.cat(model.critic_target(batch.next_observations, next_actions), dim=1)
+        next_q, _ = torch.min(next_q, dim=1, keepdim=True)
+        target = batch.rewards + (1 - batch.dones) * model.gamma * next_q
+        target = target.clamp(-1.0 / (1.0 - model.gamma), 0.0)
+    current = model.critic(batch.observations, batch.actions)
+    loss = sum(torch.nn.functional.mse_loss(q, target) for q in current)
+    model.critic.optimizer.zero_grad()
+    loss.backward()
+    model.critic.optimizer.step()
+    model.critic.requires_grad_(False)
+    pi = model.actor(batch.observations)
+    actor_loss = -model.critic.q1_forward(batch.observations, pi).mean() + \
+        model.action_l2 * pi.pow(2).mean()
+    model.actor.optimizer.zero_grad()
+    actor_loss.backward()
+    model.actor.optimizer.step()
+    model.critic.requires_grad_(True)
+
+
+def test_gradient_step_equals_sb3_update() -> None:
+    """The lighter update (features computed once per batch) gives bit-identical weights."""
+    # Each model seeds the global RNGs HER sampling uses: build and fill them one after the other.
+    fast = _model()
+    fast.learn(300)
+    reference = _model()
+    reference.learn(300)
+    for _ in range(5):
+        batch = fast.replay_buffer.sample(16)
+        fast._n_updates += 1
+        fast.gradient_step(batch)
+        _reference_step(reference, batch)
+    for (name, a), (_, b) in zip(fast.policy.state_dict().items(),
+                                 reference.policy.state_dict().items()):
+        assert torch.equal(a, b), name
+    assert any(not torch.equal(a, b) for a, b in zip(
+        fast.policy.state_dict().values(), _model().policy.state_dict().values()))
