@@ -129,7 +129,22 @@ def _normalizer_kwargs(observation_space: spaces.Dict, normalize: bool, obs_clip
     return normalizer
 
 
-class GoalTD3Policy(TD3Policy):
+class _CheapModeSwitch:
+    """SB3 calls ``set_training_mode`` before every ``predict`` (once per env step), which walks
+    every submodule; skip the walk when the actor and critic are already in that mode."""
+
+    training: bool
+    actor: nn.Module
+    critic: nn.Module
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Put the policy in training or evaluation mode (a no-op when it already is)."""
+        if self.training == mode and self.actor.training == mode and self.critic.training == mode:
+            return
+        super().set_training_mode(mode)  # type: ignore[misc]
+
+
+class GoalTD3Policy(_CheapModeSwitch, TD3Policy):
     """SB3's TD3/DDPG policy on observation || goal, normalised by one shared running normaliser."""
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
@@ -139,7 +154,7 @@ class GoalTD3Policy(TD3Policy):
         self.obs_normalizer = normalizer
 
 
-class GoalSACPolicy(SACPolicy):
+class GoalSACPolicy(_CheapModeSwitch, SACPolicy):
     """SB3's SAC policy on observation || goal, normalised by one shared running normaliser."""
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,

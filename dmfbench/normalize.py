@@ -35,7 +35,21 @@ class RunningNormalizer(nn.Module):
     @torch.no_grad()
     def update(self, batch: np.ndarray | torch.Tensor) -> None:
         """Add a batch (n, size) to the statistics and refresh mean and std."""
-        x = torch.as_tensor(np.asarray(batch), dtype=torch.float64).reshape(-1, self.sum.numel())
+        if self.sum.device.type == "cpu":
+            # Called once per env step: numpy on views of the CPU buffers costs a fraction of the
+            # equivalent torch calls on such small arrays, for the same float64 arithmetic.
+            x = np.asarray(batch, dtype=np.float64).reshape(-1, self.sum.numel())
+            count, total, total_sq = self.count.numpy(), self.sum.numpy(), self.sumsq.numpy()
+            count += x.shape[0]
+            total += x.sum(0)
+            total_sq += (x * x).sum(0)
+            mean = total / count
+            var = np.maximum(total_sq / count - mean * mean, 0.0)
+            self.mean.numpy()[:] = mean
+            self.std.numpy()[:] = np.sqrt(np.maximum(var, self.eps**2))
+            return
+        x = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
+                            device=self.sum.device).reshape(-1, self.sum.numel())
         self.count += x.shape[0]
         self.sum += x.sum(0)
         self.sumsq += (x * x).sum(0)
