@@ -21,7 +21,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import HerReplayBuffer
+
+from .buffers import HerBuffer
 
 DEFAULT_ALPHA = (0.3, 0.35, 0.35)
 DEFAULT_ETA = 0.05
@@ -171,7 +172,7 @@ class _GoalFreeInfos:
         return {"mgr_goal_free": self.values[index]}
 
 
-class MGRReplayBuffer(HerReplayBuffer):
+class MGRReplayBuffer(HerBuffer):
     """SB3's HerReplayBuffer that recomputes MGR exactly for relabelled goals, fast.
 
     SB3 hands ``compute_reward`` the stored info of each sampled transition when

@@ -24,12 +24,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import SAC, TD3, HerReplayBuffer
+from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
 from . import __version__
+from .buffers import HerBuffer
 from .config import RunSpec, TrainConfig
 from .ddpg import HerDDPG, TrainingDiverged
 from .envs import get_variant
@@ -130,7 +131,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         "tau": config.tau, "gamma": config.gamma,
         "train_freq": (config.episodes_per_cycle, "episode"),
         "gradient_steps": config.updates_per_cycle,
-        "replay_buffer_class": MGRReplayBuffer if method.uses_mgr else HerReplayBuffer,
+        "replay_buffer_class": MGRReplayBuffer if method.uses_mgr else HerBuffer,
         "replay_buffer_kwargs": {"n_sampled_goal": config.n_sampled_goal,
                                  "goal_selection_strategy": config.goal_selection_strategy},
         "policy_kwargs": policy_kwargs, "seed": seed, "device": device, "verbose": 0,

@@ -1,0 +1,47 @@
+"""HerBuffer draws exactly SB3's HerReplayBuffer minibatches, before and after the buffer wraps."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+from stable_baselines3 import HerReplayBuffer
+
+from dmfbench.buffers import HerBuffer
+from dmfbench.config import apply_overrides, get_profile
+from dmfbench.methods import parse_method
+from dmfbench.training import build_model, make_env
+
+
+def _same_samples(fast: HerBuffer) -> None:
+    plain = copy.copy(fast)
+    plain.__class__ = HerReplayBuffer  # SB3's own sample() on the very same arrays
+    plain.env = fast.env  # copy() drops it, as SB3 does when pickling
+    for seed in range(3):
+        np.random.seed(seed)
+        a = [fast.sample(64) for _ in range(3)]
+        np.random.seed(seed)
+        b = [plain.sample(64) for _ in range(3)]
+        for x, y in zip(a, b):
+            for key in x.observations:
+                assert torch.equal(x.observations[key], y.observations[key])
+                assert torch.equal(x.next_observations[key], y.next_observations[key])
+            assert torch.equal(x.actions, y.actions)
+            assert torch.equal(x.rewards, y.rewards)
+            assert torch.equal(x.dones, y.dones)
+
+
+def test_her_buffer_matches_sb3_and_tracks_new_data() -> None:
+    config = apply_overrides(get_profile("smoke"), ["buffer_size=420", "learning_starts=100"])
+    model = build_model(parse_method("ddpg-her"), config,
+                        make_env("push", "p1", config, mgr=False, noise_std=0.0), seed=0)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, HerBuffer)
+    model.learn(300)
+    _same_samples(buffer)
+    before = buffer._valid_indices().copy()
+    model.learn(300, reset_num_timesteps=False)  # wraps: old episodes are overwritten
+    assert buffer.full
+    assert not np.array_equal(before, buffer._valid_indices())
+    _same_samples(buffer)
