@@ -72,6 +72,24 @@ def plot(curves: pd.DataFrame, out: Path, title: str) -> Path:
     return path
 
 
+def summarise(curves: pd.DataFrame, marks: tuple[int, ...] = (100_000, 250_000),
+              threshold: float = 0.5) -> str:
+    """Markdown table: per seed, success at each mark (or "-" if not reached yet), the first env
+    step with success >= ``threshold``, and the last checkpoint."""
+    header = ["seed", *[f"success @ {m // 1000}k" for m in marks],
+              f"first step with success >= {threshold}", "last checkpoint"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for seed, group in curves.sort_values("env_steps").groupby("seed"):
+        at = dict(zip(group.env_steps, group.success_rate))
+        reached = group[group.success_rate >= threshold]
+        first = f"{int(reached.env_steps.iloc[0]):,}" if len(reached) else "not reached"
+        last = group.iloc[-1]
+        cells = [str(seed), *[f"{at[m]:.2f}" if m in at else "-" for m in marks], first,
+                 f"{last.success_rate:.2f} @ {int(last.env_steps):,}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, train the seeds (in parallel with ``--workers``), write CSV and plot."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -97,8 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     name = f"{args.method}_{args.task}_{args.env}"
     curves.to_csv(out / f"{name}.csv", index=False)
     path = plot(curves, out, f"{args.method} {args.task}/{args.env}")
+    summary = summarise(curves)
+    (out / f"{name}_summary.md").write_text(summary)
     print(curves.pivot_table(index="env_steps", columns="seed", values="success_rate"))
-    print(f"wrote {out / (name + '.csv')} and {path}")
+    print(summary)
+    print(f"wrote {out / (name + '.csv')}, {out / (name + '_summary.md')} and {path}")
     return 0
 
 
