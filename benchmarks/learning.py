@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=250_000)
     parser.add_argument("--every", type=int, default=10_000)
-    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--set", action="append", default=[], help="config override key=value")
     parser.add_argument("--workers", type=int, default=1)

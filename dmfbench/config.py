@@ -88,11 +88,12 @@ PROFILES: dict[str, TrainConfig] = {
     "smoke": dataclasses.replace(
         _PAPER, epoch_steps=4, eval_episodes=3, primitive_epochs=200, net_arch=(64, 64),
         batch_size=64, buffer_size=20_000, learning_starts=100, updates_per_cycle=8),
-    # At most ~15 minutes a run on one core; enough for trends to start to show.
-    # (dmf3-mgr, the slowest method at ~50 env steps/s, needs about 14 minutes for 40k steps.)
+    # 100k env steps: where docs/LEARNING.md's curves first separate MGR from sparse DDPG-HER
+    # on push env-1 (~14 min a run on one core; dmf3-mgr, the slowest, ~30 min). Primitives use
+    # MGR: sparse ones have not learned to push by 100k steps, so fusing them would test nothing.
     "quick": dataclasses.replace(
-        _PAPER, epoch_steps=200, eval_episodes=20, primitive_epochs=200, net_arch=(256, 256),
-        buffer_size=200_000),
+        _PAPER, epoch_steps=500, eval_episodes=50, primitive_epochs=200, net_arch=(256, 256),
+        buffer_size=200_000, primitive_reward="mgr"),
     "paper": _PAPER,
 }
 
