@@ -65,6 +65,11 @@ class HerDDPG(DDPG):
         if not hasattr(self, "_explore_rng"):
             self._explore_rng = np.random.default_rng(self.seed)
         super()._setup_model()
+        # gradient_step reuses each batch's features across the actor, critic and targets, which
+        # is only exact when no extractor has trainable parameters: check once, not per update.
+        for module in (self.actor, self.actor_target, self.critic, self.critic_target):
+            if any(True for _ in module.features_extractor.parameters()):
+                raise ValueError("HerDDPG needs parameter-free features extractors")
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates.
@@ -170,8 +175,6 @@ class _BatchFeatures:
 
         def features(module: Any, obs: Any) -> th.Tensor:
             extractor = module.features_extractor
-            if any(True for _ in extractor.parameters()):
-                raise ValueError("HerDDPG needs parameter-free features extractors")
             key = (type(extractor), id(getattr(extractor, "normalizer", extractor)), id(obs))
             if key not in cache:
                 with th.no_grad():
