@@ -238,9 +238,24 @@ class RunSpec:
     config: TrainConfig
     primitives: tuple[str, ...] | None = field(default=None)
 
+    def digest(self) -> str:
+        """Short hash of what shapes this run: its config with the fields its method never reads
+        set to their defaults, plus its primitives when they are not the method's default
+        choice (``make_spec`` stores ``None`` for the default)."""
+        from .methods import parse_method
+
+        unused = parse_method(self.method).unused_fields
+        defaults = TrainConfig()
+        relevant = dataclasses.replace(
+            self.config, **{name: getattr(defaults, name) for name in unused})
+        if self.primitives is None:
+            return relevant.digest()
+        payload = {"config": relevant.to_dict(), "primitives": list(self.primitives)}
+        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:8]
+
     @property
     def run_id(self) -> str:
-        """Folder name of the run, unique per method, task, env, seed, profile and config."""
-        return (f"{self.task}_{self.env}_{self.method}_s{self.seed}_{self.profile}_"
-                f"{self.config.digest()}")
+        """Folder name of the run, unique per method, task, env, seed, profile, the config
+        fields the method uses and its primitives."""
+        return f"{self.task}_{self.env}_{self.method}_s{self.seed}_{self.profile}_{self.digest()}"
 

@@ -12,6 +12,10 @@ from dataclasses import dataclass
 
 REWARDS = ("sparse", "mgr")
 INITS = ("scratch", "tl", "dmf")
+# Config fields read only by methods that start from primitives, by TL, and by DMF.
+PRIMITIVE_FIELDS = ("primitive_epochs", "primitive_reward")
+TL_FIELDS = ("tl_source",)
+DMF_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init")
 
 
 @dataclass(frozen=True)
@@ -27,6 +31,14 @@ class Method:
     def uses_mgr(self) -> bool:
         """Whether training uses the MGR reward."""
         return self.reward == "mgr"
+
+    @property
+    def unused_fields(self) -> tuple[str, ...]:
+        """Config fields this method never reads: they are left out of its run's identity, so
+        changing them (e.g. ``primitive_reward`` for a scratch run) does not force a rerun."""
+        if self.init == "scratch":
+            return PRIMITIVE_FIELDS + TL_FIELDS + DMF_FIELDS
+        return DMF_FIELDS if self.init == "tl" else TL_FIELDS
 
     @property
     def description(self) -> str:

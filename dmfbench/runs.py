@@ -27,7 +27,9 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
     if seed < 0:
         raise ValueError(f"seed {seed}: must be >= 0")
     names = tuple(primitive_names) if primitive_names else None
-    needed_primitives(parsed, task, config, names)  # validates the primitive choice
+    chosen = needed_primitives(parsed, task, config, names)  # validates the primitive choice
+    if names is not None and chosen == needed_primitives(parsed, task, config, None):
+        names = None  # the default choice, named: the same run as leaving it out
     return RunSpec(method, task, env, seed, profile, config, names)
 
 

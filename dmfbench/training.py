@@ -220,7 +220,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
     return {
         "run_id": run.run_id, "status": status, "method": run.method, "task": run.task,
         "env": run.env, "seed": run.seed, "profile": run.profile,
-        "config": run.config.to_dict(), "config_digest": run.config.digest(),
+        "config": run.config.to_dict(), "config_digest": run.digest(),
         "reward": method.reward, "init": method.init,
         "primitives": [str(p) for p in primitive_dirs],
         "checkpoint_env_steps": {str(r.label): r.env_steps for r in rows},

@@ -52,3 +52,25 @@ def test_config_file(tmp_path) -> None:
                                       "--out", str(tmp_path / "r")])
     assert result.exit_code == 2 and "unknown key 'gama'" in result.output
     assert not (tmp_path / "r").exists()
+
+
+def test_run_identity_follows_what_the_method_uses() -> None:
+    from dmfbench.runs import make_spec
+
+    def run_id(method: str, overrides: tuple[str, ...] = (), names: list[str] | None = None) -> str:
+        return make_spec(method, "push", "env-1", 0, "quick", list(overrides), names).run_id
+
+    # A scratch run never reads primitive, TL or DMF options: changing them keeps its folder.
+    assert run_id("ddpg-her") == run_id("ddpg-her", ("primitive_reward=sparse",
+                                                     "dmf_critic_init=primitive", "tl_source=p2"))
+    # ... but every option it does read moves it to a new folder.
+    assert run_id("ddpg-her") != run_id("ddpg-her", ("noise_std=0.1",))
+    # DMF reads its own options and the primitives' reward, not TL's source.
+    assert run_id("dmf2-mgr") != run_id("dmf2-mgr", ("dmf_critic_init=primitive",))
+    assert run_id("dmf2-mgr") != run_id("dmf2-mgr", ("primitive_reward=sparse",))
+    assert run_id("dmf2-mgr") == run_id("dmf2-mgr", ("tl_source=p2",))
+    assert run_id("tl") != run_id("tl", ("tl_source=p2",))
+    # Naming the default primitives is the same run; other primitives are another run.
+    assert run_id("dmf2-mgr") == run_id("dmf2-mgr", names=["p1", "p2"])
+    assert run_id("dmf2-mgr") != run_id("dmf2-mgr", names=["p2", "p3"])
+    assert run_id("tl") != run_id("tl", names=["p3"])
