@@ -42,7 +42,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
                           "wall_s": r.wall_s, "run": folder.name} for r in rows])
 
 
-def plot(curves: pd.DataFrame, out: Path, title: str) -> Path:
+def plot(curves: pd.DataFrame, path: Path, title: str) -> Path:
     """Success against env steps per seed, their mean, and the plain-SB3 anchor."""
     import matplotlib
 
@@ -66,7 +66,6 @@ def plot(curves: pd.DataFrame, out: Path, title: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    path = out / f"{title.replace(' ', '_').replace('/', '-')}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -112,9 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(args.workers) as pool:
         curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
-    name = f"{args.method}_{args.task}_{args.env}"
+    # Overrides are part of the name, so ablations never overwrite the full recipe's curves.
+    name = "_".join([args.method, args.task, args.env,
+                     *(item.replace("=", "-") for item in args.set)])
     curves.to_csv(out / f"{name}.csv", index=False)
-    path = plot(curves, out, f"{args.method} {args.task}/{args.env}")
+    path = plot(curves, out / f"{name}.png",
+                " ".join([args.method, f"{args.task}/{args.env}", *args.set]))
     summary = summarise(curves)
     (out / f"{name}_summary.md").write_text(summary)
     print(curves.pivot_table(index="env_steps", columns="seed", values="success_rate"))
