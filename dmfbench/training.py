@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import platform
@@ -70,8 +71,12 @@ def resolve_device(name: str) -> str:
     return name
 
 
+@functools.cache
 def code_version() -> str:
-    """Package version plus the git commit of the source tree when there is one."""
+    """Package version plus the git commit of the source tree when there is one.
+
+    Read once per process (the first run it trains calls it), so a long run records the code it
+    loaded, not a commit made while it was training."""
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
@@ -322,6 +327,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     from .snapshot import load_snapshot, read_pointer
 
     config = run.config
+    code_version()  # pin the recorded version to the code as loaded now
     method = parse_method(run.method)
     device = resolve_device(config.device)
     torch.set_num_threads(config.torch_threads)
