@@ -42,8 +42,9 @@ def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
                           "wall_s": r.wall_s, "run": folder.name} for r in rows])
 
 
-def plot(curves: pd.DataFrame, path: Path, title: str) -> Path:
-    """Success against env steps per seed, their mean, and the plain-SB3 anchor."""
+def plot(curves: pd.DataFrame, path: Path, title: str, with_anchor: bool = True) -> Path:
+    """Success against env steps per seed, their mean, and (FetchPush only, where it was
+    measured) the plain-SB3 anchor."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,7 +57,8 @@ def plot(curves: pd.DataFrame, path: Path, title: str) -> Path:
         ax.plot(group.env_steps, group.success_rate, alpha=0.4, label=f"seed {seed}")
     mean = curves.groupby("env_steps").success_rate.mean()
     ax.plot(mean.index, mean.values, color="black", lw=2, label="dmfbench (mean)")
-    for (config, group), style in zip(anchor.groupby("config"), ("--", ":", "-.")):
+    for (config, group), style in zip(anchor.groupby("config") if with_anchor else [],
+                                      ("--", ":", "-.")):
         ax.plot(group.env_steps, group.success_rate, style, color="tab:red",
                 label=f"plain SB3 anchor: {config}")
     ax.set_xlabel("env steps")
@@ -116,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
                      *(item.replace("=", "-") for item in args.set)])
     curves.to_csv(out / f"{name}.csv", index=False)
     path = plot(curves, out / f"{name}.png",
-                " ".join([args.method, f"{args.task}/{args.env}", *args.set]))
+                " ".join([args.method, f"{args.task}/{args.env}", *args.set]),
+                with_anchor=args.task == "push")
     summary = summarise(curves)
     (out / f"{name}_summary.md").write_text(summary)
     print(curves.pivot_table(index="env_steps", columns="seed", values="success_rate"))
