@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .methods import parse_method
+
 PAPER_CHECKPOINTS = (50, 100, 150, 200)
 ALGOS = ("ddpg", "td3", "sac")
 
@@ -242,8 +244,6 @@ class RunSpec:
         """Short hash of what shapes this run: its config with the fields its method never reads
         set to their defaults, plus its primitives when they are not the method's default
         choice (``make_spec`` stores ``None`` for the default)."""
-        from .methods import parse_method
-
         unused = parse_method(self.method).unused_fields
         defaults = TrainConfig()
         relevant = dataclasses.replace(
