@@ -115,12 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
     # Overrides are part of the name, so ablations never overwrite the full recipe's curves.
     name = "_".join([args.method, args.task, args.env,
-                     *(item.replace("=", "-") for item in args.set)])
+                     *(item.replace("=", "-").replace(",", "-") for item in args.set)])
     curves.to_csv(out / f"{name}.csv", index=False)
     path = plot(curves, out / f"{name}.png",
                 " ".join([args.method, f"{args.task}/{args.env}", *args.set]),
                 with_anchor=args.task == "push")
-    summary = summarise(curves)
+    summary = summarise(curves, marks=tuple(sorted({100_000, 250_000, args.steps})))
     (out / f"{name}_summary.md").write_text(summary)
     print(curves.pivot_table(index="env_steps", columns="seed", values="success_rate"))
     print(summary)
