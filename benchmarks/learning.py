@@ -77,7 +77,8 @@ def summarise(curves: pd.DataFrame, marks: tuple[int, ...] = (100_000, 250_000),
               threshold: float = 0.5) -> str:
     """Markdown table: per seed, success at each mark (or "-" if not reached yet), the first env
     step with success >= ``threshold``, and the last checkpoint."""
-    header = ["seed", *[f"success @ {m // 1000}k" for m in marks],
+    header = ["seed", *[f"success @ {m // 1000}k" if m % 1000 == 0 else f"success @ {m:,}"
+                        for m in marks],
               f"first step with success >= {threshold}", "last checkpoint"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for seed, group in curves.sort_values("env_steps").groupby("seed"):
@@ -111,8 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with ProcessPoolExecutor(args.workers) as pool:
-        curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
+    if args.workers == 1:  # in this process: tracebacks and Ctrl-C as usual
+        curves = pd.concat([run_seed(args, seed) for seed in args.seeds])
+    else:
+        with ProcessPoolExecutor(args.workers) as pool:
+            curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
     # Overrides are part of the name, so ablations never overwrite the full recipe's curves.
     name = "_".join([args.method, args.task, args.env,
                      *(item.replace("=", "-").replace(",", "-") for item in args.set)])
