@@ -92,6 +92,13 @@ def summarise(curves: pd.DataFrame, marks: tuple[int, ...] = (100_000, 250_000),
     return "\n".join(lines) + "\n"
 
 
+def output_name(method: str, task: str, env: str, overrides: list[str]) -> str:
+    """File stem of a curve: ``<method>_<task>_<env>[_<key>-<value>...]``. Overrides are part of
+    the name, so ablations never overwrite the full recipe's curves; no ``=`` or ``,`` in it."""
+    return "_".join([method, task, env,
+                     *(item.replace("=", "-").replace(",", "-") for item in overrides)])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, train the seeds (in parallel with ``--workers``), write CSV and plot."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -117,9 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         with ProcessPoolExecutor(args.workers) as pool:
             curves = pd.concat(pool.map(run_seed, [args] * len(args.seeds), args.seeds))
-    # Overrides are part of the name, so ablations never overwrite the full recipe's curves.
-    name = "_".join([args.method, args.task, args.env,
-                     *(item.replace("=", "-").replace(",", "-") for item in args.set)])
+    name = output_name(args.method, args.task, args.env, args.set)
     curves.to_csv(out / f"{name}.csv", index=False)
     path = plot(curves, out / f"{name}.png",
                 " ".join([args.method, f"{args.task}/{args.env}", *args.set]),

@@ -32,7 +32,8 @@ def test_curves_per_seed_resume_and_replot(tmp_path: Path) -> None:
             "--results", str(tmp_path / "results"), "--out", str(tmp_path / "out"),
             *(arg for item in tiny for arg in ("--set", item))]
     assert harness.main(args) == 0
-    name = "ddpg-her_push_p1_" + "_".join(o.replace("=", "-").replace(",", "-") for o in tiny)
+    name = harness.output_name("ddpg-her", "push", "p1", tiny)
+    assert name.startswith("ddpg-her_push_p1_primitive_epochs-200_") and "net_arch-32-32" in name
     curves = pd.read_csv(tmp_path / "out" / f"{name}.csv")
     # One row per seed and checkpoint, at the env steps asked for.
     assert sorted(curves.seed.unique()) == [0, 1]
@@ -43,7 +44,7 @@ def test_curves_per_seed_resume_and_replot(tmp_path: Path) -> None:
     assert "success @ 200 |" in summary[0]  # --steps is one of the marks
     assert (tmp_path / "out" / f"{name}.png").stat().st_size > 0
 
-    # A second call resumes the finished runs (nothing retrained: same wall times), and
+    # A second call resumes the finished runs (nothing retrained: same curves), and
     # --no-train plots what the folders hold, giving the same curves.
     assert harness.main(args) == 0
     again = pd.read_csv(tmp_path / "out" / f"{name}.csv")
