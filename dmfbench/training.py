@@ -77,12 +77,21 @@ def code_version() -> str:
 
     Read once per process (the first run it trains calls it), so a long run records the code it
     loaded, not a commit made while it was training."""
+    return source_version(Path(__file__).parent)
+
+
+def source_version(package_dir: Path) -> str:
+    """``<version>+g<commit>`` for the git checkout holding ``package_dir``, ``.dirty`` appended
+    when files under ``package_dir`` have uncommitted changes; the bare version outside git.
+
+    Only the package's own files count: the learning harness rewrites tracked CSVs under
+    ``docs/``, which must not mark the runs that follow as trained by modified code."""
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                text=True, timeout=5, cwd=package_dir).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "."],
                                capture_output=True, text=True, timeout=5,
-                               cwd=Path(__file__).parent).stdout.strip()
+                               cwd=package_dir).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit, dirty = "", ""
     if not commit:
