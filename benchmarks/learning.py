@@ -33,6 +33,9 @@ def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
 
         folder = Path(args.results) / spec.run_id
         rows = read_rows(folder) if (folder / "checkpoints.csv").exists() else []
+        if not rows:  # a curve file rebuilt now would silently lose this seed's earlier rows
+            print(f"[seed {seed}] no checkpoints in {folder}; this seed is left out",
+                  file=sys.stderr, flush=True)
     else:
         folder, rows = execute(spec, Path(args.results), resume=True,
                                log=lambda line: print(f"[seed {seed}] {line}", flush=True))

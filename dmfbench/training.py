@@ -86,12 +86,13 @@ def source_version(package_dir: Path) -> str:
 
     Only the package's own files count: the learning harness rewrites tracked CSVs under
     ``docs/``, which must not mark the runs that follow as trained by modified code."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, timeout=5,
+                              cwd=package_dir).stdout.strip()
+
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=5, cwd=package_dir).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "."],
-                               capture_output=True, text=True, timeout=5,
-                               cwd=package_dir).stdout.strip()
+        commit = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".")
     except (OSError, subprocess.SubprocessError):
         commit, dirty = "", ""
     if not commit:

@@ -8,6 +8,7 @@ from pathlib import Path
 from types import ModuleType
 
 import pandas as pd
+import pytest
 
 from .conftest import TINY
 
@@ -23,7 +24,8 @@ def load_harness() -> ModuleType:
     return module
 
 
-def test_curves_per_seed_resume_and_replot(tmp_path: Path) -> None:
+def test_curves_per_seed_resume_and_replot(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
     harness = load_harness()
     # The harness sets epoch_steps, checkpoints and eval_episodes itself; the rest keeps it tiny.
     tiny = [o for o in TINY if not o.startswith(("epoch_steps", "eval_episodes"))]
@@ -53,6 +55,13 @@ def test_curves_per_seed_resume_and_replot(tmp_path: Path) -> None:
     assert harness.main([*args, "--no-train"]) == 0
     pd.testing.assert_frame_equal(curves, pd.read_csv(tmp_path / "out" / f"{name}.csv"),
                                   check_exact=False, atol=1e-3)
+    # A seed with no run folder is left out of the replot, and says so.
+    capsys.readouterr()
+    seeds_at = args.index("--seeds")
+    with_missing = [*args[:seeds_at + 1], "0", "1", "5", *args[seeds_at + 3:], "--no-train"]
+    assert harness.main(with_missing) == 0
+    assert "[seed 5] no checkpoints in" in capsys.readouterr().err
+    assert sorted(pd.read_csv(tmp_path / "out" / f"{name}.csv").seed.unique()) == [0, 1]
 
 
 def test_summary_marks_first_threshold_crossing() -> None:
