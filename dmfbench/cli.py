@@ -101,19 +101,25 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
     _load_variants(variants)
     rows = [{"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
              "surface": v.surface.name, "surface_friction": v.surface.friction,
+             "object_friction": v.object.friction,
+             "table_contact_friction": v.table_contact_friction,
              "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description}
             for v in list_variants(task)]
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
     table = Table(title="dmfbench environment suite")
-    for col in ("task", "name", "role", "object", "surface (friction)", "obstacles", "gym id"):
+    for col in ("task", "name", "role", "object (friction)", "surface",
+                "object-table friction", "obstacles", "gym id"):
         table.add_column(col)
     for r in rows:
-        table.add_row(r["task"], r["name"], r["role"], r["object"],
-                      f"{r['surface']} ({r['surface_friction']:g})", str(r["obstacles"]),
+        table.add_row(r["task"], r["name"], r["role"], f"{r['object']} ({r['object_friction']:g})",
+                      r["surface"], f"{r['table_contact_friction']:g}", str(r["obstacles"]),
                       r["gym_id"])
     console.print(table)
+    console.print("object-table friction: what MuJoCo uses for that contact (the surface's, set "
+                  "by an explicit contact pair). The object's friction applies against the gripper and "
+                  "obstacles (MuJoCo takes the larger value there).", highlight=False)
 
 
 @envs_app.command("show")
@@ -127,6 +133,7 @@ def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3
     import gymnasium as gym
 
     from .envs import get_variant
+    from .envs.probe import table_contact_friction
 
     _load_variants(variants)
     spec = get_variant(task, name)
@@ -137,6 +144,7 @@ def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3
             "action_dims": list(env.action_space.shape),
             "max_episode_steps": env.spec.max_episode_steps,
             "success_threshold_m": env.unwrapped.distance_threshold,
+            "table_contact_friction": table_contact_friction(env.unwrapped.model),
             "obstacle_positions": env.unwrapped.obstacle_positions.tolist()}
     env.close()
     typer.echo(json.dumps(info, indent=2))

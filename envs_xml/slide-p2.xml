@@ -34,5 +34,10 @@
 		<light directional="true" ambient="0.2 0.2 0.2" diffuse="0.8 0.8 0.8" specular="0.3 0.3 0.3" castshadow="false" pos="0 0 4" dir="0 0 -1" name="light0"/>
 	</worldbody>
 
+	<contact>
+		<!-- The object-table contact uses the surface's friction as it is (without a pair MuJoCo takes the larger of the two geoms' frictions). -->
+		<pair geom1="object0" geom2="table0" condim="3" friction="0.05 0.05 0.005 0.0001 0.0001"/>
+	</contact>
+
 	<actuator/>
 </mujoco>

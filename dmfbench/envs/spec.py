@@ -21,7 +21,8 @@ SHAPES: dict[str, tuple[str, ...]] = {
     "cylinder": ("radius", "half_height"),
     "bread": ("half_length", "half_width", "half_height"),
     "lemon": ("semi_axis_x", "semi_axis_y", "semi_axis_z"),
-    "cereal_box": ("half_depth", "half_width", "half_height"),
+    # Lying on its back: a box stood upright tips under the hand (see ``suite.py``).
+    "cereal_box": ("half_length", "half_width", "half_height"),
 }
 OBSTACLE_SHAPES: dict[str, tuple[str, ...]] = {
     "box": ("half_x", "half_y", "half_z"),
@@ -42,7 +43,11 @@ class VariantError(ValueError):
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """The manipulated object: one of ``SHAPES``, with half-extents in metres."""
+    """The manipulated object: one of ``SHAPES``, with half-extents in metres.
+
+    ``friction`` is the object's side of its contacts with the gripper and the obstacles, where
+    MuJoCo uses the larger of the two geoms' values; on the table the surface's friction rules
+    (see :class:`SurfaceSpec`)."""
 
     shape: str = "box"
     size: tuple[float, ...] = (0.025, 0.025, 0.025)
@@ -64,7 +69,11 @@ class ObjectSpec:
 
 @dataclass(frozen=True)
 class SurfaceSpec:
-    """The table top: a name for people and a sliding friction coefficient for MuJoCo."""
+    """The table top: a name for people and the sliding friction of the object-table contact.
+
+    The model declares that contact as an explicit MuJoCo ``<pair>`` with ``friction``, so it is
+    used as it is, whatever the object's own friction (without it MuJoCo would take the larger of
+    the two, and a surface slipperier than the object would have no effect)."""
 
     name: str = "wood"
     friction: float = 1.0
@@ -96,6 +105,11 @@ class VariantSpec:
     object: ObjectSpec
     surface: SurfaceSpec
     obstacles: tuple[ObstacleSpec, ...] = field(default_factory=tuple)
+
+    @property
+    def table_contact_friction(self) -> float:
+        """The sliding friction MuJoCo uses between the object and the table."""
+        return self.surface.friction
 
     @property
     def gym_id(self) -> str:

@@ -5,6 +5,14 @@ mass, joint damping), as the paper's M_p1..M_pn. Targets change the object's sha
 lemon, cereal box), the surface, and add fixed obstacles. Sizes are real-world proportions scaled so
 the Fetch gripper can push or slide them (a loaf 25x12x10 cm, a lemon 7x5x5 cm, a cereal box
 30x20x7 cm, each scaled to a few centimetres).
+
+The cereal box lies on its back (10 x 7 x 2.5 cm). Stood upright (2.5 cm deep, 10 cm tall) it tipped
+over under the gripper's hand in 19 of 20 scripted pushes, so the goal, at the upright centre's
+height, asked a different and harder task of env-3 than of the other cells (a lying box must come
+within 3.3 cm in xy instead of 5). Lying down it never tipped (``tests/test_physics.py``).
+
+Frictions: ``surface.friction`` is what the object-table contact uses (an explicit MuJoCo
+contact pair); ``object.friction`` applies to the object's contacts with the gripper and obstacles.
 """
 
 from __future__ import annotations
@@ -48,8 +56,8 @@ def _push_variants() -> list[VariantSpec]:
                                rgba=LEMON_RGBA),
                     SurfaceSpec("ceramic", 0.6, (0.75, 0.8, 0.85, 1.0)),
                     (ObstacleSpec(xy=(0.12, 0.12), shape="cylinder", size=(0.02, 0.04)),)),
-        VariantSpec("env-3", "push", "target", "a cereal box on steel, two obstacles",
-                    ObjectSpec("cereal_box", (0.035, 0.0125, 0.05), mass=0.8, friction=0.7,
+        VariantSpec("env-3", "push", "target", "a cereal box (lying) on steel, two obstacles",
+                    ObjectSpec("cereal_box", (0.05, 0.035, 0.0125), mass=0.8, friction=0.7,
                                rgba=CEREAL_RGBA),
                     SurfaceSpec("steel", 0.4, (0.6, 0.62, 0.65, 1.0)),
                     (ObstacleSpec(xy=(0.12, -0.12), shape="box", size=(0.02, 0.02, 0.04)),
@@ -80,8 +88,8 @@ def _slide_variants() -> list[VariantSpec]:
                                rgba=LEMON_RGBA),
                     SurfaceSpec("glass", 0.12, (0.7, 0.85, 0.85, 1.0)),
                     (ObstacleSpec(xy=(0.45, 0.25), shape="cylinder", size=(0.02, 0.04)),)),
-        VariantSpec("env-3", "slide", "target", "a cereal box on laminate, two obstacles",
-                    ObjectSpec("cereal_box", (0.035, 0.0125, 0.05), mass=0.8, friction=0.1,
+        VariantSpec("env-3", "slide", "target", "a cereal box (lying) on laminate, two obstacles",
+                    ObjectSpec("cereal_box", (0.05, 0.035, 0.0125), mass=0.8, friction=0.1,
                                rgba=CEREAL_RGBA),
                     SurfaceSpec("laminate", 0.1, (0.85, 0.85, 0.8, 1.0)),
                     (ObstacleSpec(xy=(0.35, -0.25), shape="box", size=(0.02, 0.02, 0.04)),
