@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
+import click
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -39,6 +40,19 @@ ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
 ConfigOpt = Annotated[Path | None, typer.Option(
     "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
 
+GridMethods = Annotated[str | None, typer.Option("--methods", help="comma-separated methods")]
+GridTasks = Annotated[str | None, typer.Option("--tasks", help="comma-separated tasks")]
+GridEnvs = Annotated[str | None, typer.Option("--envs", help="comma-separated envs")]
+Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
+                                                                       "all cores)")]
+Backend = Annotated[str, typer.Option("--backend", help="local or ray")]
+Address = Annotated[str | None, typer.Option("--address", help="Ray cluster: auto or HOST:PORT")]
+GpusPerRun = Annotated[float, typer.Option("--gpus-per-run", help="GPU fraction per Ray task")]
+Storage = Annotated[str, typer.Option("--ray-storage", help="driver (files returned to the "
+                                                            "driver) or shared (common path)")]
+SeedsOpt = Annotated[str, typer.Option(
+    "--seeds", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
+
 
 def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[str]:
     from .config import read_config_file
@@ -54,6 +68,8 @@ def user_errors(func: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
+        except (typer.Exit, typer.Abort, click.exceptions.ClickException):
+            raise  # typer.Exit is a RuntimeError: it must keep its own exit code
         except (ValueError, RuntimeError, OSError) as exc:
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
@@ -294,34 +310,34 @@ def run_command(
 
 @primitives_app.command("train")
 @user_errors
-def primitives_train(task: TaskOpt = "push", seed: Annotated[int, typer.Option("--seed")] = 0,
+def primitives_train(task: TaskOpt = "push",
+                     seeds: SeedsOpt = "1",
                      profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
-                     out: ResultsOpt = Path("results"),
+                     out: ResultsOpt = Path("results"), workers: Workers = None,
+                     resume: Annotated[bool, typer.Option(
+                         "--resume", help="continue partial ones from their last checkpoint")
+                     ] = False,
                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
                      variants: VariantsOpt = None) -> None:
-    """Train a model on every primitive variant of a task (missing ones only).
+    """Train a model on every primitive variant of a task for each seed (missing ones only),
+    under the same locks and records as a grid.
 
-    Example: dmfbench primitives train --task push --profile quick
+    Example: dmfbench primitives train --task push --profile quick --seeds 3
     """
     from .config import apply_overrides, get_profile
     from .envs import primitives as primitive_variants
-    from .primitives import ensure_primitives
-    from .training import train_run
+    from .grid import plan_primitives
 
     _load_variants(variants)
     config = apply_overrides(get_profile(profile), overrides or [])
     names = [v.name for v in primitive_variants(task)]
-
-    def run(hook: Callable[[str, int, int], None]) -> list[Path]:
-        def train(spec: Any, folder: Path) -> Any:
-            return train_run(spec, folder, on_progress=lambda s, t: hook(
-                f"{spec.task}/{spec.env}", s, t), log=err_console.print)
-
-        return ensure_primitives(task, names, profile, seed, config, out, train,
-                                 err_console.print)
-
-    for folder in _progress_runner(run):
-        typer.echo(str(folder))
+    jobs = plan_primitives(out, task, names, profile, parse_seeds(seeds), config,
+                           [str(variants.resolve())] if variants else [])
+    outcomes = _run_jobs_cli(jobs, out, workers, "local", None, 0.0, "driver", 1, resume)
+    for outcome in outcomes:
+        typer.echo(f"{outcome.state:>8} {outcome.job.folder}")
+    if any(o.state == "failed" for o in outcomes):
+        raise typer.Exit(1)
 
 
 @primitives_app.command("list")
@@ -342,12 +358,31 @@ def primitives_list(out: ResultsOpt = Path("results"),
         typer.echo(f"no primitives under {out / 'primitives'}")
         return
     table = Table(title=f"primitives in {out / 'primitives'}")
-    for col in ("task", "variant", "seed", "profile", "status", "env steps", "key"):
+    for col in ("task", "variant", "seed", "profile", "status", "env steps", "final success",
+                "key"):
         table.add_column(col)
     for r in rows:
+        success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
         table.add_row(r["task"], r["variant"], str(r["seed"]), str(r["profile"]),
-                      str(r["status"]), str(r["env_steps"]), r["key"])
+                      str(r["status"]), str(r["env_steps"]), success, r["key"])
     console.print(table)
+
+
+def parse_seeds(value: str | int) -> list[int]:
+    """``--seeds``: N means seeds 0..N-1; a comma-separated list names them (``0,2,5``)."""
+    text = str(value).strip()
+    try:
+        if "," in text:
+            seeds = [int(part) for part in text.split(",") if part.strip()]
+        else:
+            seeds = list(range(int(text)))
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: give N (seeds 0..N-1) or a list such as 0,2,5"
+                         ) from None
+    if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
+                         "no repeats")
+    return seeds
 
 
 def _split_list(value: str | None, default: list[str]) -> list[str]:
@@ -356,34 +391,40 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
     return [v.strip() for v in value.split(",") if v.strip()]
 
 
-def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: int,
+def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None) -> Any:
     from .grid import GridSpec
     from .methods import TABLE_METHODS
 
-    if seeds < 1:
-        raise ValueError(f"--seeds {seeds}: need at least 1")
     _load_variants(variants)
     return GridSpec(methods=_split_list(methods, list(TABLE_METHODS)),
                     tasks=_split_list(tasks, ["push", "slide"]),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
-                    seeds=list(range(seeds)), profile=profile, overrides=overrides or [],
+                    seeds=parse_seeds(seeds), profile=profile, overrides=overrides or [],
                     variants_files=[str(variants.resolve())] if variants else [])
 
 
 def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, address: str | None,
                   gpus_per_run: float, storage: str, retries: int, resume: bool) -> list[Any]:
+    from .grid import plan
+
+    return _run_jobs_cli(plan(grid, out), out, workers, backend, address, gpus_per_run, storage,
+                         retries, resume)
+
+
+def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
+                  address: str | None, gpus_per_run: float, storage: str, retries: int,
+                  resume: bool) -> list[Any]:
     import os
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from .grid import LocalBackend, RayBackend, plan, run_grid, write_plan
+    from .grid import LocalBackend, RayBackend, run_grid, write_plan
     from .models import ensure_writable
 
     if backend not in ("local", "ray"):
         raise ValueError(f"--backend {backend!r}; valid: local, ray")
     ensure_writable(out)
-    jobs = plan(grid, out)
     write_plan(jobs, out)
     runner = (LocalBackend(workers or os.cpu_count() or 1) if backend == "local"
               else RayBackend(address, gpus_per_run, storage))
@@ -415,22 +456,10 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
     return outcomes
 
 
-GridMethods = Annotated[str | None, typer.Option("--methods", help="comma-separated methods")]
-GridTasks = Annotated[str | None, typer.Option("--tasks", help="comma-separated tasks")]
-GridEnvs = Annotated[str | None, typer.Option("--envs", help="comma-separated envs")]
-Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
-                                                                       "all cores)")]
-Backend = Annotated[str, typer.Option("--backend", help="local or ray")]
-Address = Annotated[str | None, typer.Option("--address", help="Ray cluster: auto or HOST:PORT")]
-GpusPerRun = Annotated[float, typer.Option("--gpus-per-run", help="GPU fraction per Ray task")]
-Storage = Annotated[str, typer.Option("--ray-storage", help="driver (files returned to the "
-                                                            "driver) or shared (common path)")]
-
-
 @app.command("grid")
 @user_errors
 def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: GridEnvs = None,
-                 seeds: Annotated[int, typer.Option("--seeds", help="seeds 0..N-1")] = 1,
+                 seeds: SeedsOpt = "1",
                  profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
                  out: ResultsOpt = Path("results"), workers: Workers = None,
                  backend: Backend = "local", address: Address = None,
@@ -483,7 +512,7 @@ def _print_report(report: Any) -> None:
     console.print(f"[bold]Table I, measured (profile {report.profile})[/]")
     typer.echo(report.table_markdown)
     for verdict in report.verdicts:
-        typer.echo(f"[{verdict.status}] {verdict.claim}: {verdict.evidence}")
+        typer.echo(f"[{verdict.status}] {verdict.task}: {verdict.claim}: {verdict.evidence}")
     for name, why in report.skipped:
         err_console.print(f"skipped {name}: {why}", highlight=False)
 
@@ -509,7 +538,7 @@ def report_command(results: Annotated[Path, typer.Option("--results", "-r")] = P
 @user_errors
 def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
                       tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
-                      seeds: Annotated[int, typer.Option("--seeds")] = 1,
+                      seeds: SeedsOpt = "1",
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
                       overrides: Annotated[list[str] | None, typer.Option("--set")] = None,

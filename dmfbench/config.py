@@ -63,6 +63,9 @@ class TrainConfig:
     dmf_branch_norm: str = "own"
     dmf_critic_init: str = "scratch"
     primitive_reward: str = "sparse"
+    # The primitives' own recipe: ``key=value`` overrides of this config for the primitives a run
+    # uses (recorded in each primitive's config.json), e.g. ("action_l2=0",).
+    primitive_set: tuple[str, ...] = ()
     # Transfer learning source primitive.
     tl_source: str = "p1"
     # Compute. ``adam_fused`` uses torch's fused Adam kernel: the same update in one pass over
@@ -93,9 +96,12 @@ PROFILES: dict[str, TrainConfig] = {
     # 100k env steps: where docs/LEARNING.md's curves first separate MGR from sparse DDPG-HER
     # on push env-1 (~14 min a run on one core; dmf3-mgr, the slowest, ~30 min). Primitives use
     # MGR: sparse ones have not learned to push by 100k steps, so fusing them would test nothing.
+    # Primitives get their own budget and recipe: 150k env steps of MGR without the action
+    # penalty (docs/LEARNING.md: 0.9 success on push env-1 by 50-80k in 2 of 3 seeds), so that
+    # DMF fuses competent models, not half-trained ones.
     "quick": dataclasses.replace(
-        _PAPER, epoch_steps=500, eval_episodes=50, primitive_epochs=200, net_arch=(256, 256),
-        buffer_size=200_000, primitive_reward="mgr"),
+        _PAPER, epoch_steps=500, eval_episodes=50, primitive_epochs=300, net_arch=(256, 256),
+        buffer_size=200_000, primitive_reward="mgr", primitive_set=("action_l2=0",)),
     "paper": _PAPER,
 }
 
@@ -136,6 +142,7 @@ _CHOICES = {
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
 }
+_FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
 _POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_epochs", "batch_size", "buffer_size",
                  "episodes_per_cycle", "updates_per_cycle", "n_sampled_goal", "torch_threads"}
 
@@ -158,6 +165,11 @@ def validate(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"random_eps={config.random_eps}: must be in [0, 1]")
     if not 0.0 < config.gamma < 1.0 or not 0.0 < config.tau <= 1.0:
         raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
+    for item in config.primitive_set:
+        key, _, value = item.partition("=")
+        if not value or key.startswith("primitive_") or key not in _FIELD_NAMES:
+            raise ValueError(f"primitive_set={item!r}: expected key=value with a config key "
+                             "other than primitive_*")
     if len(config.mgr_alpha) != 3:
         raise ValueError(f"mgr_alpha={config.mgr_alpha}: need 3 weights")
     for name in ("learning_rate", "mgr_mu", "obs_clip"):
@@ -244,14 +256,25 @@ class RunSpec:
         """Short hash of what shapes this run: its config with the fields its method never reads
         set to their defaults, plus its primitives when they are not the method's default
         choice (``make_spec`` stores ``None`` for the default)."""
-        unused = parse_method(self.method).unused_fields
+        return hashlib.sha256(json.dumps(self.identity(), sort_keys=True).encode()
+                              ).hexdigest()[:8]
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that makes this run what it is: the config fields its method reads, the
+        full spec of its variant and of every primitive it uses (a variant redefined under the
+        same name is another run), and its primitives when not the default choice."""
+        from .envs import get_variant
+        from .primitives import needed_primitives
+
+        method = parse_method(self.method)
         defaults = TrainConfig()
         relevant = dataclasses.replace(
-            self.config, **{name: getattr(defaults, name) for name in unused})
-        if self.primitives is None:
-            return relevant.digest()
-        payload = {"config": relevant.to_dict(), "primitives": list(self.primitives)}
-        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:8]
+            self.config, **{name: getattr(defaults, name) for name in method.unused_fields})
+        names = needed_primitives(method, self.task, self.config, self.primitives)
+        return {"config": relevant.to_dict(),
+                "variant": get_variant(self.task, self.env).to_dict(),
+                "primitives": list(self.primitives) if self.primitives is not None else None,
+                "primitive_variants": [get_variant(self.task, n).to_dict() for n in names]}
 
     @property
     def run_id(self) -> str:

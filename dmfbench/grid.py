@@ -28,7 +28,8 @@ from typing import Any
 from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_method
 from .models import atomic_write_text
-from .primitives import is_complete, needed_primitives, primitive_dir, primitive_spec
+from .primitives import needed_primitives, primitive_dir, primitive_spec
+from .rundir import MANIFEST, RunFolder
 from .runs import make_spec
 
 PLAN = "grid.json"
@@ -60,6 +61,24 @@ class Outcome:
     reason: str = ""
 
 
+def primitive_job(results: Path, task: str, name: str, profile: str, seed: int,
+                  config: Any) -> Job:
+    """The job that trains one primitive into the library."""
+    return Job("primitive", primitive_spec(task, name, profile, seed, config),
+               primitive_dir(results, task, name, profile, seed, config))
+
+
+def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str,
+                    seeds: Sequence[int], config: Any,
+                    variants_files: Sequence[str] = ()) -> list[Job]:
+    """Jobs that train the named primitives of a task for each seed (the library alone)."""
+    jobs = [primitive_job(results, task, name, profile, seed, config)
+            for seed in seeds for name in names]
+    for job in jobs:
+        job.variants_files = list(variants_files)
+    return jobs
+
+
 def plan(grid: GridSpec, results: Path) -> list[Job]:
     """Every job of the grid, primitives first, each run depending on its primitives."""
     jobs: dict[str, Job] = {}
@@ -74,12 +93,10 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
                                               spec.primitives)
                     deps = []
                     for name in names:
-                        folder = primitive_dir(results, task, name, grid.profile, seed,
-                                               spec.config)
-                        job = Job("primitive", primitive_spec(task, name, grid.profile, seed,
-                                                              spec.config), folder)
+                        job = primitive_job(results, task, name, grid.profile, seed,
+                                            spec.config)
                         jobs.setdefault(job.key, job)
-                        deps.append(folder)
+                        deps.append(job.folder)
                     runs.append(Job("run", spec, results / spec.run_id, deps,
                                     [str(d) for d in deps]))
     for job in [*jobs.values(), *runs]:
@@ -205,8 +222,8 @@ class RayBackend:
             with open(job.folder / ERRORS, "a") as handle_:
                 handle_.write(f"{text}\n")
             return 1, text
-        # config.json last: the run only counts as complete once everything else is in place.
-        for name in sorted(files, key=lambda n: n == "config.json"):
+        # The manifest last: the run only counts as complete once everything else is in place.
+        for name in sorted(files, key=lambda n: n == MANIFEST):
             path = job.folder / name
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".{path.name}.tmp")
@@ -236,7 +253,7 @@ def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool =
             for job in list(pending):
                 if len(running) >= backend.workers:
                     break
-                if is_complete(job.folder):
+                if job.is_complete():
                     pending.remove(job)
                     state = "skipped" if attempts.get(job.key, 0) == 0 else "done"
                     outcomes[job.key] = Outcome(job, state, attempts.get(job.key, 0))
@@ -268,7 +285,7 @@ def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool =
                     attempts[key] -= 1
                     outcomes[key] = Outcome(job, "skipped", attempts[key])
                     on_event("skipped", job, "completed by another process")
-                elif code == 0 and is_complete(job.folder):
+                elif code == 0 and job.is_complete():
                     outcomes[key] = Outcome(job, "done", attempts[key])
                     on_event("done", job, "")
                 elif code == LOCKED_EXIT:
@@ -297,9 +314,10 @@ def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool =
 
 
 def folder_state(folder: Path) -> str:
-    """done, running, failed, interrupted (resumable) or missing, from the folder alone."""
-    if is_complete(folder):
-        return "done"
+    """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone."""
+    state = RunFolder(folder).state()
+    if state:
+        return state
     if not folder.exists():
         return "missing"
     if is_locked(folder):

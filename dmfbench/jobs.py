@@ -45,6 +45,12 @@ class Job:
     depends_on: list[str] = field(default_factory=list)  # keys of jobs that must finish first
     variants_files: list[str] = field(default_factory=list)  # user variants the job needs
 
+    def is_complete(self) -> bool:
+        """Finished and intact; a primitive also needs its weights (DMF and TL load them)."""
+        from .rundir import RunFolder
+
+        return RunFolder(self.folder).is_complete(need_model=self.kind == "primitive")
+
     @property
     def key(self) -> str:
         """Unique name of the job: its folder."""
@@ -132,11 +138,12 @@ def execute_job(job: Job, resume: bool = False,
     """Train a job's folder under its lock; failures are logged in the folder and re-raised."""
     import time
 
-    from .primitives import is_complete
+    from .rundir import RunFolder
     from .training import train_run
 
+    RunFolder(job.folder).set_aside_if_corrupt()
     with folder_lock(job.folder):
-        if is_complete(job.folder):
+        if job.is_complete():
             raise AlreadyComplete(f"{job.folder} is already complete")
         start = time.perf_counter()
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 REWARDS = ("sparse", "mgr")
 INITS = ("scratch", "tl", "dmf")
 # Config fields read only by methods that start from primitives, by TL, and by DMF.
-PRIMITIVE_FIELDS = ("primitive_epochs", "primitive_reward")
+PRIMITIVE_FIELDS = ("primitive_epochs", "primitive_reward", "primitive_set")
 TL_FIELDS = ("tl_source",)
 DMF_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init")
 

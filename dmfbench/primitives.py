@@ -16,27 +16,40 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .config import RunSpec, TrainConfig
+from .config import RunSpec, TrainConfig, apply_overrides
 from .envs import get_variant, primitives
 from .methods import Method
+from .rundir import RunFolder
 
 # Options that only matter for the run that *uses* primitives, not for training one.
 _USER_ONLY_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "tl_source",
-                     "primitive_epochs", "checkpoints", "eval_episodes")
+                     "primitive_epochs", "primitive_set", "checkpoints", "eval_episodes")
+# A primitive is evaluated at this many evenly spaced checkpoints (its learning curve).
+PRIMITIVE_CHECKPOINTS = 4
+
+
+def primitive_checkpoints(epochs: int) -> tuple[int, ...]:
+    """Evenly spaced checkpoint labels ending at ``epochs``."""
+    labels = sorted({max(1, round(epochs * (i + 1) / PRIMITIVE_CHECKPOINTS))
+                     for i in range(PRIMITIVE_CHECKPOINTS)})
+    return tuple(labels)
 
 
 def primitive_config(config: TrainConfig) -> TrainConfig:
-    """The config a primitive is trained with: the run's, budget ``primitive_epochs``."""
+    """The config a primitive is trained with: the run's, with the primitives' own recipe
+    (``primitive_set``) and budget (``primitive_epochs``)."""
     defaults = TrainConfig()
-    reset = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
-    reset["checkpoints"] = (config.primitive_epochs,)
+    reset: dict[str, Any] = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
+    reset["checkpoints"] = primitive_checkpoints(config.primitive_epochs)
     reset["eval_episodes"] = config.eval_episodes
-    return dataclasses.replace(config, **reset)
+    base = dataclasses.replace(config, **reset)
+    return apply_overrides(base, list(config.primitive_set)) if config.primitive_set else base
 
 
 def primitive_key(task: str, variant: str, profile: str, seed: int, config: TrainConfig) -> str:
-    """Content address of a primitive."""
+    """Content address of a primitive: task, variant (its full spec), profile, seed, recipe."""
     payload = json.dumps({"task": task, "variant": variant, "profile": profile, "seed": seed,
+                          "variant_spec": get_variant(task, variant).to_dict(),
                           "config": primitive_config(config).to_dict()}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
@@ -56,29 +69,8 @@ def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: in
 
 
 def is_complete(folder: Path) -> bool:
-    """A run or primitive folder whose training finished and whose files are all intact:
-    ``config.json`` says done, ``checkpoints.csv`` holds every planned checkpoint and the weights
-    file has a valid safetensors header. A truncated or corrupted file makes it incomplete, so a
-    grid trains it again."""
-    import csv
-
-    from safetensors import safe_open
-
-    try:
-        record = json.loads((folder / "config.json").read_text())
-        if not isinstance(record, dict) or record.get("status") != "done":
-            return False
-        with (folder / "checkpoints.csv").open() as handle:
-            labels = sorted(int(row["label"]) for row in csv.DictReader(handle))
-        planned = sorted(int(c) for c in record.get("config", {}).get("checkpoints", []))
-        if labels != planned:
-            return False
-        with safe_open(str(folder / "model.safetensors"), framework="pt") as weights:
-            weights.keys()
-    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError, UnicodeDecodeError,
-            Exception):  # safetensors raises its own error type on a corrupted header
-        return False
-    return True
+    """A primitive folder that finished and verifies against its manifest, weights included."""
+    return RunFolder(folder).is_complete(need_model=True)
 
 
 def needed_primitives(method: Method, task: str, config: TrainConfig,
@@ -113,17 +105,25 @@ def list_library(results: Path) -> list[dict[str, Any]]:
     """Every primitive stored under ``results`` with its task, variant, seed, profile, state."""
     rows = []
     for meta in sorted((results / "primitives").glob("*/*/*/config.json")):
+        if ".corrupt-" in meta.parent.name:
+            continue
         try:
             record = json.loads(meta.read_text())
         except (OSError, json.JSONDecodeError):
             record = {"status": "corrupt"}
         final = list(record.get("checkpoint_env_steps", {}).values())
+        folder = RunFolder(meta.parent)
+        state = folder.state() or str(record.get("status", "incomplete"))
+        success = None
+        if state == "done":
+            from .training import read_rows
+
+            success = read_rows(meta.parent)[-1].success_rate
         rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
                      "seed": record.get("seed"), "profile": record.get("profile"),
-                     "status": record.get("status") if is_complete(meta.parent) else
-                     record.get("status", "incomplete"),
+                     "status": state, "final_success": success,
                      "env_steps": final[-1] if final else 0, "path": str(meta.parent)})
-    return rows
+    return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 
 
 def ensure_primitives(task: str, names: Sequence[str], profile: str, seed: int,
@@ -137,8 +137,10 @@ def ensure_primitives(task: str, names: Sequence[str], profile: str, seed: int,
         if is_complete(folder):
             log(f"primitive {task}/{name} (seed {seed}, {profile}): found {folder}")
         else:
-            log(f"primitive {task}/{name} (seed {seed}, {profile}): not in the library, "
-                "training it first")
+            aside = RunFolder(folder).set_aside_if_corrupt()
+            log(f"primitive {task}/{name} (seed {seed}, {profile}): "
+                + (f"its files fail their manifest (moved to {aside}); training it again"
+                   if aside else "not in the library, training it first"))
             train(primitive_spec(task, name, profile, seed, config), folder)
         folders.append(folder)
     return folders

@@ -13,32 +13,40 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .envs import TASK_SPECS, list_variants
 from .methods import TABLE_METHODS
-from .results import ResultsError, load_results, select
+from .models import atomic_write_text
+from .results import ResultsError, load_results, method_budgets, select
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
+from .verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, Verdict, judge
 
-TASK_TITLES = {"push": "Push", "slide": "Sliding"}
-TARGET_ENVS = ("env-1", "env-2", "env-3")
 METHOD_TITLES = {"ddpg-her": "DDPG-HER", "ddpg-her-mgr": "DDPG-HER + MGR",
                  "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "T.L",
                  "tl-mgr": "T.L + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
-MIN_SEEDS = 3
-SUPPORTED, NOT_SUPPORTED, NO_DATA = "supported", "not supported", "not enough data"
-
-
-@dataclass
-class Verdict:
-    """One of the paper's claims, judged from the measured results."""
-
-    claim: str
-    status: str
-    evidence: str
 
 
 def paper_table() -> pd.DataFrame:
     """The project's copy of the paper's Table I (task, env, method, checkpoint, success_rate)."""
     with resources.files("dmfbench.data").joinpath("paper_table1.csv").open() as handle:
         return pd.read_csv(handle)
+
+
+def task_title(task: str) -> str:
+    """The task's name in Table I ("Push", "Sliding"), from the task registry."""
+    return TASK_SPECS[task].title if task in TASK_SPECS else task
+
+
+def table_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
+    """Table I's rows: per task (registry order) with paper values or results, its target envs."""
+    paper = paper_table()
+    tasks = [t for t in TASK_SPECS if t in set(paper.task) or t in set(frame.task)]
+    tasks += sorted(set(frame.task) - set(tasks))
+    out = {}
+    for task in tasks:
+        envs = [v.name for v in list_variants(task, role="target")] if task in TASK_SPECS else []
+        envs += sorted(set(paper[paper.task == task].env) - set(envs))
+        out[task] = envs
+    return out
 
 
 def _method_order(methods: list[str]) -> list[str]:
@@ -50,10 +58,11 @@ def cell_statistics(frame: pd.DataFrame, value: str = "success_rate") -> pd.Data
     """Per task, env, method and checkpoint: seeds, mean, 95% bootstrap CI, env steps."""
     rows = []
     for (task, env, method, label), group in frame.groupby(["task", "env", "method", "label"]):
-        mean, low, high = mean_ci(group[value].to_numpy())
+        episodes = int(group["eval_episodes"].iloc[0]) if value == "success_rate" else None
+        mean, low, high = mean_ci(group[value].to_numpy(), episodes=episodes)
         rows.append({"task": task, "env": env, "method": method, "checkpoint": int(label),
                      "seeds": int(group["seed"].nunique()), "mean": mean, "ci_low": low,
-                     "ci_high": high, "env_steps": int(group["env_steps"].median())})
+                     "ci_high": high, "env_steps": int(group["env_steps"].iloc[0])})
     return pd.DataFrame(rows).sort_values(["task", "env", "method", "checkpoint"],
                                           ignore_index=True)
 
@@ -81,19 +90,37 @@ def _cell_text(cells: pd.DataFrame, task: str, env: str, method: str, label: int
     return _fmt(float(row["mean"].iloc[0])) if len(row) else "–"
 
 
-def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int]) -> str:
+def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int],
+                   rows: dict[str, list[str]] | None = None) -> str:
     """Table I's layout in Markdown: rows task x env, columns method x checkpoint."""
+    rows = rows or table_envs(cells)
     header = "| task | env | " + " | ".join(
         f"{METHOD_TITLES.get(m, m)} {label}" for m in methods for label in labels) + " |"
     lines = [header, "|" + "---|" * (2 + len(methods) * len(labels))]
-    for task in TASK_TITLES:
-        for env in TARGET_ENVS:
+    for task, envs in rows.items():
+        for env in envs:
             values = [_cell_text(cells, task, env, m, label) for m in methods for label in labels]
-            lines.append(f"| {TASK_TITLES[task]} | {env} | " + " | ".join(values) + " |")
+            lines.append(f"| {task_title(task)} | {env} | " + " | ".join(values) + " |")
     return "\n".join(lines) + "\n"
 
 
-def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int]) -> str:
+def seeds_markdown(cells: pd.DataFrame, methods: list[str],
+                   rows: dict[str, list[str]]) -> str:
+    """Seeds behind each Table I cell (the fewest over its checkpoints)."""
+    lines = ["| task | env | " + " | ".join(METHOD_TITLES.get(m, m) for m in methods) + " |",
+             "|" + "---|" * (2 + len(methods))]
+    for task, envs in rows.items():
+        for env in envs:
+            counts = []
+            for m in methods:
+                have = cells[(cells.task == task) & (cells.env == env) & (cells.method == m)]
+                counts.append(str(int(have.seeds.min())) if len(have) else "0")
+            lines.append(f"| {task_title(task)} | {env} | " + " | ".join(counts) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int],
+                rows: dict[str, list[str]] | None = None) -> str:
     """Table I's layout in LaTeX (booktabs), as in the paper."""
     ncols = len(methods) * len(labels)
     spec = "c c " + " ".join("c" for _ in range(ncols))
@@ -102,13 +129,15 @@ def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int]) -> s
     subheads = " & ".join(str(label) for _ in methods for label in labels)
     lines = [r"\begin{tabular}{" + spec + "}", r"\toprule", f"& & {heads} \\\\ \\midrule",
              f"& & {subheads} \\\\ \\midrule"]
-    for t_index, task in enumerate(TASK_TITLES):
-        for e_index, env in enumerate(TARGET_ENVS):
-            first = (rf"\multirow{{3}}{{*}}{{ \textbf{{{TASK_TITLES[task]}}} }}"
+    rows = rows or table_envs(cells)
+    for t_index, (task, envs) in enumerate(rows.items()):
+        for e_index, env in enumerate(envs):
+            first = (rf"\multirow{{{len(envs)}}}{{*}}{{ \textbf{{{task_title(task)}}} }}"
                      if e_index == 0 else "")
             values = " & ".join(_cell_text(cells, task, env, m, label).replace("–", "--")
                                 for m in methods for label in labels)
-            end = r" \\ \midrule" if e_index == 2 and t_index == 0 else r" \\"
+            last = e_index == len(envs) - 1 and t_index < len(rows) - 1
+            end = r" \\ \midrule" if last else r" \\"
             lines.append(f"{first} & {env} & {values}{end}")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
@@ -152,107 +181,6 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
     return pd.DataFrame(rows)
 
 
-def _coverage(cells: pd.DataFrame, methods: list[str], labels: list[int],
-              all_cells: bool = True) -> str | None:
-    """Why there is not enough data for a claim, or None when there is."""
-    needed = [(t, e) for t in TASK_TITLES for e in TARGET_ENVS] if all_cells else None
-    problems = []
-    for method in methods:
-        have = cells[cells.method == method]
-        if have.empty:
-            problems.append(f"no {method} runs")
-            continue
-        if needed is not None:
-            missing = [f"{t}/{e}" for t, e in needed
-                       if have[(have.task == t) & (have.env == e)].empty]
-            if missing:
-                problems.append(f"{method} lacks {len(missing)} cells ({', '.join(missing[:3])}"
-                                f"{'...' if len(missing) > 3 else ''})")
-        few = have[have.seeds < MIN_SEEDS]
-        if not few.empty:
-            problems.append(f"{method} has {int(few.seeds.min())} seed(s) in some cells "
-                            f"(need {MIN_SEEDS})")
-    missing_labels = set(labels) - set(cells.checkpoint.unique())
-    if missing_labels:
-        problems.append(f"checkpoints {sorted(missing_labels)} missing")
-    return "; ".join(problems) if problems else None
-
-
-def _means(cells: pd.DataFrame, method: str) -> pd.Series:
-    rows = cells[cells.method == method]
-    return rows.set_index(["task", "env", "checkpoint"])["mean"]
-
-
-def verdicts(frame: pd.DataFrame, cells: pd.DataFrame) -> list[Verdict]:
-    """Claims (1)-(4) of the paper, each supported / not supported / not enough data."""
-    labels = sorted(int(c) for c in cells.checkpoint.unique()) if len(cells) else []
-    out = []
-
-    claim = ("(1) DMF+MGR (DMF-2 and DMF-3) is above DDPG-HER and DDPG-HER+MGR at every "
-             "checkpoint in every cell")
-    missing = _coverage(cells, ["ddpg-her", "ddpg-her-mgr", "dmf2-mgr", "dmf3-mgr"], labels)
-    if missing:
-        out.append(Verdict(claim, NO_DATA, missing))
-    else:
-        wins, total, margins = 0, 0, []
-        for dmf in ("dmf2-mgr", "dmf3-mgr"):
-            for base in ("ddpg-her", "ddpg-her-mgr"):
-                diff = (_means(cells, dmf) - _means(cells, base)).dropna()
-                wins += int((diff > 0).sum())
-                total += len(diff)
-                margins.append(float(diff.min()))
-        status = SUPPORTED if wins == total else NOT_SUPPORTED
-        out.append(Verdict(claim, status, f"higher in {wins} of {total} comparisons; smallest "
-                                          f"margin {min(margins):+.3f}"))
-
-    claim = "(2) MGR improves DDPG-HER"
-    missing = _coverage(cells, ["ddpg-her", "ddpg-her-mgr"], labels, all_cells=False)
-    if missing:
-        out.append(Verdict(claim, NO_DATA, missing))
-    else:
-        diff = (_means(cells, "ddpg-her-mgr") - _means(cells, "ddpg-her")).dropna()
-        mean, low, high = mean_ci(diff.to_numpy())
-        status = SUPPORTED if np.isfinite(low) and low > 0 else NOT_SUPPORTED
-        out.append(Verdict(claim, status, f"mean success difference {mean:+.3f} over {len(diff)} "
-                                          f"cell-checkpoints, 95% CI [{_fmt(low)}, {_fmt(high)}]"))
-
-    claim = "(3) DMF-3 is at least as good as DMF-2, and converges faster"
-    missing = _coverage(cells, ["dmf2-mgr", "dmf3-mgr"], labels, all_cells=False)
-    if missing:
-        out.append(Verdict(claim, NO_DATA, missing))
-    else:
-        diff = (_means(cells, "dmf3-mgr") - _means(cells, "dmf2-mgr")).dropna()
-        final = diff.xs(labels[-1], level="checkpoint").mean()
-        early = diff.xs(labels[0], level="checkpoint").mean()
-        status = SUPPORTED if final >= 0 and early > 0 else NOT_SUPPORTED
-        out.append(Verdict(claim, status, f"DMF-3 - DMF-2: {final:+.3f} at checkpoint "
-                                          f"{labels[-1]}, {early:+.3f} at checkpoint {labels[0]}"))
-
-    claim = "(4) DMF learns faster than transfer learning and training from scratch (Fig. 5)"
-    present = [m for m in ("dmf2", "dmf3") if m in set(cells.method)]
-    missing = _coverage(cells, [*(present or ["dmf3"]), "tl", "ddpg-her"], labels,
-                        all_cells=False)
-    if missing:
-        out.append(Verdict(claim, NO_DATA, missing))
-    else:
-        # Learning speed = the area under the success curve (mean over checkpoints), per cell.
-        parts, wins, total = [], 0, 0
-        for dmf in present:
-            auc = _seed_scores(frame, dmf)
-            for base in ("tl", "ddpg-her"):
-                other = _seed_scores(frame, base)
-                common = sorted(set(auc) & set(other))
-                total += len(common)
-                wins += sum(int(auc[c].mean() > other[c].mean()) for c in common)
-                chance = probability_of_improvement([auc[c] for c in common],
-                                                    [other[c] for c in common])
-                parts.append(f"{dmf} vs {base}: P(improvement) {chance:.2f}")
-        status = SUPPORTED if total and wins == total else NOT_SUPPORTED
-        out.append(Verdict(claim, status, f"higher area under the success curve in {wins} of "
-                                          f"{total} cells; " + "; ".join(parts)))
-    return out
-
-
 def _save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
     """PNG and SVG of a figure; SVG without a date, so the same results give the same files."""
     import matplotlib.pyplot as plt
@@ -273,9 +201,9 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> lis
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    order = list(TASK_SPECS)
     panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
-                    key=lambda p: (list(TASK_TITLES).index(p[0]) if p[0] in TASK_TITLES else 9,
-                                   p[1]))
+                    key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
     ncols = min(3, len(panels))
     nrows = int(np.ceil(len(panels) / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
@@ -285,14 +213,16 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> lis
             rows = frame[(frame.task == task) & (frame.env == env) & (frame.method == method)]
             if rows.empty:
                 continue
-            stats_rows = [(int(g.env_steps.median()), *mean_ci(g[value].to_numpy()))
+            episodes = int(rows.eval_episodes.iloc[0]) if value == "success_rate" else None
+            stats_rows = [(int(g.env_steps.iloc[0]), *mean_ci(g[value].to_numpy(),
+                                                              episodes=episodes))
                           for _, g in rows.groupby("label")]
             steps, means, lows, highs = map(np.asarray, zip(*stats_rows))
             ax.plot(steps, means, marker="o", label=METHOD_TITLES.get(method, method))
             ok = np.isfinite(lows) & np.isfinite(highs)
             if ok.any():
                 ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.2)
-        ax.set_title(f"{TASK_TITLES.get(task, task)} {env}")
+        ax.set_title(f"{task_title(task)} {env}")
         ax.set_xlabel("env steps")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
@@ -341,6 +271,10 @@ def _markdown_frame(frame: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _verdict_line(v: Verdict) -> str:
+    return f"- **{v.status}** ({task_title(v.task)}) — {v.claim}: {v.evidence}"
+
+
 def write_report(results_dir: Path, out_dir: Path | None = None,
                  profile: str | None = None) -> Report:
     """Write the report files for the runs under ``results_dir`` into ``out_dir``."""
@@ -352,16 +286,18 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     labels = sorted(int(c) for c in cells.checkpoint.unique())
     methods = [m for m in _method_order(sorted(frame.method.unique()))]
     table_methods = [m for m in TABLE_METHODS if m in methods] or methods
+    rows = table_envs(frame)
+    budgets = method_budgets(frame)
     files: list[Path] = []
 
     def write(name: str, text: str) -> None:
         path = out / name
-        path.write_text(text)
+        atomic_write_text(path, text)
         files.append(path)
 
-    md_table = table_markdown(cells, table_methods, labels)
+    md_table = table_markdown(cells, table_methods, labels, rows)
     write("table.md", md_table)
-    write("table.tex", table_latex(cells, table_methods, labels))
+    write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format="%.6g"))
     comparison = compare_with_paper(cells)
     write("paper_vs_measured.csv", comparison.to_csv(index=False, float_format="%.6g"))
@@ -371,18 +307,24 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     agg = aggregate(frame, labels[-1])
     files += _plot_aggregate(agg, out, labels[-1])
     poi = improvement_probabilities(frame, labels[-1])
-    judged = verdicts(frame, cells)
-    write("verdicts.json", json.dumps([v.__dict__ for v in judged], indent=2))
+    judged = judge(frame, {t: envs for t, envs in rows.items() if t in set(frame.task)})
+    write("verdicts.json", json.dumps({
+        "profile": profile,
+        "budgets": {f"{t}/{m}": {"checkpoint_env_steps": dict(b.steps),
+                                 "eval_episodes": b.eval_episodes}
+                    for (t, m), b in sorted(budgets.items())},
+        "verdicts": [v.to_dict() for v in judged]}, indent=2, default=str))
 
     records = [r for r in results.records.values() if r.get("profile") == profile]
-    steps = cells.groupby("checkpoint")["env_steps"].median().astype(int)
     seeds = sorted({int(s) for s in frame.seed.unique()})
     versions = sorted({str(r.get("code_version")) for r in records})
     dated = max((str(r.get("updated_at", "")) for r in records), default="")
+    distinct = sorted({str(b) for b in budgets.values()})
     header = [
         f"# dmfbench report: profile `{profile}`", "",
         f"- runs: {frame.run_id.nunique()} ({len(methods)} methods); seeds: {seeds}",
-        "- env steps per checkpoint: " + ", ".join(f"{k} → {v}" for k, v in steps.items()),
+        *(f"- budget of every method: {distinct[0]}" if len(distinct) == 1 else
+          "- budgets: " + "; ".join(f"{t} {m}: {b}" for (t, m), b in sorted(budgets.items())),),
         f"- code version: {', '.join(versions)}; latest result: {dated}",
     ]
     if profile != "paper":
@@ -394,10 +336,15 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
                       + "; ".join(f"{n} ({why})" for n, why in results.skipped))
     body = [
         "", "## Table I (measured success rate, mean over seeds)", "", md_table,
-        "95% bootstrap CIs and seeds per cell: `table.csv`; beside the paper's values: "
+        "Seeds per cell:", "", seeds_markdown(cells, table_methods, rows),
+        "95% Student-t intervals over seeds: `table.csv`; beside the paper's values: "
         "[paper_vs_measured.md](paper_vs_measured.md).", "",
         "## Verdicts on the paper's claims", "",
-        *[f"- **{v.status}** — {v.claim}: {v.evidence}" for v in judged], "",
+        f"Each verdict is a one-sided permutation test per comparison (seed as the unit, cells "
+        f"as strata), supported only when every comparison it needs is significant at "
+        f"{judged[0].alpha if judged else 0.05} (false-positive rate at most that); statuses: "
+        f"{SUPPORTED}, {NOT_SUPPORTED}, {NO_DIFFERENCE}, {NO_DATA}.", "",
+        *[_verdict_line(v) for v in judged], "",
         f"## Aggregate (checkpoint {labels[-1]})", "", _markdown_frame(agg),
         "![aggregate](aggregate_iqm.png)", "",
         "Probability that DMF-3 + MGR improves on each method:", "",
@@ -409,4 +356,4 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     return Report(profile, md_table, judged, files, results.skipped)
 
 
-__all__ = ["Report", "ResultsError", "Verdict", "verdicts", "write_report"]
+__all__ = ["Report", "ResultsError", "Verdict", "write_report"]

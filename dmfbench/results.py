@@ -1,20 +1,25 @@
 """Reading a results folder: every complete run as rows of one long table.
 
-A run folder is read only when its ``config.json`` says ``done`` and its ``checkpoints.csv`` holds
-a row for every planned checkpoint; anything else (running, failed, truncated, corrupted) is
-listed in :attr:`Results.skipped` with the reason, never silently pooled.
+A run folder is read only when its manifest verifies (``rundir.RunFolder``: every result file has
+the size and SHA-256 recorded when training finished), its record's fields have their types, and
+its ``checkpoints.csv`` holds a numeric row for every planned checkpoint; anything else (running,
+failed, truncated, corrupted) is listed in :attr:`Results.skipped` with the reason, never
+silently pooled, and never aborts the report.
 """
 
 from __future__ import annotations
 
-import json
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
+from .rundir import RunFolder
+
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
+COLUMNS = (*RUN_COLUMNS, *VALUE_COLUMNS, "eval_episodes")
 
 
 class ResultsError(ValueError):
@@ -30,34 +35,53 @@ class Results:
     records: dict[str, dict] = field(default_factory=dict)
 
 
+def _record_problem(record: dict) -> str:
+    """Why a run record's fields cannot be trusted ('' when they can)."""
+    for name, kind in (("task", str), ("env", str), ("method", str), ("profile", str),
+                       ("config_digest", str), ("run_id", str)):
+        if not isinstance(record.get(name), kind):
+            return f"config.json: {name} must be a string, got {record.get(name)!r}"
+    if not isinstance(record.get("seed"), int) or isinstance(record.get("seed"), bool):
+        return f"config.json: seed must be an integer, got {record.get('seed')!r}"
+    checkpoints = record.get("config", {}).get("checkpoints") if isinstance(
+        record.get("config"), dict) else None
+    if not isinstance(checkpoints, list) or not checkpoints or not all(
+            isinstance(c, int) and not isinstance(c, bool) for c in checkpoints):
+        return f"config.json: config.checkpoints must be a list of integers, got {checkpoints!r}"
+    return ""
+
+
 def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
+    run = RunFolder(folder)
+    problem = run.problems()
+    record = None
+    with contextlib.suppress(ValueError):
+        record = run.read_record()
+    if problem:
+        return None, record, problem
+    assert record is not None
+    problem = _record_problem(record)
+    if problem:
+        return None, record, problem
     try:
-        record = json.loads((folder / "config.json").read_text())
-    except FileNotFoundError:
-        return None, None, "no config.json"
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        return None, None, f"config.json is corrupted ({exc})"
-    if not isinstance(record, dict) or "status" not in record:
-        return None, None, "config.json is not a dmfbench run record"
-    if record["status"] != "done":
-        return None, record, f"status is {record['status']!r}"
-    try:
-        table = pd.read_csv(folder / "checkpoints.csv")
-    except FileNotFoundError:
-        return None, record, "no checkpoints.csv"
+        table = pd.read_csv(run.checkpoints_path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         return None, record, f"checkpoints.csv is corrupted ({exc})"
     missing = [c for c in VALUE_COLUMNS if c not in table.columns]
     if missing:
         return None, record, f"checkpoints.csv lacks columns {missing}"
-    planned = [int(c) for c in record.get("config", {}).get("checkpoints", [])]
+    numeric = table[list(VALUE_COLUMNS)].apply(pd.to_numeric, errors="coerce")
+    if numeric.isna().any().any():
+        return None, record, "checkpoints.csv has empty or non-numeric values"
+    table[list(VALUE_COLUMNS)] = numeric
+    planned = [int(c) for c in record["config"]["checkpoints"]]
     if sorted(table["label"].astype(int).tolist()) != sorted(planned):
         return None, record, "checkpoints.csv does not hold every planned checkpoint"
-    if table[list(VALUE_COLUMNS)].isna().any().any():
-        return None, record, "checkpoints.csv has empty or non-numeric values"
     for column in RUN_COLUMNS:
         table[column] = record.get(column, record.get("run_id"))
-    return table[list(RUN_COLUMNS) + list(VALUE_COLUMNS)], record, ""
+    if "eval_episodes" not in table.columns:
+        table["eval_episodes"] = record.get("config", {}).get("eval_episodes", 0)
+    return table[list(COLUMNS)], record, ""
 
 
 def load_results(root: Path) -> Results:
@@ -66,7 +90,9 @@ def load_results(root: Path) -> Results:
         raise ResultsError(f"results folder {root} does not exist")
     frames, skipped, records = [], [], {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "primitives"):
-        if not (folder / "config.json").exists() and not (folder / "checkpoints.csv").exists():
+        if ".corrupt-" in folder.name or not any(
+                (folder / name).exists() for name in ("config.json", "checkpoints.csv",
+                                                      "manifest.json")):
             continue
         table, record, reason = _read_run(folder)
         if table is None:
@@ -75,7 +101,7 @@ def load_results(root: Path) -> Results:
         frames.append(table)
         records[folder.name] = record or {}
     frame = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
-        columns=list(RUN_COLUMNS) + list(VALUE_COLUMNS))
+        columns=list(COLUMNS))
     return Results(frame, skipped, records)
 
 
@@ -105,4 +131,48 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
         configs = ", ".join(sorted(rows["config_digest"].unique()))
         raise ResultsError(f"{method} on {task} has runs with different configs ({configs}); "
                            "report them from separate results folders")
+    check_budgets(frame)
     return frame.copy(), profile
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What stands behind a method's numbers: env steps at each checkpoint, evaluation episodes."""
+
+    steps: tuple[tuple[int, int], ...]  # (checkpoint label, env steps)
+    eval_episodes: int
+
+    def __str__(self) -> str:
+        steps = ", ".join(f"{label} = {value:,}" for label, value in self.steps)
+        return f"env steps at checkpoint {steps}; {self.eval_episodes} eval episodes"
+
+
+def method_budgets(frame: pd.DataFrame) -> dict[tuple[str, str], Budget]:
+    """Per task and method, its budget; an error when its runs disagree."""
+    out = {}
+    for (task, method), rows in frame.groupby(["task", "method"]):
+        steps = rows.groupby("label")["env_steps"].unique()
+        episodes = rows["eval_episodes"].unique()
+        if any(len(v) > 1 for v in steps) or len(episodes) > 1:
+            raise ResultsError(
+                f"{method} on {task} has runs of different budgets (env steps "
+                + ", ".join(f"{int(k)}: {'/'.join(str(int(x)) for x in sorted(v))}"
+                            for k, v in steps.items())
+                + f"; eval episodes {'/'.join(str(int(e)) for e in sorted(episodes))}); "
+                "report them from separate results folders")
+        out[(str(task), str(method))] = Budget(
+            tuple((int(k), int(v[0])) for k, v in steps.items()), int(episodes[0]))
+    return out
+
+
+def check_budgets(frame: pd.DataFrame) -> None:
+    """Runs compared in one report must have the same env steps behind each checkpoint and the
+    same evaluation episodes; otherwise a one-line error names the methods and their budgets."""
+    budgets = method_budgets(frame)
+    for task in sorted({t for t, _ in budgets}):
+        mine = {m: budget for (t, m), budget in budgets.items() if t == task}
+        if len(set(mine.values())) > 1:
+            listed = "; ".join(f"{m}: {budget}" for m, budget in sorted(mine.items()))
+            raise ResultsError(f"methods on {task} were trained or evaluated on different "
+                               f"budgets and cannot be compared ({listed}); report each budget "
+                               "from its own results folder")

@@ -10,7 +10,8 @@ from .envs import get_task, get_variant, primitives
 from .jobs import folder_lock
 from .methods import parse_method
 from .models import ensure_writable
-from .primitives import ensure_primitives, is_complete, needed_primitives
+from .primitives import ensure_primitives, needed_primitives
+from .rundir import RunFolder
 from .training import CheckpointResult, read_rows, train_run
 
 ProgressHook = Callable[[str, int, int], None]
@@ -40,9 +41,12 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     With ``resume``, a partial run continues from its last snapshot."""
     ensure_writable(results)
     folder = results / spec.run_id
-    if is_complete(folder):
+    if RunFolder(folder).is_complete():
         log(f"{spec.run_id}: already complete, reusing {folder}")
         return folder, read_rows(folder)
+    aside = RunFolder(folder).set_aside_if_corrupt()
+    if aside is not None:
+        log(f"{spec.run_id}: its files fail their manifest; moved to {aside}, training again")
 
     def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
         hook = None if progress is None else (

@@ -40,6 +40,7 @@ from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
 from .models import atomic_write_text, load_state, save_policy
 from .normalize import flatten_goal_obs
+from .rundir import MANIFEST, RunFolder
 
 CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
                      "eval_episodes")
@@ -238,6 +239,8 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "config": run.config.to_dict(), "config_digest": run.digest(),
         "reward": method.reward, "init": method.init,
         "primitives": [str(p) for p in primitive_dirs],
+        "variant": get_variant(run.task, run.env).to_dict(),
+        "identity": run.identity(),
         "checkpoint_env_steps": {str(r.label): r.env_steps for r in rows},
         "planned_env_steps": dict(zip(map(str, run.config.checkpoints),
                                       run.config.checkpoint_steps())),
@@ -267,19 +270,26 @@ def write_timing(path: Path, rows: Sequence[CheckpointResult]) -> None:
 
 
 def read_rows(folder: Path) -> list[CheckpointResult]:
-    """The checkpoint rows of a run folder, timing included when recorded."""
-    with (folder / "checkpoints.csv").open() as handle:
-        rows = list(csv.DictReader(handle))
-    timing: dict[str, dict[str, str]] = {}
-    if (folder / "timing.csv").is_file():
-        with (folder / "timing.csv").open() as handle:
-            timing = {r["label"]: r for r in csv.DictReader(handle)}
-    return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
-                             float(r["sparse_return"]), float(r["mgr_return"]),
-                             int(r["eval_episodes"]),
-                             float(timing.get(r["label"], {}).get("wall_s", "nan")),
-                             float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
-            for r in rows]
+    """The checkpoint rows of a run folder, timing included when recorded; a ``ValueError``
+    naming the file when one cannot be read."""
+    path = folder / "checkpoints.csv"
+    try:
+        with path.open() as handle:
+            rows = list(csv.DictReader(handle))
+        timing: dict[str, dict[str, str]] = {}
+        if (folder / "timing.csv").is_file():
+            path = folder / "timing.csv"
+            with path.open() as handle:
+                timing = {r["label"]: r for r in csv.DictReader(handle)}
+        path = folder / "checkpoints.csv"
+        return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
+                                 float(r["sparse_return"]), float(r["mgr_return"]),
+                                 int(r["eval_episodes"]),
+                                 float(timing.get(r["label"], {}).get("wall_s", "nan")),
+                                 float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
+                for r in rows]
+    except (KeyError, TypeError, ValueError, UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
 
 
 def _clear_partial(out: Path) -> None:
@@ -287,7 +297,8 @@ def _clear_partial(out: Path) -> None:
 
     for path in out.glob("state-*"):
         shutil.rmtree(path, ignore_errors=True)
-    for name in ("checkpoints.csv", "timing.csv", POINTER, "model.safetensors", "model.json"):
+    for name in ("checkpoints.csv", "timing.csv", POINTER, "model.safetensors", "model.json",
+                 MANIFEST):
         (out / name).unlink(missing_ok=True)
 
 
@@ -387,6 +398,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     atomic_write_text(out / "config.json", json.dumps(
         run_record(run, method, primitive_dirs, device, "done", rows,
                    time.perf_counter() - start), indent=2))
+    RunFolder(out).write_manifest()  # last: the run is complete once this verifies
     # The snapshot (replay buffer included) is only needed to resume; a finished run drops it.
     for path in out.glob("state-*"):
         shutil.rmtree(path, ignore_errors=True)

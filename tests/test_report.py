@@ -12,17 +12,12 @@ import pytest
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.report import (
-    NO_DATA,
-    NOT_SUPPORTED,
-    SUPPORTED,
-    TARGET_ENVS,
-    cell_statistics,
-    table_latex,
-    write_report,
-)
+from dmfbench.report import cell_statistics, table_latex, write_report
 from dmfbench.results import ResultsError, load_results
 from dmfbench.stats import mean_ci, stratified_iqm_ci
+from dmfbench.verdicts import NO_DATA, NOT_SUPPORTED, SUPPORTED
+
+TARGET_ENVS = ("env-1", "env-2", "env-3")
 
 LABELS = (50, 100, 150, 200)
 
@@ -103,23 +98,30 @@ def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:
     assert np.isnan(mean_ci([0.3])[1])
 
 
-def _status(tmp_path: Path, levels: dict[str, float], seeds: int = 3) -> dict[str, str]:
+def _status(tmp_path: Path, levels: dict[str, float], seeds: int = 3
+            ) -> dict[tuple[str, str], str]:
     grid(tmp_path, levels, seeds=seeds, noise=0.0)
     report = write_report(tmp_path, tmp_path / "out")
-    return {v.claim[:3]: v.status for v in report.verdicts}
+    return {(v.task, v.claim[:3]): v.status for v in report.verdicts}
+
+
+EXPECTED_CLAIMS = {("push", c) for c in ("(1)", "(2)", "(3)", "(4)")} | {
+    ("slide", c) for c in ("(1)", "(2)", "(3)")}
 
 
 def test_verdicts_supported(tmp_path: Path) -> None:
+    # 5 seeds: claim (4) names one cell, where 3 seeds cannot reach p <= 0.05 (1/8 at best).
     status = _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
-                                "dmf3-mgr": 0.8, "dmf2": 0.6, "dmf3": 0.65, "tl": 0.4})
-    assert status == {"(1)": SUPPORTED, "(2)": SUPPORTED, "(3)": SUPPORTED, "(4)": SUPPORTED}
+                                "dmf3-mgr": 0.8, "dmf2": 0.6, "dmf3": 0.65, "tl": 0.4}, seeds=5)
+    assert set(status) == EXPECTED_CLAIMS
+    assert set(status.values()) == {SUPPORTED}
 
 
 def test_verdicts_not_supported(tmp_path: Path) -> None:
     status = _status(tmp_path, {"ddpg-her": 0.6, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
-                                "dmf3-mgr": 0.55, "dmf2": 0.2, "dmf3": 0.2, "tl": 0.4})
-    assert status == {"(1)": NOT_SUPPORTED, "(2)": NOT_SUPPORTED, "(3)": NOT_SUPPORTED,
-                      "(4)": NOT_SUPPORTED}
+                                "dmf3-mgr": 0.55, "dmf2": 0.2, "dmf3": 0.2, "tl": 0.4}, seeds=5)
+    assert set(status) == EXPECTED_CLAIMS
+    assert set(status.values()) == {NOT_SUPPORTED}
 
 
 def test_verdicts_not_enough_data(tmp_path: Path) -> None:

@@ -1,0 +1,173 @@
+"""A run folder as a type: its files, its record, its integrity manifest and its state.
+
+A run (or a primitive) is complete only when ``manifest.json`` verifies: it is written last, when
+training has finished, and lists every result file with its size and SHA-256. Anything else (a
+truncated CSV, flipped bytes in the weights, a deleted model, a manifest that does not match) is
+*corrupt*: the report skips and names it, ``run`` and ``grid`` move it aside (``.corrupt-N``, never
+deleting evidence) and train it again, and ``status`` shows it.
+
+The record files (``config.json``, ``checkpoints.csv``, ``timing.csv``) are what a report needs;
+``records_only`` exports them with a manifest of their own, so a results folder can be shipped in
+git without weights (the model files are then listed as not shipped, with their hashes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .models import atomic_write_text
+
+CONFIG, CHECKPOINTS, TIMING = "config.json", "checkpoints.csv", "timing.csv"
+WEIGHTS, WEIGHTS_META = "model.safetensors", "model.json"
+MANIFEST = "manifest.json"
+RECORD_FILES = (CONFIG, CHECKPOINTS, TIMING)
+MODEL_FILES = (WEIGHTS, WEIGHTS_META)
+MANIFEST_VERSION = 1
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """One run or primitive folder."""
+
+    path: Path
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    @property
+    def config_path(self) -> Path:
+        return self.path / CONFIG
+
+    @property
+    def checkpoints_path(self) -> Path:
+        return self.path / CHECKPOINTS
+
+    def exists(self) -> bool:
+        return self.path.is_dir()
+
+    # ---------------------------------------------------------------- record
+
+    def read_record(self) -> dict[str, Any]:
+        """``config.json`` as a dict; ``ValueError`` naming the file when it is not one."""
+        try:
+            record = json.loads(self.config_path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"{self.config_path}: missing") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{self.config_path}: corrupted ({exc})") from None
+        if not isinstance(record, dict) or "status" not in record:
+            raise ValueError(f"{self.config_path}: not a dmfbench run record")
+        return record
+
+    # -------------------------------------------------------------- manifest
+
+    def write_manifest(self, files: tuple[str, ...] = RECORD_FILES + MODEL_FILES,
+                       not_shipped: dict[str, dict[str, Any]] | None = None) -> None:
+        """List ``files`` (those present) with size and SHA-256; written last, atomically."""
+        entries = {name: {"size": self.file(name).stat().st_size,
+                          "sha256": sha256(self.file(name))}
+                   for name in files if self.file(name).is_file()}
+        data: dict[str, Any] = {"version": MANIFEST_VERSION, "files": entries}
+        if not_shipped:
+            data["not_shipped"] = not_shipped
+        atomic_write_text(self.file(MANIFEST), json.dumps(data, indent=2, sort_keys=True))
+
+    def read_manifest(self) -> dict[str, Any]:
+        try:
+            data = json.loads(self.file(MANIFEST).read_text())
+        except FileNotFoundError:
+            raise ValueError("no manifest (training did not finish)") from None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise ValueError(f"{MANIFEST} is corrupted") from None
+        if not isinstance(data, dict) or not isinstance(data.get("files"), dict):
+            raise ValueError(f"{MANIFEST} is not a dmfbench manifest")
+        return data
+
+    def problems(self, need_model: bool = False) -> str:
+        """Why this folder is not a complete, intact result ('' when it is)."""
+        if not self.exists():
+            return "missing"
+        try:
+            manifest = self.read_manifest()
+        except ValueError as exc:
+            return str(exc)
+        files = manifest["files"]
+        required = RECORD_FILES[:2] + (MODEL_FILES if need_model else ())
+        for name in required:
+            if name not in files:
+                return f"{name} is not in the manifest"
+        for name, entry in sorted(files.items()):
+            path = self.file(name)
+            if not isinstance(entry, dict) or not path.is_file():
+                return f"{name} is missing"
+            if path.stat().st_size != entry.get("size"):
+                return f"{name} has {path.stat().st_size} bytes, the manifest says {entry.get('size')}"
+            if sha256(path) != entry.get("sha256"):
+                return f"{name} does not match its SHA-256 in the manifest"
+        try:
+            record = self.read_record()
+        except ValueError as exc:
+            return str(exc)
+        if record.get("status") != "done":
+            return f"status is {record.get('status')!r}"
+        return ""
+
+    def is_complete(self, need_model: bool = False) -> bool:
+        """Finished and intact (``need_model``: the weights are there too, as DMF and TL need)."""
+        return self.problems(need_model) == ""
+
+    def state(self) -> str:
+        """done, corrupt (finished once, fails its manifest now), or '' (not finished)."""
+        if self.is_complete():
+            return "done"
+        if self.file(MANIFEST).exists():
+            return "corrupt"
+        return ""
+
+    def quarantine(self) -> Path:
+        """Move a corrupt folder aside (``<name>.corrupt-N``) so it can be trained again."""
+        n = 1
+        while (target := self.path.with_name(f"{self.path.name}.corrupt-{n}")).exists():
+            n += 1
+        os.replace(self.path, target)
+        return target
+
+    def set_aside_if_corrupt(self) -> Path | None:
+        """Before training into this folder: move it aside when it is corrupt (so the evidence is
+        kept and training starts clean); return where it went, or None."""
+        from .jobs import is_locked
+
+        if self.state() == "corrupt" and not is_locked(self.path):
+            return self.quarantine()
+        return None
+
+    def export_records(self, target: Path) -> RunFolder:
+        """Copy the record files into ``target`` with a manifest of their own; the model files
+        are listed under ``not_shipped`` with their sizes and hashes."""
+        if not self.is_complete():
+            raise ValueError(f"{self.path}: not complete ({self.problems()})")
+        manifest = self.read_manifest()["files"]
+        target.mkdir(parents=True, exist_ok=True)
+        for name in RECORD_FILES:
+            if self.file(name).is_file():
+                atomic_write_text(target / name, self.file(name).read_text())
+        out = RunFolder(target)
+        out.write_manifest(RECORD_FILES, {n: manifest[n] for n in MODEL_FILES if n in manifest})
+        return out

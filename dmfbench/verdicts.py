@@ -1,0 +1,238 @@
+"""The paper's claims, each judged per task by a statistical test with a stated error rate.
+
+Every claim is an intersection of one-sided comparisons "A scores above B" (``stats.compare``:
+exact permutation tests with the seed as the unit and cells as strata). A claim is *supported*
+only when every one of its comparisons is significant at ``ALPHA`` (an intersection-union test, so
+the chance of calling a false claim supported stays at most ``ALPHA``, with no multiplicity
+correction needed), plus the point conditions the claim states. Otherwise:
+
+- *not enough data*: a cell the claim names lacks a method or has fewer than ``MIN_SEEDS`` seeds,
+  or the design cannot reach ``ALPHA`` at all (3 seeds of one cell: the smallest exact p is 1/8);
+- *no difference measurable*: the methods compared are all at the floor (success at most
+  ``FLOOR``, what a policy that never moves the object scores) or all equal: the budget is too
+  small to tell, which is no evidence against the paper;
+- *not supported*: the data could have shown the claim and did not.
+
+Claims (1)-(3) name every target cell of Table I for the task; claim (4), Fig. 5, names push
+env-1. Scores per seed: success at a checkpoint, or the mean over the checkpoints (the area under
+the success curve) where the claim is about learning speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .stats import ALPHA, Comparison, compare
+
+MIN_SEEDS = 3
+FLOOR = 0.1
+# Claim (3)'s "at least as good": DMF-3 may be at most this much below DMF-2 (the lower end of
+# the 95% interval of the difference at the last checkpoint).
+NON_INFERIORITY_MARGIN = 0.05
+# Fig. 5's panel: the cells claim (4) names, per task.
+FIG5_CELLS = {"push": ("env-1",)}
+
+SUPPORTED, NOT_SUPPORTED, NO_DATA = "supported", "not supported", "not enough data"
+NO_DIFFERENCE = "no difference measurable"
+
+
+@dataclass(frozen=True)
+class Test:
+    """One comparison inside a verdict: A above B on ``score`` (a checkpoint or ``auc``)."""
+
+    a: str
+    b: str
+    score: str
+    difference: float
+    ci_low: float
+    ci_high: float
+    p_value: float
+    min_p_value: float
+    cells: int
+    pairs: int
+    paired: bool
+    significant: bool
+
+    @classmethod
+    def of(cls, a: str, b: str, score: str, result: Comparison) -> Test:
+        return cls(a, b, score, float(result.difference), float(result.ci_low),
+                   float(result.ci_high), float(result.p_value), float(result.min_p_value),
+                   result.cells, result.pairs, result.paired, result.significant())
+
+
+@dataclass
+class Verdict:
+    """One of the paper's claims on one task, judged from the measured results."""
+
+    claim: str
+    task: str
+    status: str
+    evidence: str
+    alpha: float = ALPHA
+    tests: list[Test] = field(default_factory=list)
+    cells: list[str] = field(default_factory=list)
+    seeds_per_cell: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, every number its own field."""
+        return asdict(self)
+
+
+Scores = dict[str, dict[int, float]]  # env -> seed -> score
+
+
+class SeedScores:
+    """Per task, method and env, one score per seed: success at a checkpoint, or the mean over
+    the checkpoints (``label=None``). Built once from the long results table."""
+
+    def __init__(self, frame: pd.DataFrame) -> None:
+        self._scores: dict[tuple[str, str, int | None], Scores] = {}
+        by_label = frame.groupby(["task", "method", "label", "env", "seed"])["success_rate"].mean()
+        for (task, method, label, env, seed), value in by_label.items():
+            self._put((str(task), str(method), int(label)), str(env), int(seed), float(value))
+        auc = frame.groupby(["task", "method", "env", "seed"])["success_rate"].mean()
+        for (task, method, env, seed), value in auc.items():
+            self._put((str(task), str(method), None), str(env), int(seed), float(value))
+
+    def _put(self, key: tuple[str, str, int | None], env: str, seed: int, value: float) -> None:
+        self._scores.setdefault(key, {}).setdefault(env, {})[seed] = value
+
+    def get(self, task: str, method: str, label: int | None = None) -> Scores:
+        return self._scores.get((task, method, label), {})
+
+
+def _missing(scores_of: SeedScores, task: str, envs: Sequence[str], methods: Sequence[str]
+             ) -> list[str]:
+    problems = []
+    for method in methods:
+        scores = scores_of.get(task, method)
+        absent = [e for e in envs if e not in scores]
+        few = [f"{e} ({len(scores[e])})" for e in envs if e in scores
+               and len(scores[e]) < MIN_SEEDS]
+        if absent:
+            problems.append(f"{method} lacks {', '.join(absent)}")
+        if few:
+            problems.append(f"{method} has fewer than {MIN_SEEDS} seeds in {', '.join(few)}")
+    return problems
+
+
+def _flat(frame: pd.DataFrame, task: str, envs: Sequence[str], methods: Sequence[str]) -> bool:
+    rows = frame[(frame.task == task) & frame.env.isin(envs) & frame.method.isin(methods)]
+    values = rows["success_rate"].to_numpy()
+    return bool(values.size and (values.max() <= FLOOR or np.all(values == values[0])))
+
+
+def _episodes(frame: pd.DataFrame) -> int | None:
+    if "eval_episodes" not in frame or frame.empty:
+        return None
+    return int(frame["eval_episodes"].min())
+
+
+def _subset(scores: Scores, envs: Sequence[str]) -> Scores:
+    return {e: scores[e] for e in envs if e in scores}
+
+
+def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
+           envs: Sequence[str],
+           methods: Sequence[str], pairs: Sequence[tuple[str, str, int | None]],
+           extra: tuple[bool, str] | None = None) -> Verdict:
+    """The intersection-union verdict over ``pairs`` (a, b, checkpoint or None for the AUC)."""
+    seeds = {f"{m} {e}": len(scores_of.get(task, m).get(e, {})) for m in methods for e in envs}
+    verdict = Verdict(claim, task, NO_DATA, "", cells=[f"{task}/{e}" for e in envs],
+                      seeds_per_cell=seeds)
+    problems = _missing(scores_of, task, envs, methods)
+    if problems:
+        verdict.evidence = "; ".join(problems)
+        return verdict
+    episodes = _episodes(frame)
+    for a, b, label in pairs:
+        result = compare(_subset(scores_of.get(task, a, label), envs),
+                         _subset(scores_of.get(task, b, label), envs), episodes=episodes)
+        verdict.tests.append(Test.of(a, b, "auc" if label is None else str(label), result))
+    undecidable = [t for t in verdict.tests if t.min_p_value > ALPHA]
+    if undecidable:
+        t = undecidable[0]
+        verdict.evidence = (f"{t.a} vs {t.b}: {t.cells} cell(s) and {t.pairs} seed pairs cannot "
+                            f"reach p <= {ALPHA} (smallest p {t.min_p_value:.3f}); need more "
+                            "seeds (5 in one cell)")
+        return verdict
+    won = sum(t.significant for t in verdict.tests)
+    summary = "; ".join(f"{t.a} - {t.b} ({t.score}) {t.difference:+.3f} "
+                        f"[{t.ci_low:+.3f}, {t.ci_high:+.3f}] p={t.p_value:.4f}"
+                        for t in verdict.tests)
+    verdict.evidence = (f"{won} of {len(verdict.tests)} comparisons significant at "
+                        f"{ALPHA}: {summary}")
+    point_ok, point_text = extra if extra is not None else (True, "")
+    if point_text:
+        verdict.evidence += f"; {point_text}"
+    if won == len(verdict.tests) and point_ok:
+        verdict.status = SUPPORTED
+    elif _flat(frame, task, envs, methods):
+        verdict.status = NO_DIFFERENCE
+        verdict.evidence = (f"every score at or below {FLOOR} success or all equal: this budget "
+                            "cannot tell the methods apart; " + verdict.evidence)
+    else:
+        verdict.status = NOT_SUPPORTED
+    return verdict
+
+
+def _every_cell_positive(frame: pd.DataFrame, task: str, envs: Sequence[str],
+                         pairs: Sequence[tuple[str, str]], labels: Sequence[int]
+                         ) -> tuple[bool, str]:
+    means = frame[frame.task == task].groupby(["method", "env", "label"])["success_rate"].mean()
+    total, won = 0, 0
+    for a, b in pairs:
+        for env in envs:
+            for label in labels:
+                total += 1
+                won += int(means.get((a, env, label), np.nan) > means.get((b, env, label), np.nan))
+    return won == total, f"mean higher in {won} of {total} cell-checkpoints"
+
+
+def judge(frame: pd.DataFrame, table_envs: dict[str, Sequence[str]]) -> list[Verdict]:
+    """Claims (1)-(4) for every task of ``table_envs`` (task -> the target envs of Table I)."""
+    labels = sorted(int(c) for c in frame.label.unique()) if len(frame) else []
+    scores_of = SeedScores(frame)
+    out = []
+    for task, envs in table_envs.items():
+        envs = list(envs)
+        dmf_mgr, scratch = ("dmf2-mgr", "dmf3-mgr"), ("ddpg-her", "ddpg-her-mgr")
+        pairs = [(d, s) for d in dmf_mgr for s in scratch]
+        out.append(_judge(
+            "(1) DMF+MGR (DMF-2 and DMF-3) is above DDPG-HER and DDPG-HER+MGR at every "
+            "checkpoint in every cell", task, frame, scores_of, envs, (*scratch, *dmf_mgr),
+            [(d, s, label) for d, s in pairs for label in labels],
+            _every_cell_positive(frame, task, envs, pairs, labels) if labels else None))
+        out.append(_judge("(2) MGR improves DDPG-HER (area under the success curve)", task,
+                          frame, scores_of, envs, scratch, [("ddpg-her-mgr", "ddpg-her", None)]))
+        third = _judge("(3) DMF-3 is ahead of DMF-2 at the first checkpoint and at least as good "
+                       "at the last", task, frame, scores_of, envs, dmf_mgr,
+                       [("dmf3-mgr", "dmf2-mgr", labels[0] if labels else None)])
+        if third.status not in (NO_DATA,) and labels:
+            final = compare(_subset(scores_of.get(task, "dmf3-mgr", labels[-1]), envs),
+                            _subset(scores_of.get(task, "dmf2-mgr", labels[-1]), envs),
+                            episodes=_episodes(frame))
+            test = Test.of("dmf3-mgr", "dmf2-mgr", str(labels[-1]), final)
+            third.tests.append(test)
+            inferior = final.ci_low < -NON_INFERIORITY_MARGIN
+            third.evidence += (f"; at checkpoint {labels[-1]} DMF-3 - DMF-2 {final.difference:+.3f}"
+                               f", 95% CI low {final.ci_low:+.3f} (non-inferior when above "
+                               f"-{NON_INFERIORITY_MARGIN})")
+            if third.status == SUPPORTED and inferior:
+                third.status = NOT_SUPPORTED
+        out.append(third)
+        fig5 = FIG5_CELLS.get(task)
+        if fig5:
+            present = [m for m in ("dmf2", "dmf3") if m in set(frame[frame.task == task].method)]
+            dmf = present or ["dmf3"]
+            out.append(_judge(
+                "(4) DMF learns faster than transfer learning and training from scratch "
+                "(Fig. 5: area under the success curve)", task, frame, scores_of, fig5,
+                (*dmf, "tl", "ddpg-her"),
+                [(d, b, None) for d in dmf for b in ("tl", "ddpg-her")]))
+    return out
