@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,8 +148,31 @@ _POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_epochs", "batch_size
                  "episodes_per_cycle", "updates_per_cycle", "n_sampled_goal", "torch_threads"}
 
 
+# Beyond these a run is a typo, not an experiment (1e10 env steps is weeks of a GPU cluster).
+MAX_ENV_STEPS = 10 ** 10
+MAX_EVAL_EPISODES = 100_000
+# Bytes of replay memory per stored transition (observation, next observation, goals, action,
+# reward, MGR term, in float32, with slack for SB3's bookkeeping).
+BYTES_PER_TRANSITION = 512
+
+
+def _available_memory() -> int:
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40
+
+
 def validate(config: TrainConfig) -> TrainConfig:
     """Check value ranges and choices; raise ``ValueError`` naming the field."""
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(config, f.name)
+        values = value if isinstance(value, tuple) else (value,)
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{f.name}={value!r}: must be a finite number")
     for name, valid in _CHOICES.items():
         value = getattr(config, name)
         if value not in valid:
@@ -159,6 +183,22 @@ def validate(config: TrainConfig) -> TrainConfig:
     if not config.checkpoints or any(c <= 0 for c in config.checkpoints) or \
             list(config.checkpoints) != sorted(set(config.checkpoints)):
         raise ValueError(f"checkpoints={config.checkpoints}: need increasing positive labels")
+    for name, steps in (("checkpoints x epoch_steps", config.checkpoints[-1] * config.epoch_steps),
+                        ("primitive_epochs x epoch_steps",
+                         config.primitive_epochs * config.epoch_steps)):
+        if steps > MAX_ENV_STEPS:
+            raise ValueError(f"{name} = {steps} env steps: at most {MAX_ENV_STEPS:.0e}")
+    if config.eval_episodes > MAX_EVAL_EPISODES:
+        raise ValueError(f"eval_episodes={config.eval_episodes}: at most {MAX_EVAL_EPISODES}")
+    if config.batch_size > config.buffer_size:
+        raise ValueError(f"batch_size={config.batch_size}: at most buffer_size "
+                         f"({config.buffer_size})")
+    needed = config.buffer_size * BYTES_PER_TRANSITION
+    if needed > 0.8 * _available_memory():
+        raise ValueError(f"buffer_size={config.buffer_size}: its replay memory (~{needed / 2**30:.0f} "
+                         f"GiB) exceeds this machine's {_available_memory() / 2**30:.0f} GiB")
+    if any(w > 65536 for w in config.net_arch) or len(config.net_arch) > 16:
+        raise ValueError(f"net_arch={config.net_arch}: at most 16 layers of 65536 units")
     if not config.net_arch or any(w <= 0 for w in config.net_arch):
         raise ValueError(f"net_arch={config.net_arch}: need positive layer widths")
     if not 0.0 <= config.random_eps <= 1.0:
@@ -251,13 +291,21 @@ class RunSpec:
     profile: str
     config: TrainConfig
     primitives: tuple[str, ...] | None = field(default=None)
+    # ``identity()`` frozen when the spec was made (``frozen``), so that a variant redefined
+    # later in the same process cannot change what this spec names.
+    identity_json: str = ""
+
+    def frozen(self) -> RunSpec:
+        """This spec with its identity computed now, from the variants registered now."""
+        return dataclasses.replace(self, identity_json=json.dumps(self.identity(),
+                                                                  sort_keys=True))
 
     def digest(self) -> str:
         """Short hash of what shapes this run: its config with the fields its method never reads
         set to their defaults, plus its primitives when they are not the method's default
         choice (``make_spec`` stores ``None`` for the default)."""
-        return hashlib.sha256(json.dumps(self.identity(), sort_keys=True).encode()
-                              ).hexdigest()[:8]
+        text = self.identity_json or json.dumps(self.identity(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:8]
 
     def identity(self) -> dict[str, Any]:
         """Everything that makes this run what it is: the config fields its method reads, the
@@ -266,6 +314,8 @@ class RunSpec:
         from .envs import get_variant
         from .primitives import needed_primitives
 
+        if self.identity_json:
+            return dict(json.loads(self.identity_json))
         method = parse_method(self.method)
         defaults = TrainConfig()
         relevant = dataclasses.replace(

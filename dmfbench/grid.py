@@ -121,6 +121,19 @@ def _last_error(folder: Path) -> str:
     return lines[-1] if lines else ""
 
 
+def _die_with_parent() -> None:
+    """In a worker, before it runs: ask Linux to send SIGTERM when the grid process dies (killed
+    with SIGKILL included), so no worker trains on unwatched. A SIGTERM'd run keeps its last
+    checkpoint and ``grid --resume`` continues it."""
+    import contextlib
+    import ctypes
+    import signal
+
+    # Not Linux: no prctl; workers are then stopped by run_grid's cleanup instead.
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 class LocalBackend:
     """Each job in its own ``python -m dmfbench.jobs`` process."""
 
@@ -133,7 +146,10 @@ class LocalBackend:
         path = Path(self._tmp.name) / f"{abs(hash(job.key))}-{time.monotonic_ns()}.json"
         path.write_text(job.to_json())
         args = [sys.executable, "-m", "dmfbench.jobs", str(path)] + (["--resume"] if resume else [])
-        return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        job.folder.mkdir(parents=True, exist_ok=True)
+        # cwd: MuJoCo writes MUJOCO_LOG.TXT into the working folder on unstable inputs.
+        return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                cwd=job.folder, preexec_fn=_die_with_parent)
 
     def poll(self, handle: Any) -> tuple[int, str] | None:
         """None while running, else (exit code, error text)."""
@@ -322,18 +338,48 @@ def folder_state(folder: Path) -> str:
         return "missing"
     if is_locked(folder):
         return "running"
-    if (folder / ERRORS).exists():
+    if (folder / ERRORS).exists() or (folder / "FAILED").exists():
         return "failed"
+    try:
+        if json.loads((folder / "config.json").read_text()).get("status") == "failed":
+            return "failed"
+    except (OSError, ValueError, AttributeError):
+        pass
     if (folder / "state.json").exists():
         return "interrupted"
     return "missing" if not (folder / "config.json").exists() else "interrupted"
 
 
+PLAN_FIELDS = {"kind": str, "folder": str, "task": str, "env": str, "method": str, "seed": int,
+               "total_env_steps": int}
+
+
+def _read_plan(results: Path) -> list[dict[str, Any]] | None:
+    """The jobs ``grid.json`` lists, or None when there is none; an unreadable or malformed one is
+    a one-line error naming it."""
+    path = results / PLAN
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a grid plan ({type(exc).__name__}); delete it or run the "
+                         "grid again") from None
+    jobs = data.get("jobs") if isinstance(data, dict) else None
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and all(isinstance(j.get(k), t) for k, t in PLAN_FIELDS.items())
+            for j in jobs):
+        raise ValueError(f"{path}: not a grid plan (expected jobs with "
+                         f"{', '.join(PLAN_FIELDS)}); delete it or run the grid again")
+    return jobs
+
+
 def status_rows(results: Path) -> list[dict[str, Any]]:
     """The state of every job of the last grid under ``results`` (or of every run folder)."""
-    try:
-        planned = json.loads((results / PLAN).read_text())["jobs"]
-    except (OSError, json.JSONDecodeError, KeyError):
+    if results.exists() and not results.is_dir():
+        raise ValueError(f"--results {results}: is a file, not a results folder")
+    planned = _read_plan(results)
+    if planned is None:
         planned = [{"kind": "run", "folder": str(p), "task": "?", "env": "?", "method": "?",
                     "seed": "?", "total_env_steps": 0}
                    for p in sorted(results.iterdir()) if (p / "config.json").exists()] \

@@ -7,6 +7,7 @@ appended to the folder's ``errors.log`` and re-raised.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import fcntl
 import json
@@ -87,7 +88,10 @@ class Job:
 
 @contextmanager
 def folder_lock(folder: Path) -> Iterator[None]:
-    """Hold an exclusive lock on a run folder; :class:`FolderLocked` if another process has it."""
+    """Hold an exclusive lock on a run folder; :class:`FolderLocked` if another process has it.
+    A folder this call created and that holds nothing but the lock afterwards (the run failed
+    before writing anything) is removed, so a bad input never leaves an empty run folder."""
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     handle = open(folder / LOCK, "a+")  # noqa: SIM115 - held for the duration of the block
     try:
@@ -103,6 +107,10 @@ def folder_lock(folder: Path) -> Iterator[None]:
         yield
     finally:
         handle.close()
+        if created and {p.name for p in folder.iterdir()} <= {LOCK}:
+            (folder / LOCK).unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def is_locked(folder: Path) -> bool:

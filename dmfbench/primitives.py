@@ -58,7 +58,7 @@ def primitive_spec(task: str, variant: str, profile: str, seed: int,
                    config: TrainConfig) -> RunSpec:
     """The run that trains one primitive."""
     method = "ddpg-her-mgr" if config.primitive_reward == "mgr" else "ddpg-her"
-    return RunSpec(method, task, variant, seed, profile, primitive_config(config))
+    return RunSpec(method, task, variant, seed, profile, primitive_config(config)).frozen()
 
 
 def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: int,
@@ -80,6 +80,9 @@ def needed_primitives(method: Method, task: str, config: TrainConfig,
         return []
     available = [v.name for v in primitives(task)]
     if method.init == "tl":
+        if names and len(names) != 1:
+            raise ValueError(f"method {method.name!r} starts from one primitive; --primitives "
+                             f"names {len(names)} ({', '.join(names)})")
         chosen = [names[0]] if names else [config.tl_source]
     else:
         if names:

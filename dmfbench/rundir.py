@@ -134,12 +134,16 @@ class RunFolder:
         return self.problems(need_model) == ""
 
     def state(self) -> str:
-        """done, corrupt (finished once, fails its manifest now), or '' (not finished)."""
+        """done, corrupt (finished once, fails its manifest now, or says done without one), or ''
+        (not finished)."""
         if self.is_complete():
             return "done"
         if self.file(MANIFEST).exists():
             return "corrupt"
-        return ""
+        try:
+            return "corrupt" if self.read_record().get("status") == "done" else ""
+        except ValueError:
+            return ""
 
     def quarantine(self) -> Path:
         """Move a corrupt folder aside (``<name>.corrupt-N``) so it can be trained again."""

@@ -25,13 +25,18 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
     get_variant(task, env)  # validates the env name
     parsed = parse_method(method, available_primitives=len(primitives(task)))
     config = apply_overrides(get_profile(profile), overrides or [])
-    if seed < 0:
-        raise ValueError(f"seed {seed}: must be >= 0")
+    if not 0 <= seed < 2 ** 31:
+        raise ValueError(f"--seed {seed}: must be in 0..{2 ** 31 - 1}")
+    if config.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError("device=cuda: no CUDA GPU is available here; use auto or cpu")
     names = tuple(primitive_names) if primitive_names else None
     chosen = needed_primitives(parsed, task, config, names)  # validates the primitive choice
     if names is not None and chosen == needed_primitives(parsed, task, config, None):
         names = None  # the default choice, named: the same run as leaving it out
-    return RunSpec(method, task, env, seed, profile, config, names)
+    return RunSpec(method, task, env, seed, profile, config, names).frozen()
 
 
 def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,

@@ -7,6 +7,7 @@ checkpoint, wall time), ``checkpoints.csv`` (one row per checkpoint), the final 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import functools
@@ -298,7 +299,7 @@ def _clear_partial(out: Path) -> None:
     for path in out.glob("state-*"):
         shutil.rmtree(path, ignore_errors=True)
     for name in ("checkpoints.csv", "timing.csv", POINTER, "model.safetensors", "model.json",
-                 MANIFEST):
+                 MANIFEST, FAILED_MARK):
         (out / name).unlink(missing_ok=True)
 
 
@@ -336,6 +337,22 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
             f"{row.steps_per_s:.0f} env steps/s")
 
 
+# Written in place of the failed record when even that cannot be written (a full disk).
+FAILED_MARK = "FAILED"
+
+
+def _log_mujoco_warnings(path: Path) -> None:
+    """Send MuJoCo's warnings (unstable simulation, contact buffer full) to the run folder
+    instead of ``MUJOCO_LOG.TXT`` in whatever folder the user ran from."""
+    import mujoco
+
+    def warn(message: str) -> None:
+        with path.open("a") as handle:
+            handle.write(f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} {message}\n")
+
+    mujoco.set_mju_user_warning(warn)
+
+
 def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
               on_progress: Callable[[int, int], None] | None = None,
               log: Callable[[str], None] = print, resume: bool = False) -> list[CheckpointResult]:
@@ -353,6 +370,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     device = resolve_device(config.device)
     torch.set_num_threads(config.torch_threads)
     out.mkdir(parents=True, exist_ok=True)
+    _log_mujoco_warnings(out / "mujoco.log")
     env = make_env(run.task, run.env, config, mgr=method.uses_mgr,
                    noise_std=config.mgr_noise_std, seed=run.seed)
     eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
@@ -387,7 +405,13 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
                             time.perf_counter() - start)
         record["error"] = f"{type(exc).__name__}: {exc}"
         record["failed_at_env_step"] = int(model.num_timesteps)
-        atomic_write_text(out / "config.json", json.dumps(record, indent=2))
+        try:
+            atomic_write_text(out / "config.json", json.dumps(record, indent=2))
+        except OSError:
+            # The disk is full: a status written in place (a few bytes, no temporary file)
+            # still tells `status` and the report that this run failed, not that it runs.
+            with contextlib.suppress(OSError), (out / FAILED_MARK).open("w") as handle:
+                handle.write(record["error"][:200])
         raise
     first_layer = "actor.latent_pi.0" if config.algo == "sac" else "actor.mu.0"
     save_policy(model.policy, out, {

@@ -137,11 +137,15 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
 
     monkeypatch.setattr(models.tempfile, "mkstemp", full_disk)
     other = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
-    with pytest.raises(OSError, match="No space left"):
+    with pytest.raises(OSError, match="No space left") as error:
         execute(other, tmp_path, log=lambda _: None)
+    assert "cannot write " + str(tmp_path) in str(error.value)
     monkeypatch.undo()
     after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     assert after == before
+    from dmfbench.grid import folder_state
+
+    assert folder_state(tmp_path / other.run_id) == "failed"
 
 
 def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:

@@ -46,8 +46,8 @@ def test_yaml_file(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("change", "field", "hint"), [
-    ('mass = 0.4', "object.mass", "must be > 0"),
-    ('friction = 0.9 }', "object.friction", "must be >= 0"),
+    ("mass = 0.4", "object.mass", "must be in [0.01, 50] kg"),
+    ("friction = 0.9 }", "object.friction", "must be in [0, 5]"),
     ('shape = "cylinder"', "object.shape", "valid: box, cylinder, bread, lemon, cereal_box"),
     ('friction = 1.2', "surface.friction", "expected a finite number"),
     ('xy = [0.1, -0.12], shape = "box", size = [0.02, 0.02, 0.04]', "obstacles", "cover"),

@@ -66,13 +66,42 @@ def primitives(task: str) -> list[VariantSpec]:
     return list_variants(task, role="primitive")
 
 
+# A variants file is a few tables; anything larger is a mistake or an attack (a YAML alias bomb).
+MAX_FILE_BYTES = 1 << 20
+
+
+def _safe_yaml(text: str, path: Path) -> Any:
+    """``yaml.safe_load`` that refuses anchors and aliases (no alias bombs)."""
+    import yaml
+
+    class NoAliasLoader(yaml.SafeLoader):
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            if self.check_event(yaml.events.AliasEvent):
+                raise VariantError(f"{path}: YAML aliases (*name) are not allowed in a variants "
+                                   "file; write each value out")
+            event = self.peek_event()
+            if getattr(event, "anchor", None):
+                raise VariantError(f"{path}: YAML anchors (&name) are not allowed in a variants "
+                                   "file; write each value out")
+            return super().compose_node(parent, index)
+
+    return yaml.load(text, Loader=NoAliasLoader)  # a SafeLoader: no Python objects
+
+
 def _read_table(path: Path) -> dict[str, Any]:
-    text = path.read_text()
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise VariantError(f"{path}: {size} bytes; a variants file may be at most "
+                           f"{MAX_FILE_BYTES} bytes")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise VariantError(f"{path}: not a text file (not UTF-8); expected TOML or YAML") from None
     if path.suffix.lower() in (".yaml", ".yml"):
         import yaml
 
         try:
-            data = yaml.safe_load(text)
+            data = _safe_yaml(text, path)
         except yaml.YAMLError as exc:
             raise VariantError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
     else:
@@ -97,9 +126,12 @@ def load_variants_file(path: str | Path) -> list[VariantSpec]:
     entries = data.get("variant")
     if not isinstance(entries, list) or not entries:
         raise VariantError(f"{path}: 'variant' must be a non-empty list of tables")
-    specs = []
+    specs: list[VariantSpec] = []
     for i, entry in enumerate(entries):
         spec = variant_from_dict(entry, str(path), f"variant[{i}]")
+        if any((s.task, s.name) == (spec.task, spec.name) for s in specs):
+            raise VariantError(f"{path}: variant[{i}].name: {spec.name!r} is defined twice for "
+                               f"task {spec.task!r}; give each variant its own name")
         if (spec.task, spec.name) in {(v.task, v.name) for v in builtin_variants()}:
             raise VariantError(f"{path}: variant {spec.name!r}.name: clashes with a built-in "
                                f"{spec.task} variant; choose another name")

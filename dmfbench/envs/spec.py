@@ -41,6 +41,40 @@ class VariantError(ValueError):
     """A variant specification is invalid; the message names the field and what is valid."""
 
 
+# Physical limits of what the Fetch scene can hold: the gripper pushes objects of a few
+# centimetres to a few kilograms on a 0.5 x 0.7 m table. Outside them MuJoCo either runs out of
+# memory, goes unstable, or trains on a scene no gripper can act on.
+SIZE_RANGE = (0.005, 0.15)  # object half-extents, metres
+MASS_RANGE = (0.01, 50.0)  # kg
+FRICTION_MAX = 5.0
+DAMPING_MAX = 10.0
+OBSTACLE_SIZE_RANGE = (0.005, 0.2)
+MAX_OBSTACLES = 8
+MAX_DESCRIPTION = 200
+# Names appear in file names, gym ids and the model: letters, digits and a few separators only.
+NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_")
+SURFACE_NAME_CHARS = NAME_CHARS | set(" .()+")
+
+
+def _text(value: Any, source: str, where: str, *, allowed: set[str] | None = None,
+          allowed_text: str = "", limit: int = MAX_DESCRIPTION, empty: bool = False) -> str:
+    """A plain string: no control characters, no markup, limited length; with ``allowed``, only
+    those characters (``allowed_text`` says which, for the message)."""
+    if not isinstance(value, str) or (not value and not empty):
+        shown = repr(value)[:60]
+        raise _fail(source, where, f"expected a{'' if empty else ' non-empty'} string, got "
+                                   f"{type(value).__name__} {shown}")
+    if len(value) > limit:
+        raise _fail(source, where, f"at most {limit} characters, got {len(value)}")
+    if allowed is not None:
+        if set(value) - allowed:
+            raise _fail(source, where, f"{value[:60]!r} may use {allowed_text} only")
+        return value
+    if any(not c.isprintable() for c in value) or any(c in value for c in "<>&") or "--" in value:
+        raise _fail(source, where, "may not hold control characters, '<', '>', '&' or '--'")
+    return value
+
+
 @dataclass(frozen=True)
 class ObjectSpec:
     """The manipulated object: one of ``SHAPES``, with half-extents in metres.
@@ -145,6 +179,30 @@ def _numbers(value: Any, source: str, where: str, count: int | tuple[int, ...],
     return tuple(_number(v, source, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
 
 
+def _ranged(value: Any, bounds: tuple[float, float], source: str, where: str,
+            unit: str = "") -> float:
+    number = _number(value, source, where)
+    low, high = bounds
+    if not low <= number <= high or (low > 0 and number <= 0):
+        raise _fail(source, where, f"must be in [{low:g}, {high:g}]{' ' + unit if unit else ''}, "
+                                   f"got {value!r}")
+    return number
+
+
+def _within(values: tuple[float, ...], bounds: tuple[float, float], source: str, where: str,
+            unit: str) -> None:
+    for i, v in enumerate(values):
+        if not bounds[0] <= v <= bounds[1]:
+            raise _fail(source, f"{where}[{i}]", f"must be in [{bounds[0]:g}, {bounds[1]:g}] "
+                                                 f"{unit}, got {v!r}")
+
+
+def _colour(value: Any, source: str, where: str) -> tuple[float, float, float, float]:
+    rgba = _numbers(value, source, where, 4)
+    _within(rgba, (0.0, 1.0), source, where, "(colour components)")
+    return (rgba[0], rgba[1], rgba[2], rgba[3])
+
+
 def _string(value: Any, source: str, where: str, valid: tuple[str, ...] | None = None) -> str:
     if not isinstance(value, str) or not value:
         raise _fail(source, where, f"expected a non-empty string, got {value!r}")
@@ -168,15 +226,16 @@ def object_from_dict(data: dict[str, Any], source: str, where: str) -> ObjectSpe
     shape = _string(data.get("shape", default.shape), source, f"{where}.shape", tuple(SHAPES))
     size = _numbers(data.get("size", default.size), source, f"{where}.size", len(SHAPES[shape]),
                     positive=True)
+    _within(size, SIZE_RANGE, source, f"{where}.size", "m (half-extents)")
     return ObjectSpec(
         shape=shape,
         size=size,
-        mass=_number(data.get("mass", default.mass), source, f"{where}.mass", positive=True),
-        friction=_number(data.get("friction", default.friction), source, f"{where}.friction",
-                         minimum=0.0),
-        damping=_number(data.get("damping", default.damping), source, f"{where}.damping",
-                        minimum=0.0),
-        rgba=_numbers(data.get("rgba", default.rgba), source, f"{where}.rgba", 4),  # type: ignore[arg-type]
+        mass=_ranged(data.get("mass", default.mass), MASS_RANGE, source, f"{where}.mass", "kg"),
+        friction=_ranged(data.get("friction", default.friction), (0.0, FRICTION_MAX), source,
+                         f"{where}.friction"),
+        damping=_ranged(data.get("damping", default.damping), (0.0, DAMPING_MAX), source,
+                        f"{where}.damping"),
+        rgba=_colour(data.get("rgba", default.rgba), source, f"{where}.rgba"),
     )
 
 
@@ -185,10 +244,12 @@ def surface_from_dict(data: dict[str, Any], source: str, where: str) -> SurfaceS
     default = SurfaceSpec()
     _check_keys(data, {f.name for f in dataclasses.fields(SurfaceSpec)}, source, where)
     return SurfaceSpec(
-        name=_string(data.get("name", default.name), source, f"{where}.name"),
-        friction=_number(data.get("friction", default.friction), source, f"{where}.friction",
-                         minimum=0.0),
-        rgba=_numbers(data.get("rgba", default.rgba), source, f"{where}.rgba", 4),  # type: ignore[arg-type]
+        name=_text(data.get("name", default.name), source, f"{where}.name",
+                   allowed=SURFACE_NAME_CHARS, limit=40,
+                   allowed_text="letters, digits, spaces and - _ . ( ) +"),
+        friction=_ranged(data.get("friction", default.friction), (0.0, FRICTION_MAX), source,
+                         f"{where}.friction"),
+        rgba=_colour(data.get("rgba", default.rgba), source, f"{where}.rgba"),
     )
 
 
@@ -200,6 +261,7 @@ def obstacle_from_dict(data: dict[str, Any], source: str, where: str) -> Obstacl
     shape = _string(data.get("shape", "box"), source, f"{where}.shape", tuple(OBSTACLE_SHAPES))
     size = _numbers(data.get("size", ObstacleSpec((0, 0)).size if shape == "box" else (0.02, 0.04)),
                     source, f"{where}.size", len(OBSTACLE_SHAPES[shape]), positive=True)
+    _within(size, OBSTACLE_SIZE_RANGE, source, f"{where}.size", "m (half-extents)")
     xy = _numbers(data["xy"], source, f"{where}.xy", 2)
     return ObstacleSpec(xy=(xy[0], xy[1]), shape=shape, size=size)
 
@@ -208,18 +270,20 @@ def variant_from_dict(data: dict[str, Any], source: str, where: str) -> VariantS
     """Build and validate a :class:`VariantSpec` from a plain dict (one ``[[variant]]`` table)."""
     allowed = {"name", "task", "role", "description", "object", "surface", "obstacles"}
     _check_keys(data, allowed, source, where)
-    name = _string(data.get("name"), source, f"{where}.name")
-    if not all(c.isalnum() or c in "-_" for c in name):
-        raise _fail(source, f"{where}.name", f"{name!r} may use letters, digits, '-' and '_' only")
+    name = _text(data.get("name"), source, f"{where}.name", allowed=NAME_CHARS, limit=40,
+                 allowed_text="ASCII letters, digits, '-' and '_'")
     where = f"variant {name!r}"
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise _fail(source, f"{where}.obstacles", "expected a list of tables")
+    if len(obstacles) > MAX_OBSTACLES:
+        raise _fail(source, f"{where}.obstacles", f"at most {MAX_OBSTACLES}, got {len(obstacles)}")
     return VariantSpec(
         name=name,
         task=_string(data.get("task"), source, f"{where}.task", TASKS),
         role=_string(data.get("role", "target"), source, f"{where}.role", ROLES),
-        description=str(data.get("description", "")),
+        description=_text(data.get("description", ""), source, f"{where}.description",
+                          empty=True),
         object=object_from_dict(data.get("object", {}), source, f"{where}.object"),
         surface=surface_from_dict(data.get("surface", {}), source, f"{where}.surface"),
         obstacles=tuple(obstacle_from_dict(o, source, f"{where}.obstacles[{i}]")
