@@ -50,6 +50,9 @@ Address = Annotated[str | None, typer.Option("--address", help="Ray cluster: aut
 GpusPerRun = Annotated[float, typer.Option("--gpus-per-run", help="GPU fraction per Ray task")]
 Storage = Annotated[str, typer.Option("--ray-storage", help="driver (files returned to the "
                                                             "driver) or shared (common path)")]
+ResumeOpt = Annotated[bool, typer.Option(
+    "--resume/--restart", help="continue a partial run from its last snapshot (default), or "
+                               "discard the snapshot and start over")]
 SeedsOpt = Annotated[str, typer.Option(
     "--seeds", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
 
@@ -288,8 +291,7 @@ def run_command(
         "--set", help="override a config field, key=value (repeatable)")] = None,
     primitives: Annotated[str | None, typer.Option(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
-    resume: Annotated[bool, typer.Option("--resume", help="continue a partial run from its "
-                                         "last checkpoint")] = False,
+    resume: ResumeOpt = True,
     config_file: ConfigOpt = None,
     variants: VariantsOpt = None,
 ) -> None:
@@ -314,9 +316,7 @@ def primitives_train(task: TaskOpt = "push",
                      seeds: SeedsOpt = "1",
                      profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
                      out: ResultsOpt = Path("results"), workers: Workers = None,
-                     resume: Annotated[bool, typer.Option(
-                         "--resume", help="continue partial ones from their last checkpoint")
-                     ] = False,
+                     resume: ResumeOpt = True,
                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
                      variants: VariantsOpt = None) -> None:
     """Train a model on every primitive variant of a task for each seed (missing ones only),
@@ -465,8 +465,7 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
                  backend: Backend = "local", address: Address = None,
                  gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
                  retries: Annotated[int, typer.Option("--retries")] = 1,
-                 resume: Annotated[bool, typer.Option("--resume", help="continue partial runs "
-                                                      "from their last checkpoint")] = False,
+                 resume: ResumeOpt = True,
                  overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
                  config_file: ConfigOpt = None,
                  variants: VariantsOpt = None) -> None:
@@ -517,6 +516,24 @@ def _print_report(report: Any) -> None:
         err_console.print(f"skipped {name}: {why}", highlight=False)
 
 
+@app.command("export")
+@user_errors
+def export_command(source: Annotated[Path, typer.Option("--results", "-r",
+                                                        help="results folder to read")],
+                   target: Annotated[Path, typer.Option("--to", help="folder to write, e.g. "
+                                                        "results/quick")],
+                   profile: Annotated[str | None, typer.Option("--profile", "-p")] = None) -> None:
+    """Copy complete runs' records (no weights, snapshots or logs) and complete primitives into
+    a folder that can be committed and reported from.
+
+    Example: dmfbench export --results /work/table --to results/quick --profile quick
+    """
+    from .results import export_results
+
+    written = export_results(source, target, profile)
+    typer.echo(f"exported {len(written)} folders from {source} to {target}")
+
+
 @app.command("report")
 @user_errors
 def report_command(results: Annotated[Path, typer.Option("--results", "-r")] = Path("results"),
@@ -541,8 +558,12 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
                       seeds: SeedsOpt = "1",
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
+                      gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
+                      retries: Annotated[int, typer.Option("--retries", help="attempts after a "
+                                                           "failure, per job")] = 1,
+                      resume: ResumeOpt = True,
                       overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
-                      config_file: ConfigOpt = None) -> None:
+                      config_file: ConfigOpt = None, variants: VariantsOpt = None) -> None:
     """Train what is missing (primitives, then runs), then write the report and print Table I.
 
     Example: dmfbench reproduce                     # small profile, minutes on 2 cores
@@ -553,8 +574,9 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
 
     get_profile(profile)
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      None)
-    _run_grid_cli(grid, out, workers, backend, address, 0.0, "driver", 1, True)
+                      variants)
+    _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
+                  resume)
     report = write_report(out, None, profile)
     _print_report(report)
     if profile != "paper":

@@ -32,7 +32,9 @@ class TrainConfig:
     epoch_steps: int = 5000
     checkpoints: tuple[int, ...] = PAPER_CHECKPOINTS
     eval_episodes: int = 100
-    primitive_epochs: int = 200
+    # The primitives' budget in env steps, apart from the run's epoch_steps and checkpoints, so
+    # that changing a target run's budget never retrains the primitives it shares.
+    primitive_steps: int = 1_000_000
     # Learner (SB3 DDPG by default; td3 and sac use the same networks and buffer).
     algo: str = "ddpg"
     net_arch: tuple[int, ...] = (256, 256, 256)
@@ -63,6 +65,11 @@ class TrainConfig:
     dmf_freeze_branches: bool = False
     dmf_branch_norm: str = "own"
     dmf_critic_init: str = "scratch"
+    # Which of Eq. 2's terms the fusion keeps (an ablation), and how the actor's layers above the
+    # fusion start: from scratch (the paper) or from the first primitive reading the branches'
+    # mean (``primitive``: a DMF that starts where the primitives are).
+    dmf_terms: tuple[str, ...] = ("sum", "product", "fc")
+    dmf_head: str = "scratch"
     primitive_reward: str = "sparse"
     # The primitives' own recipe: ``key=value`` overrides of this config for the primitives a run
     # uses (recorded in each primitive's config.json), e.g. ("action_l2=0",).
@@ -92,7 +99,7 @@ _PAPER = TrainConfig()
 PROFILES: dict[str, TrainConfig] = {
     # Seconds a run: plumbing checks and demos, not science.
     "smoke": dataclasses.replace(
-        _PAPER, epoch_steps=4, eval_episodes=3, primitive_epochs=200, net_arch=(64, 64),
+        _PAPER, epoch_steps=4, eval_episodes=3, primitive_steps=800, net_arch=(64, 64),
         batch_size=64, buffer_size=20_000, learning_starts=100, updates_per_cycle=8),
     # 100k env steps: where docs/LEARNING.md's curves first separate MGR from sparse DDPG-HER
     # on push env-1 (~14 min a run on one core; dmf3-mgr, the slowest, ~30 min). Primitives use
@@ -101,7 +108,7 @@ PROFILES: dict[str, TrainConfig] = {
     # penalty (docs/LEARNING.md: 0.9 success on push env-1 by 50-80k in 2 of 3 seeds), so that
     # DMF fuses competent models, not half-trained ones.
     "quick": dataclasses.replace(
-        _PAPER, epoch_steps=500, eval_episodes=50, primitive_epochs=300, net_arch=(256, 256),
+        _PAPER, epoch_steps=500, eval_episodes=50, primitive_steps=150_000, net_arch=(256, 256),
         buffer_size=200_000, primitive_reward="mgr", primitive_set=("action_l2=0",)),
     "paper": _PAPER,
 }
@@ -140,11 +147,12 @@ _CHOICES = {
     "goal_selection_strategy": ("future", "final", "episode"),
     "dmf_branch_norm": ("own", "target"),
     "dmf_critic_init": ("scratch", "primitive"),
+    "dmf_head": ("scratch", "primitive"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
 }
 _FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
-_POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_epochs", "batch_size", "buffer_size",
+_POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_steps", "batch_size", "buffer_size",
                  "episodes_per_cycle", "updates_per_cycle", "n_sampled_goal", "torch_threads"}
 
 
@@ -184,8 +192,7 @@ def validate(config: TrainConfig) -> TrainConfig:
             list(config.checkpoints) != sorted(set(config.checkpoints)):
         raise ValueError(f"checkpoints={config.checkpoints}: need increasing positive labels")
     for name, steps in (("checkpoints x epoch_steps", config.checkpoints[-1] * config.epoch_steps),
-                        ("primitive_epochs x epoch_steps",
-                         config.primitive_epochs * config.epoch_steps)):
+                        ("primitive_steps", config.primitive_steps)):
         if steps > MAX_ENV_STEPS:
             raise ValueError(f"{name} = {steps} env steps: at most {MAX_ENV_STEPS:.0e}")
     if config.eval_episodes > MAX_EVAL_EPISODES:
@@ -205,11 +212,18 @@ def validate(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"random_eps={config.random_eps}: must be in [0, 1]")
     if not 0.0 < config.gamma < 1.0 or not 0.0 < config.tau <= 1.0:
         raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
+    if config.primitive_steps < 4:
+        raise ValueError(f"primitive_steps={config.primitive_steps}: at least 4 (four checkpoints)")
     for item in config.primitive_set:
         key, _, value = item.partition("=")
         if not value or key.startswith("primitive_") or key not in _FIELD_NAMES:
             raise ValueError(f"primitive_set={item!r}: expected key=value with a config key "
                              "other than primitive_*")
+    if not config.dmf_terms or set(config.dmf_terms) - {"sum", "product", "fc"} or \
+            len(set(config.dmf_terms)) != len(config.dmf_terms):
+        raise ValueError(f"dmf_terms={config.dmf_terms}: a subset of sum, product, fc")
+    if config.dmf_head == "primitive" and "sum" not in config.dmf_terms:
+        raise ValueError("dmf_head=primitive reads the fusion's sum term: keep sum in dmf_terms")
     if len(config.mgr_alpha) != 3:
         raise ValueError(f"mgr_alpha={config.mgr_alpha}: need 3 weights")
     for name in ("learning_rate", "mgr_mu", "obs_clip"):

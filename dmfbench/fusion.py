@@ -28,6 +28,8 @@ from torch import nn
 from .normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
 
 BRANCH_NORMS = ("own", "target")
+# Eq. 2's three terms; ``terms`` keeps a subset (an ablation), in this order.
+FUSION_TERMS = ("sum", "product", "fc")
 
 
 class FusionLayer(nn.Module):
@@ -39,8 +41,12 @@ class FusionLayer(nn.Module):
     """
 
     def __init__(self, first_layers: Sequence[nn.Linear],
-                 activation: type[nn.Module] | nn.Module = nn.ReLU) -> None:
+                 activation: type[nn.Module] | nn.Module = nn.ReLU,
+                 terms: Sequence[str] = FUSION_TERMS) -> None:
         super().__init__()
+        if not terms or any(t not in FUSION_TERMS for t in terms) or len(set(terms)) != len(terms):
+            raise ValueError(f"fusion terms {tuple(terms)}: a subset of {', '.join(FUSION_TERMS)}")
+        self.terms = tuple(t for t in FUSION_TERMS if t in terms)
         if len(first_layers) < 2:
             raise ValueError(f"DMF fuses at least 2 first layers, got {len(first_layers)}")
         shapes = {(layer.in_features, layer.out_features) for layer in first_layers}
@@ -51,7 +57,7 @@ class FusionLayer(nn.Module):
         self.in_features, self.branch_features = shapes.pop()
         n = len(first_layers)
         self.fc = nn.Linear(n * self.branch_features, self.branch_features)
-        self.out_features = 3 * self.branch_features
+        self.out_features = len(self.terms) * self.branch_features
 
     def branch_outputs(self, x: torch.Tensor | Sequence[torch.Tensor]) -> list[torch.Tensor]:
         """h_1..h_n, each of shape (batch, d)."""
@@ -59,11 +65,11 @@ class FusionLayer(nn.Module):
         return [self.activation(layer(xi)) for layer, xi in zip(self.branches, inputs)]
 
     def forward(self, x: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
-        """h_f = sum || product || FC(concatenation), shape (batch, 3d)."""
+        """h_f = sum || product || FC(concatenation), shape (batch, 3d) (the kept terms only)."""
         h = self.branch_outputs(x)
-        total = torch.stack(h).sum(0)
-        product = torch.stack(h).prod(0)
-        return torch.cat([total, product, self.fc(torch.cat(h, dim=-1))], dim=-1)
+        parts = {"sum": lambda: torch.stack(h).sum(0), "product": lambda: torch.stack(h).prod(0),
+                 "fc": lambda: self.fc(torch.cat(h, dim=-1))}
+        return torch.cat([parts[t]() for t in self.terms], dim=-1)
 
 
 class NormalizedFusion(nn.Module):
@@ -173,8 +179,10 @@ class _DMFMixin:
     _fused_mlp: str
     observation_space: spaces.Dict
 
+    _dmf_terms: tuple[str, ...]
+
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
-                 branch_norm: str) -> None:
+                 branch_norm: str, terms: Sequence[str] = FUSION_TERMS) -> None:
         if len(primitives) < 2:
             raise ValueError(f"DMF needs at least 2 primitives, got {len(primitives)}")
         if branch_norm not in BRANCH_NORMS:
@@ -182,13 +190,14 @@ class _DMFMixin:
         self._dmf_primitives = list(primitives)
         self._dmf_freeze = freeze_branches
         self._dmf_branch_norm = branch_norm
+        self._dmf_terms = tuple(terms)
 
     def _fusion(self) -> tuple[nn.Module, int]:
         layers = [p.first_layer() for p in self._dmf_primitives]
         if self._dmf_freeze:
             for layer in layers:
                 layer.requires_grad_(False)
-        fusion = FusionLayer(layers, nn.ReLU)
+        fusion = FusionLayer(layers, nn.ReLU, self._dmf_terms)
         if self._dmf_branch_norm == "own":
             return NormalizedFusion(fusion, [p.normalizer() for p in self._dmf_primitives]), \
                 fusion.out_features
@@ -214,8 +223,9 @@ class DMFPolicy(_DMFMixin, GoalTD3Policy):
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
-                 freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm)
+                 freeze_branches: bool = False, branch_norm: str = "own",
+                 terms: Sequence[str] = FUSION_TERMS, **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
 
@@ -226,9 +236,43 @@ class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
-                 freeze_branches: bool = False, branch_norm: str = "own", **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm)
+                 freeze_branches: bool = False, branch_norm: str = "own",
+                 terms: Sequence[str] = FUSION_TERMS, **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+
+def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, torch.Tensor],
+                        prefix: str, n_branches: int) -> None:
+    """Initialise the layers above a fusion from one primitive's actor (``dmf_head=primitive``).
+
+    The primitive's MLP is ``Linear, act, Linear, act, ..., Linear``; the fused one is
+    ``fusion, Linear(out, d2), act, ...``. Its second Linear reads the fusion's ``sum`` term
+    divided by the number of branches (the branches' mean, each branch being a primitive's first
+    layer), with zero weight on the other terms, so the fused actor starts as the primitive's
+    actor applied to the mean of the primitives' first-layer features; every later layer is the
+    primitive's."""
+    fusion = fused_mlp[0]
+    inner = fusion.fusion if isinstance(fusion, NormalizedFusion) else fusion
+    if "sum" not in inner.terms:
+        raise ValueError("dmf_head=primitive needs the fusion's sum term (dmf_terms)")
+    d = inner.branch_features
+    linears = sorted({int(k[len(prefix):].split(".")[0]) for k in primitive_state
+                      if k.startswith(prefix) and k.endswith(".weight")})
+    fused_linears = [i for i, m in enumerate(fused_mlp) if isinstance(m, nn.Linear)]
+    if len(linears) != len(fused_linears) + 1:
+        raise ValueError("dmf_head=primitive: the primitive's actor has another depth")
+    offset = inner.terms.index("sum") * d
+    with torch.no_grad():
+        for source, target in zip(linears[1:], fused_linears):
+            weight = primitive_state[f"{prefix}{source}.weight"]
+            layer = fused_mlp[target]
+            if target == fused_linears[0]:
+                layer.weight.zero_()
+                layer.weight[:, offset:offset + d].copy_(weight / n_branches)
+            else:
+                layer.weight.copy_(weight)
+            layer.bias.copy_(primitive_state[f"{prefix}{source}.bias"])
 
 
 def fusion_of(policy: nn.Module) -> FusionLayer:

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 REWARDS = ("sparse", "mgr")
 INITS = ("scratch", "tl", "dmf")
 # Config fields read only by methods that start from primitives, by TL, and by DMF.
-PRIMITIVE_FIELDS = ("primitive_epochs", "primitive_reward", "primitive_set")
+PRIMITIVE_FIELDS = ("primitive_steps", "primitive_reward", "primitive_set")
 TL_FIELDS = ("tl_source",)
-DMF_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init")
+DMF_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "dmf_terms",
+              "dmf_head")
 
 
 @dataclass(frozen=True)

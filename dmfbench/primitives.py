@@ -22,25 +22,22 @@ from .methods import Method
 from .rundir import RunFolder
 
 # Options that only matter for the run that *uses* primitives, not for training one.
-_USER_ONLY_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "tl_source",
-                     "primitive_epochs", "primitive_set", "checkpoints", "eval_episodes")
+_USER_ONLY_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "dmf_terms",
+                     "dmf_head", "tl_source",
+                     "primitive_steps", "primitive_set", "checkpoints", "eval_episodes",
+                     "epoch_steps")
 # A primitive is evaluated at this many evenly spaced checkpoints (its learning curve).
 PRIMITIVE_CHECKPOINTS = 4
 
 
-def primitive_checkpoints(epochs: int) -> tuple[int, ...]:
-    """Evenly spaced checkpoint labels ending at ``epochs``."""
-    labels = sorted({max(1, round(epochs * (i + 1) / PRIMITIVE_CHECKPOINTS))
-                     for i in range(PRIMITIVE_CHECKPOINTS)})
-    return tuple(labels)
-
-
 def primitive_config(config: TrainConfig) -> TrainConfig:
     """The config a primitive is trained with: the run's, with the primitives' own recipe
-    (``primitive_set``) and budget (``primitive_epochs``)."""
+    (``primitive_set``) and budget (``primitive_steps`` env steps, at 4 checkpoints), whatever
+    the run's own ``epoch_steps`` and ``checkpoints``."""
     defaults = TrainConfig()
     reset: dict[str, Any] = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
-    reset["checkpoints"] = primitive_checkpoints(config.primitive_epochs)
+    reset["checkpoints"] = tuple(range(1, PRIMITIVE_CHECKPOINTS + 1))
+    reset["epoch_steps"] = config.primitive_steps // PRIMITIVE_CHECKPOINTS
     reset["eval_episodes"] = config.eval_episodes
     base = dataclasses.replace(config, **reset)
     return apply_overrides(base, list(config.primitive_set)) if config.primitive_set else base

@@ -183,13 +183,21 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
 
 def _save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
     """PNG and SVG of a figure; SVG without a date, so the same results give the same files."""
+    import os
+
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
     paths = []
     for suffix in ("png", "svg"):
         path = out / f"{stem}.{suffix}"
-        fig.savefig(path, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
+        tmp = out / f".{stem}.{os.getpid()}.tmp.{suffix}"  # then renamed: never half a picture
+        try:
+            fig.savefig(tmp, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
+            os.replace(tmp, path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
         paths.append(path)
     plt.close(fig)
     return paths

@@ -176,3 +176,39 @@ def check_budgets(frame: pd.DataFrame) -> None:
             raise ResultsError(f"methods on {task} were trained or evaluated on different "
                                f"budgets and cannot be compared ({listed}); report each budget "
                                "from its own results folder")
+
+
+def export_results(source: Path, target: Path, profile: str | None = None) -> list[Path]:
+    """Copy what a shipped results folder needs from ``source`` into ``target``: each complete
+    run's records (``RunFolder.export_records``: config, checkpoints, timing, a manifest of its
+    own; weights listed as not shipped) and each complete primitive whole (weights included:
+    DMF and TL runs need them). Only ``profile``'s runs when given; incomplete ones are left out.
+    Returns the folders written."""
+    import shutil
+
+    from .rundir import MODEL_FILES, RECORD_FILES
+
+    if not source.is_dir():
+        raise ResultsError(f"results folder {source} does not exist")
+    written = []
+    for folder in sorted(p for p in source.iterdir() if p.is_dir() and p.name != "primitives"):
+        run = RunFolder(folder)
+        if not run.is_complete():
+            continue
+        if profile is not None and run.read_record().get("profile") != profile:
+            continue
+        written.append(run.export_records(target / folder.name).path)
+    for meta in sorted((source / "primitives").glob("*/*/*/config.json")):
+        primitive = RunFolder(meta.parent)
+        if not primitive.is_complete(need_model=True):
+            continue
+        if profile is not None and primitive.read_record().get("profile") != profile:
+            continue
+        destination = target / meta.parent.relative_to(source)
+        destination.mkdir(parents=True, exist_ok=True)
+        for name in (*RECORD_FILES, *MODEL_FILES, "manifest.json"):
+            if primitive.file(name).is_file():
+                shutil.copy2(primitive.file(name), destination / name)
+        written.append(destination)
+    return written
+

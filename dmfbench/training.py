@@ -36,7 +36,14 @@ from .buffers import HerBuffer
 from .config import RunSpec, TrainConfig
 from .ddpg import HerDDPG, TrainingDiverged
 from .envs import get_variant
-from .fusion import DMFPolicy, DMFSACPolicy, GoalSACPolicy, GoalTD3Policy, PrimitiveWeights
+from .fusion import (
+    DMFPolicy,
+    DMFSACPolicy,
+    GoalSACPolicy,
+    GoalTD3Policy,
+    PrimitiveWeights,
+    head_from_primitive,
+)
 from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
 from .models import atomic_write_text, load_state, save_policy
@@ -140,7 +147,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
                              f"got {len(primitive_dirs)}")
         policy_kwargs.update(primitives=[primitive_weights(p) for p in primitive_dirs],
                              freeze_branches=config.dmf_freeze_branches,
-                             branch_norm=config.dmf_branch_norm)
+                             branch_norm=config.dmf_branch_norm, terms=config.dmf_terms)
         policy_class = DMFSACPolicy if sac else DMFPolicy
     common: dict[str, Any] = {
         "learning_rate": config.learning_rate, "buffer_size": config.buffer_size,
@@ -167,10 +174,18 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     if method.init == "tl":
         state, _ = load_state(primitive_dirs[0])
         model.policy.load_state_dict(state, strict=True)
-    elif method.init == "dmf" and config.dmf_critic_init == "primitive":
+    elif method.init == "dmf":
         state, _ = load_state(primitive_dirs[0])
-        critic = {k: v for k, v in state.items() if k.startswith(("critic.", "critic_target."))}
-        model.policy.load_state_dict(critic, strict=False)
+        if config.dmf_critic_init == "primitive":
+            critic = {k: v for k, v in state.items()
+                      if k.startswith(("critic.", "critic_target."))}
+            model.policy.load_state_dict(critic, strict=False)
+        if config.dmf_head == "primitive":
+            if sac:
+                raise ValueError("dmf_head=primitive is built for ddpg and td3 actors")
+            policy: Any = model.policy
+            head_from_primitive(policy.actor.mu, state, "actor.mu.", method.n_primitives)
+            policy.actor_target.load_state_dict(policy.actor.state_dict())
     return model
 
 
@@ -383,11 +398,14 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         callbacks.append(ProgressCallback(lambda steps: on_progress(steps, total)))
     rows: list[CheckpointResult] = []
     done_label = 0
-    if resume and read_pointer(out) is not None:
+    pointer = read_pointer(out)
+    if resume and pointer is not None:
         done_label = load_snapshot(model, out)
         rows = [r for r in read_rows(out) if r.label <= done_label]
         log(f"resuming {run.run_id} after checkpoint {done_label} ({model.num_timesteps} env steps)")
     else:
+        if pointer is not None:
+            log(f"{run.run_id}: discarding its snapshot (--restart); training from the start")
         _clear_partial(out)
     previous_wall = rows[-1].wall_s if rows and np.isfinite(rows[-1].wall_s) else 0.0
     previous_train = (rows[-1].env_steps / rows[-1].steps_per_s

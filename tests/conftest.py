@@ -14,7 +14,7 @@ os.environ.setdefault("DMFBENCH_CACHE", str(Path(__file__).parent.parent / ".pyt
 import dmfbench  # noqa: F401  (registers the environments)
 
 # 2 env steps per checkpoint unit = one cycle of 2 episodes per checkpoint: 400 steps a run.
-TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_epochs=200", "learning_starts=50",
+TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_starts=50",
         "updates_per_cycle=4", "net_arch=32,32", "batch_size=32", "buffer_size=5000"]
 
 

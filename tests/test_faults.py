@@ -190,3 +190,32 @@ def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
     trained = sum(o.state == "done" for o in first) + sum(o.state == "done" for o in second)
     assert trained == 4, "each run trained exactly once across the two grids"
     assert all(o.state in ("done", "skipped") for o in first + second)
+
+
+def test_plain_rerun_resumes_and_restart_discards(tmp_path: Path) -> None:
+    """A killed `dmfbench run` continues when run again as it was; `--restart` starts over."""
+    sets = [x for item in LONGER for x in ("--set", item)]
+    args = [sys.executable, "-m", "dmfbench.cli", "run", "--method", "ddpg-her", "--task", "push",
+            "--env", "env-1", "-o", str(tmp_path), *sets]
+
+    def kill_after_first_snapshot() -> Path:
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 300
+        while not list(tmp_path.glob("push_env-1_ddpg-her_*/state.json")):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return next(tmp_path.glob("push_env-1_ddpg-her_*"))
+
+    folder = kill_after_first_snapshot()
+    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "resuming" in again.stderr and "after checkpoint" in again.stderr
+    import shutil
+
+    shutil.rmtree(folder)
+    kill_after_first_snapshot()
+    fresh = subprocess.run([*args, "--restart"], capture_output=True, text=True, timeout=300)
+    assert fresh.returncode == 0, fresh.stderr
+    assert "discarding its snapshot" in fresh.stderr and "resuming" not in fresh.stderr

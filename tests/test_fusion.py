@@ -102,3 +102,44 @@ def test_target_normalisation_option() -> None:
     model = _model(DDPG, DMFPolicy, _primitives(2), branch_norm="target")
     assert isinstance(model.policy.actor.mu[0], FusionLayer)
     assert model.policy.actor.features_extractor.normalizer is model.policy.obs_normalizer
+
+
+def test_fusion_terms_ablation_keeps_the_named_terms() -> None:
+    torch.manual_seed(0)
+    layers = [nn.Linear(5, 4) for _ in range(2)]
+    x = torch.randn(3, 5)
+    full = FusionLayer(layers, nn.ReLU)(x)
+    only_sum = FusionLayer(layers, nn.ReLU, ("sum",))
+    assert only_sum.out_features == 4
+    torch.testing.assert_close(only_sum(x), full[:, :4])
+    sum_fc = FusionLayer(layers, nn.ReLU, ("fc", "sum"))  # Eq. 2's order, whatever the input's
+    assert sum_fc.terms == ("sum", "fc") and sum_fc.out_features == 8
+    with pytest.raises(ValueError, match="subset"):
+        FusionLayer(layers, nn.ReLU, ("mean",))
+
+
+def test_dmf_head_from_primitive_starts_as_the_primitive(library) -> None:
+    """DMF of two copies of p1 with ``dmf_head=primitive`` acts exactly as p1's actor (TL)."""
+    import numpy as np
+
+    from dmfbench.methods import parse_method
+    from dmfbench.primitives import primitive_dir
+    from dmfbench.runs import make_spec
+    from dmfbench.training import build_model, make_env
+
+    from .conftest import TINY
+
+    spec = make_spec("dmf2", "push", "env-1", 0, "smoke", [*TINY, "dmf_head=primitive"])
+    base = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY).config
+    p1 = primitive_dir(library, "push", "p1", "smoke", 0, base)
+    env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0, seed=0)
+    dmf = build_model(parse_method("dmf2"), spec.config, env, 0, [p1, p1])
+    tl = build_model(parse_method("tl"), spec.config, env, 0, [p1])
+    obs, _ = env.reset(seed=3)
+    batch = {k: np.stack([v] * 4) for k, v in obs.items()}
+    a_dmf, _ = dmf.predict(batch, deterministic=True)
+    a_tl, _ = tl.predict(batch, deterministic=True)
+    np.testing.assert_allclose(a_dmf, a_tl, atol=1e-5)
+    paper = build_model(parse_method("dmf2"), make_spec("dmf2", "push", "env-1", 0, "smoke",
+                                                        TINY).config, env, 0, [p1, p1])
+    assert not np.allclose(paper.predict(batch, deterministic=True)[0], a_tl, atol=1e-3)

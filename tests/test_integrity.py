@@ -188,6 +188,10 @@ def test_primitive_keys_follow_their_variants_spec() -> None:
     finally:
         register_variant(stock, replace=True)
     assert primitive_key("push", "p2", "smoke", 0, config) == before
+    # A target run's own budget is not the primitives': they are shared, not retrained.
+    longer = make_spec("ddpg-her", "push", "env-1", 0, "smoke", [*TINY, "epoch_steps=7",
+                                                                 "checkpoints=1,2"]).config
+    assert primitive_key("push", "p2", "smoke", 0, longer) == before
 
 
 CORRUPTIONS = {
@@ -201,6 +205,7 @@ CORRUPTIONS = {
     "model.json garbage": lambda f: (f / "model.json").write_text("{not json"),
     "timing.csv garbage": lambda f: (f / "timing.csv").write_bytes(b"\xff\xfe\x00garbage"),
     "config.json profile 5": lambda f: _edit_record(f, profile=5),
+    "config.json checkpoints 1.5": lambda f: _edit_record(f, config={"checkpoints": [1.5, 2]}),
     "manifest deleted": lambda f: (f / "manifest.json").unlink(),
 }
 
@@ -407,3 +412,26 @@ def test_mujoco_warnings_go_to_the_run_folder(tmp_path: Path, monkeypatch) -> No
     mujoco.mj_step(model, data)
     assert "unstable" in (tmp_path / "run" / "mujoco.log").read_text()
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) -> None:
+    import shutil
+
+    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+    from dmfbench.report import write_report
+    from dmfbench.results import export_results
+
+    results = tmp_path / "results"
+    shutil.copytree(library / "primitives", results / "primitives")
+    grid = GridSpec(["ddpg-her", "dmf2"], ["push"], ["env-1"], [0, 1], "smoke", TINY)
+    outcomes = run_grid(plan(grid, results), LocalBackend(2))
+    assert all(o.state in ("done", "skipped") for o in outcomes)
+    shipped = tmp_path / "shipped"
+    written = export_results(results, shipped, "smoke")
+    assert len([w for w in written if "primitives" not in str(w)]) == 4
+    assert not list(shipped.glob("*/model.safetensors")) and not list(shipped.glob("*/tb"))
+    assert list(shipped.glob("primitives/push/p1/*/model.safetensors"))
+    write_report(results, tmp_path / "a")
+    write_report(shipped, tmp_path / "b")
+    for name in ("table.csv", "table.md", "table.tex", "paper_vs_measured.csv", "verdicts.json"):
+        assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text(), name

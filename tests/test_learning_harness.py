@@ -35,7 +35,7 @@ def test_curves_per_seed_resume_and_replot(tmp_path: Path,
             *(arg for item in tiny for arg in ("--set", item))]
     assert harness.main(args) == 0
     name = harness.output_name("ddpg-her", "push", "p1", tiny)
-    assert name.startswith("ddpg-her_push_p1_primitive_epochs-200_") and "net_arch-32-32" in name
+    assert name.startswith("ddpg-her_push_p1_primitive_steps-400_") and "net_arch-32-32" in name
     curves = pd.read_csv(tmp_path / "out" / f"{name}.csv")
     # One row per seed and checkpoint, at the env steps asked for.
     assert sorted(curves.seed.unique()) == [0, 1]

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from dmfbench.cli import app
 from dmfbench.report import cell_statistics, table_latex, write_report
 from dmfbench.results import ResultsError, load_results
+from dmfbench.rundir import RunFolder
 from dmfbench.stats import mean_ci, stratified_iqm_ci
 from dmfbench.verdicts import NO_DATA, NOT_SUPPORTED, SUPPORTED
 
@@ -36,6 +37,7 @@ def make_run(root: Path, task: str, env: str, method: str, seed: int, success: l
         "seed": seed, "profile": profile, "config_digest": digest,
         "config": {"checkpoints": list(LABELS)}, "code_version": "test",
         "updated_at": "2026-01-01T00:00:00+00:00"}))
+    RunFolder(folder).write_manifest()  # finished: dmfbench writes the manifest last
     return folder
 
 
@@ -158,7 +160,7 @@ def test_empty_partial_and_mixed_results(tmp_path: Path) -> None:
     report = write_report(partial, tmp_path / "out")
     skipped = dict(report.skipped)
     assert set(skipped) == {broken.name, corrupt.name}
-    assert "corrupted" in skipped[corrupt.name]
+    assert "config.json has 14 bytes, the manifest says" in skipped[corrupt.name]
     assert good.name not in skipped
     make_run(partial, "push", "env-1", "ddpg-her", 5, [0.1] * 4, profile="paper")
     with pytest.raises(ResultsError, match="mix profiles paper, quick; choose one"):

@@ -13,6 +13,7 @@ import pytest
 from scipy import stats as sps
 
 from dmfbench.results import ResultsError, check_budgets
+from dmfbench.rundir import RunFolder
 from dmfbench.simulate import bimodal_coverage, coverage, simulated_frame
 from dmfbench.stats import compare, mean_ci
 from dmfbench.verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, judge
@@ -130,6 +131,7 @@ def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) ->
         folder = make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.5, 0.6, 0.7, 0.8])
         rows = (folder / "checkpoints.csv").read_text().replace(",20\n", ",100\n")
         (folder / "checkpoints.csv").write_text(rows)
+        RunFolder(folder).write_manifest()  # as if trained with 100 evaluation episodes
     with pytest.raises(ResultsError) as error:
         write_report(tmp_path, tmp_path / "out")
     message = str(error.value)
