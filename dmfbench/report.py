@@ -181,13 +181,14 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
     return pd.DataFrame(rows)
 
 
-def _save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
+def _save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Path]:
     """PNG and SVG of a figure; SVG without a date, so the same results give the same files."""
     import os
 
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     paths = []
     for suffix in ("png", "svg"):
         path = out / f"{stem}.{suffix}"
@@ -203,7 +204,22 @@ def _save_figure(fig: Any, out: Path, stem: str) -> list[Path]:
     return paths
 
 
-def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> list[Path]:
+STYLE_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+STYLE_LINES = ("-", "--", "-.", ":")
+
+
+def _style(index: int) -> dict[str, Any]:
+    """A colour, marker and line style per method, so overlapping lines stay visible."""
+    import matplotlib
+
+    colours = matplotlib.colormaps["tab10"].colors
+    return {"color": colours[index % len(colours)], "marker": STYLE_MARKERS[index % 10],
+            "linestyle": STYLE_LINES[index % len(STYLE_LINES)], "markersize": 5,
+            "markerfacecolor": "none", "linewidth": 1.4}
+
+
+def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
+                 caption: str) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -214,10 +230,12 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> lis
                     key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
     ncols = min(3, len(panels))
     nrows = int(np.ceil(len(panels) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.3 * nrows + 0.9),
+                             squeeze=False)
     methods = _method_order(sorted(frame.method.unique()))
+    handles: dict[str, Any] = {}
     for ax, (task, env) in zip(axes.ravel(), panels):
-        for method in methods:
+        for index, method in enumerate(methods):
             rows = frame[(frame.task == task) & (frame.env == env) & (frame.method == method)]
             if rows.empty:
                 continue
@@ -226,35 +244,52 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str) -> lis
                                                               episodes=episodes))
                           for _, g in rows.groupby("label")]
             steps, means, lows, highs = map(np.asarray, zip(*stats_rows))
-            ax.plot(steps, means, marker="o", label=METHOD_TITLES.get(method, method))
+            style = _style(index)
+            (line,) = ax.plot(steps, means, label=METHOD_TITLES.get(method, method), **style)
+            handles.setdefault(line.get_label(), line)
             ok = np.isfinite(lows) & np.isfinite(highs)
             if ok.any():
-                ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.2)
+                ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.12, color=style["color"])
         ax.set_title(f"{task_title(task)} {env}")
         ax.set_xlabel("env steps")
         ax.set_ylabel(ylabel)
+        if value == "success_rate":
+            ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
-    axes.ravel()[0].legend(fontsize=7)
-    return _save_figure(fig, out, f"curves_{value}")
+    import textwrap
+
+    fig.suptitle("\n".join(textwrap.fill(line, 40 * ncols) for line in caption.splitlines()),
+                 fontsize=9)
+    fig.legend(list(handles.values()), list(handles), loc="lower center",
+               ncol=min(4, len(handles)), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06 + 0.02 * ((len(handles) - 1) // 4), 1, 0.95))
+    return _save_figure(fig, out, f"curves_{value}", layout=False)
 
 
-def _plot_aggregate(table: pd.DataFrame, out: Path, label: int) -> list[Path]:
+def _plot_aggregate(table: pd.DataFrame, out: Path, label: int, caption: str) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 0.5 + 0.45 * len(table)))
+    fig, ax = plt.subplots(figsize=(6.5, 1.0 + 0.45 * len(table)))
     y = np.arange(len(table))
-    lows = np.nan_to_num(table.iqm - table.ci_low)
-    highs = np.nan_to_num(table.ci_high - table.iqm)
-    ax.barh(y, table.iqm, xerr=[lows, highs], color="tab:blue", alpha=0.7, capsize=3)
+    for index, row in enumerate(table.itertuples()):
+        style = _style(index)
+        low = row.iqm - row.ci_low if np.isfinite(row.ci_low) else 0.0
+        high = row.ci_high - row.iqm if np.isfinite(row.ci_high) else 0.0
+        ax.errorbar([row.iqm], [index], xerr=[[low], [high]], fmt=style["marker"],
+                    color=style["color"], capsize=4, markersize=7)
     ax.set_yticks(y, [METHOD_TITLES.get(m, m) for m in table.method])
     ax.set_xlabel(f"IQM success at checkpoint {label} (95% stratified bootstrap CI)")
-    ax.set_xlim(0, 1)
+    ax.set_xlim(-0.02, 1.02)
+    ax.grid(alpha=0.3, axis="x")
     ax.invert_yaxis()
+    import textwrap
+
+    ax.set_title("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
     return _save_figure(fig, out, "aggregate_iqm")
 
 
@@ -310,10 +345,14 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     comparison = compare_with_paper(cells)
     write("paper_vs_measured.csv", comparison.to_csv(index=False, float_format="%.6g"))
     write("paper_vs_measured.md", _markdown_frame(comparison))
-    files += _plot_curves(frame, out, "success_rate", "success rate")
-    files += _plot_curves(frame, out, "sparse_return", "return (sparse)")
+    seeds_all = sorted({int(s) for s in frame.seed.unique()})
+    budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
+    caption = f"profile {profile}, seeds {seeds_all}\n{budget_line}"
+    files += _plot_curves(frame, out, "success_rate", "success rate", caption)
+    files += _plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
+    files += _plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
     agg = aggregate(frame, labels[-1])
-    files += _plot_aggregate(agg, out, labels[-1])
+    files += _plot_aggregate(agg, out, labels[-1], caption)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, {t: envs for t, envs in rows.items() if t in set(frame.task)})
     write("verdicts.json", json.dumps({
@@ -358,7 +397,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
         "## Curves", "", "![success](curves_success_rate.png)", "",
-        "![return](curves_sparse_return.png)", "",
+        "![return](curves_sparse_return.png)", "", "![MGR return](curves_mgr_return.png)", "",
     ]
     write("report.md", "\n".join(header + body))
     return Report(profile, md_table, judged, files, results.skipped)

@@ -51,6 +51,45 @@ def _record_problem(record: dict) -> str:
     return ""
 
 
+# Where a run was computed, not what it computed: never part of its label.
+_PLACEMENT_FIELDS = ("device", "torch_threads")
+
+
+def ablation_label(record: dict) -> str:
+    """The method, plus what its config changes from its profile (the fields it reads), e.g.
+    ``ddpg-her-mgr [action_l2=0]``: ablations of a method sit beside it in one report."""
+    from .config import PROFILES, TrainConfig
+    from .methods import parse_method
+
+    method = str(record["method"])
+    profile = PROFILES.get(str(record.get("profile")))
+    config = record.get("config", {})
+    if profile is None or not isinstance(config, dict):
+        return method
+    try:
+        unused = set(parse_method(method).unused_fields)
+    except ValueError:
+        return method
+    reference = profile.to_dict()
+    known = set(TrainConfig.__dataclass_fields__)
+    changes = [f"{k}={_show(v)}" for k, v in sorted(config.items())
+               if k in known and k not in unused and k not in _PLACEMENT_FIELDS
+               and k not in ("checkpoints",) and v != reference.get(k)]
+    primitives = (record.get("identity") or {}).get("primitives") if isinstance(
+        record.get("identity"), dict) else None
+    if primitives:
+        changes.append(f"primitives={','.join(map(str, primitives))}")
+    return f"{method} [{', '.join(changes)}]" if changes else method
+
+
+def _show(value: object) -> str:
+    if isinstance(value, list):
+        return ",".join(map(str, value))
+    if isinstance(value, bool):
+        return str(value).lower()
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
     run = RunFolder(folder)
     problem = run.problems()
@@ -79,6 +118,7 @@ def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
         return None, record, "checkpoints.csv does not hold every planned checkpoint"
     for column in RUN_COLUMNS:
         table[column] = record.get(column, record.get("run_id"))
+    table["method"] = ablation_label(record)
     if "eval_episodes" not in table.columns:
         table["eval_episodes"] = record.get("config", {}).get("eval_episodes", 0)
     return table[list(COLUMNS)], record, ""
@@ -106,8 +146,8 @@ def load_results(root: Path) -> Results:
 
 
 def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, str]:
-    """The runs of one profile and config. Mixed profiles or configs are an error naming them,
-    unless ``profile`` picks one (and its configs agree)."""
+    """The runs of one profile. Mixed profiles are an error naming them, unless ``profile``
+    picks one; a method's ablations are labelled apart (:func:`ablation_label`)."""
     frame = results.frame
     if frame.empty:
         raise ResultsError("no complete runs to report" + (
@@ -122,7 +162,8 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
     elif profile not in profiles:
         raise ResultsError(f"no runs of profile {profile!r}; present: {', '.join(profiles)}")
     frame = frame[frame["profile"] == profile]
-    # A profile's runs may differ only in what methods need (DMF/TL options are per method).
+    # Runs of one label (a method, or a method with the config changes its label names) must
+    # share a config; ablations have their own labels and sit beside the method.
     digests = frame.groupby(["task", "method"])["config_digest"].nunique()
     mixed = digests[digests > 1]
     if not mixed.empty:

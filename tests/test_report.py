@@ -24,7 +24,8 @@ LABELS = (50, 100, 150, 200)
 
 
 def make_run(root: Path, task: str, env: str, method: str, seed: int, success: list[float],
-             profile: str = "quick", digest: str = "abc12345") -> Path:
+             profile: str = "quick", digest: str = "abc12345",
+             config: dict | None = None) -> Path:
     """A run folder as dmfbench writes it, with the given success at each checkpoint."""
     folder = root / f"{task}_{env}_{method}_s{seed}_{profile}_{digest}"
     folder.mkdir(parents=True)
@@ -35,7 +36,7 @@ def make_run(root: Path, task: str, env: str, method: str, seed: int, success: l
     (folder / "config.json").write_text(json.dumps({
         "run_id": folder.name, "status": "done", "task": task, "env": env, "method": method,
         "seed": seed, "profile": profile, "config_digest": digest,
-        "config": {"checkpoints": list(LABELS)}, "code_version": "test",
+        "config": {"checkpoints": list(LABELS), **(config or {})}, "code_version": "test",
         "updated_at": "2026-01-01T00:00:00+00:00"}))
     RunFolder(folder).write_manifest()  # finished: dmfbench writes the manifest last
     return folder
@@ -184,3 +185,22 @@ def test_reproduce_end_to_end(tmp_path: Path) -> None:
     assert (tmp_path / "report" / "smoke" / "report.md").is_file()
     again = CliRunner().invoke(app, args)
     assert "0 done, 4 skipped" in again.output
+
+
+def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> None:
+    for env in TARGET_ENVS:
+        for seed in range(3):
+            make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.1, 0.3, 0.5, 0.7])
+            make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.5, 0.8, 0.9, 0.95],
+                     digest="def67890", config={"action_l2": 0.0, "dmf_head": "primitive"})
+            make_run(tmp_path, "push", env, "ddpg-her", seed, [0.0, 0.1, 0.1, 0.2])
+    report = write_report(tmp_path, tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table.csv")
+    # dmf_head is not read by a scratch method: it does not label the ablation.
+    assert set(table.method) == {"ddpg-her", "ddpg-her-mgr", "ddpg-her-mgr [action_l2=0]"}
+    ablation = table[table.method == "ddpg-her-mgr [action_l2=0]"]
+    assert ablation["mean"].max() == pytest.approx(0.95)
+    # The verdicts compare the profile's methods only.
+    mgr = next(v for v in report.verdicts if v.claim.startswith("(2)"))
+    assert mgr.tests[0].difference == pytest.approx(np.mean([0.1, 0.2, 0.4, 0.5]))
+
