@@ -586,6 +586,42 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
     typer.echo(f"report in {report.files[-1].parent}")
 
 
+@app.command("evaluate")
+@user_errors
+def evaluate_command(
+        run: Annotated[Path, typer.Option("--run", help="a complete run folder")],
+        env: Annotated[str | None, typer.Option(
+            "--env", "-e", help="another variant of the run's task (default: its own)")] = None,
+        episodes: Annotated[int, typer.Option("--episodes", "-n", help="episodes")] = 20,
+        stochastic: Annotated[bool, typer.Option(
+            "--stochastic", help="sample exploration noise instead of the deterministic "
+                                 "policy")] = False,
+        seed: Annotated[int, typer.Option("--seed", help="seed of the first episode")] = 10_000,
+        csv_out: Annotated[Path | None, typer.Option("--csv", help="per-episode CSV")] = None,
+        video: Annotated[Path | None, typer.Option("--video", help=".gif or .mp4 of the "
+                                                   "episodes (render extra)")] = None,
+        variants: VariantsOpt = None) -> None:
+    """Evaluate a trained policy: success and returns over N episodes, on its variant or another.
+
+    Example: dmfbench evaluate --run results/push_env-1_dmf3-mgr_s0_quick_xxxx --env env-2 -n 50
+    """
+    from .evaluate import evaluate_run
+    from .models import atomic_write_text
+
+    _load_variants(variants)
+    result = evaluate_run(run, env, episodes, not stochastic, seed, video)
+    if csv_out is not None:
+        atomic_write_text(csv_out, result.to_csv())
+    typer.echo(f"{result.run} on {result.task}/{result.env}, {len(result.episodes)} "
+               f"{'deterministic' if result.deterministic else 'stochastic'} episodes: "
+               f"success {result.success_rate:.3f}, return {result.mean('sparse_return'):.2f} "
+               f"(sparse) / {result.mean('mgr_return'):.2f} (MGR)")
+    if csv_out is not None:
+        typer.echo(f"per-episode results in {csv_out}")
+    if video is not None:
+        typer.echo(f"video in {video}")
+
+
 @app.command("render")
 @user_errors
 def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder")],

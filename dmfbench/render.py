@@ -26,6 +26,12 @@ def choose_gl_backend() -> str:
     """Select and export an OpenGL backend for MuJoCo; raise if there is none."""
     chosen = os.environ.get("MUJOCO_GL")
     if chosen:
+        library = {"osmesa": "OSMesa", "egl": "EGL"}.get(chosen.lower())
+        if library and not ctypes.util.find_library(library):
+            raise RenderUnavailable(
+                f"MUJOCO_GL={chosen} but lib{library} is not installed"
+                + (" (apt-get install libosmesa6)" if library == "OSMesa" else "")
+                + "; install it, or unset MUJOCO_GL to let dmfbench pick EGL or OSMesa")
         return chosen
     if "mujoco" in sys.modules:
         return "default"  # too late to choose; MuJoCo uses what it found
@@ -40,7 +46,8 @@ def choose_gl_backend() -> str:
                             "(apt-get install libosmesa6) or EGL, or set MUJOCO_GL")
 
 
-def _camera(task: str) -> dict:
+def camera(task: str) -> dict:
+    """The close camera on a task's workspace."""
     from .envs import get_task
 
     spec = get_task(task)
@@ -60,7 +67,7 @@ def render_variant(task: str, name: str, path: Path, width: int = 640, height: i
     from .envs import get_variant
 
     env = gym.make(get_variant(task, name).gym_id, render_mode="rgb_array", width=width,
-                   height=height, default_camera_config=_camera(task))
+                   height=height, default_camera_config=camera(task))
     try:
         env.reset(seed=seed)
         frame = env.render()
@@ -76,38 +83,9 @@ def render_variant(task: str, name: str, path: Path, width: int = 640, height: i
 
 def render_rollout(run_folder: Path, path: Path, episodes: int = 1, seed: int = 10_000,
                    width: int = 480, height: int = 360) -> Path:
-    """A GIF of a trained run's deterministic policy in its variant."""
-    choose_gl_backend()
-    import json
+    """A GIF or MP4 of a trained run's deterministic policy in its variant (``evaluate`` does
+    the rollouts; the run folder alone is enough, wherever it was trained)."""
+    from .evaluate import evaluate_run
 
-    import gymnasium as gym
-    import imageio.v2 as imageio
-
-    from .config import config_from_dict
-    from .envs import get_variant
-    from .methods import parse_method
-    from .models import load_state
-    from .training import build_model
-
-    record = json.loads((run_folder / "config.json").read_text())
-    config = config_from_dict(record["config"])
-    state, _ = load_state(run_folder)
-    spec = get_variant(record["task"], record["env"])
-    env = gym.make(spec.gym_id, render_mode="rgb_array", width=width, height=height,
-                   default_camera_config=_camera(record["task"]))
-    model = build_model(parse_method(record["method"]), config, env, 0,
-                        [Path(p) for p in record.get("primitives", [])])
-    model.policy.load_state_dict(state, strict=True)
-    frames = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        done = False
-        while not done:
-            frames.append(env.render())
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = env.step(action)
-            done = terminated or truncated
-    env.close()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(path, frames, duration=0.04, loop=0)
+    evaluate_run(run_folder, episodes=episodes, seed=seed, video=path)
     return path

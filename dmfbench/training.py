@@ -132,8 +132,12 @@ def primitive_weights(folder: Path) -> PrimitiveWeights:
 
 def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
                 primitive_dirs: Sequence[Path] = (), device: str = "cpu",
-                tensorboard_log: str | None = None) -> BaseAlgorithm:
-    """The SB3 model of a method: its policy, HER buffer, and initial weights (TL or DMF)."""
+                tensorboard_log: str | None = None,
+                fused: Sequence[PrimitiveWeights] | None = None) -> BaseAlgorithm:
+    """The SB3 model of a method: its policy, HER buffer, and initial weights (TL or DMF).
+
+    ``fused`` builds a DMF architecture from these branch weights instead of primitive folders,
+    with no TL/DMF initialisation: for loading a trained run's own weights over it."""
     n_actions = int(np.prod(env.action_space.shape))
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch),
                                      "normalize": config.obs_norm, "obs_clip": config.obs_clip}
@@ -142,10 +146,12 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     sac = config.algo == "sac"
     policy_class: type = GoalSACPolicy if sac else GoalTD3Policy
     if method.init == "dmf":
-        if len(primitive_dirs) != method.n_primitives:
+        if fused is None and len(primitive_dirs) != method.n_primitives:
             raise ValueError(f"{method.name} needs {method.n_primitives} primitives, "
                              f"got {len(primitive_dirs)}")
-        policy_kwargs.update(primitives=[primitive_weights(p) for p in primitive_dirs],
+        branches = list(fused) if fused is not None else [primitive_weights(p)
+                                                          for p in primitive_dirs]
+        policy_kwargs.update(primitives=branches,
                              freeze_branches=config.dmf_freeze_branches,
                              branch_norm=config.dmf_branch_norm, terms=config.dmf_terms)
         policy_class = DMFSACPolicy if sac else DMFPolicy
@@ -171,6 +177,8 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         model = TD3(policy_class, env, action_noise=noise, **common)
     else:
         model = SAC(policy_class, env, **common)
+    if fused is not None or (method.init != "scratch" and not primitive_dirs):
+        return model  # the caller loads the run's own weights
     if method.init == "tl":
         state, _ = load_state(primitive_dirs[0])
         model.policy.load_state_dict(state, strict=True)
@@ -212,23 +220,46 @@ class ProgressCallback(BaseCallback):
         return True
 
 
-def evaluate(model: BaseAlgorithm, env: MGRWrapper, episodes: int) -> tuple[float, float, float]:
-    """Deterministic policy on ``episodes`` seeded episodes: (success rate, sparse return, MGR
-    return). Success is ``is_success`` at the episode's last step."""
-    successes, sparse, shaped = [], [], []
+@dataclass(frozen=True)
+class Episode:
+    """One evaluation episode."""
+
+    seed: int
+    success: float
+    sparse_return: float
+    mgr_return: float
+    length: int
+
+
+def rollouts(model: BaseAlgorithm, env: MGRWrapper, episodes: int,
+             seed_base: int = EVAL_SEED_BASE, deterministic: bool = True,
+             on_frame: Callable[[], None] | None = None) -> list[Episode]:
+    """The policy on ``episodes`` episodes seeded ``seed_base``, ``seed_base + 1``, ...; success
+    is ``is_success`` at the episode's last step. ``on_frame`` is called before every step (a
+    video recorder renders there)."""
+    out = []
     for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
-        done, sparse_ret, mgr_ret, info = False, 0.0, 0.0, {}
+        obs, _ = env.reset(seed=seed_base + i)
+        done, sparse_ret, mgr_ret, info, steps = False, 0.0, 0.0, {}, 0
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            if on_frame is not None:
+                on_frame()
+            action, _ = model.predict(obs, deterministic=deterministic)
             obs, reward, terminated, truncated, info = env.step(action)
             sparse_ret += info["sparse_reward"]
             mgr_ret += float(reward)
+            steps += 1
             done = terminated or truncated
-        successes.append(float(info["is_success"]))
-        sparse.append(sparse_ret)
-        shaped.append(mgr_ret)
-    return float(np.mean(successes)), float(np.mean(sparse)), float(np.mean(shaped))
+        out.append(Episode(seed_base + i, float(info["is_success"]), sparse_ret, mgr_ret, steps))
+    return out
+
+
+def evaluate(model: BaseAlgorithm, env: MGRWrapper, episodes: int) -> tuple[float, float, float]:
+    """Deterministic policy on the evaluation seeds: (success rate, sparse return, MGR return)."""
+    results = rollouts(model, env, episodes)
+    return (float(np.mean([e.success for e in results])),
+            float(np.mean([e.sparse_return for e in results])),
+            float(np.mean([e.mgr_return for e in results])))
 
 
 def write_checkpoints(path: Path, rows: Sequence[CheckpointResult]) -> None:

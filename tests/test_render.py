@@ -46,3 +46,34 @@ def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
 
     gif = Image.open(out)
     assert gif.n_frames == 50  # one 50-step episode
+    assert gif.info["duration"] == 40  # milliseconds: 25 frames a second, not 0
+
+
+@pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
+def test_evaluate_writes_an_mp4(tmp_path: Path, library: Path) -> None:
+    from dmfbench.runs import execute, make_spec
+
+    from .conftest import TINY
+
+    folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), tmp_path,
+                        log=lambda _: None)
+    out = tmp_path / "episodes.mp4"
+    result = subprocess.run([sys.executable, "-m", "dmfbench.cli", "evaluate", "--run",
+                             str(folder), "-n", "1", "--video", str(out)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_size > 10_000 and out.read_bytes()[4:8] == b"ftyp"
+
+
+def test_missing_osmesa_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from typer.testing import CliRunner
+
+    from dmfbench import render
+    from dmfbench.cli import app
+
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setattr(render.ctypes.util, "find_library", lambda name: None)
+    result = CliRunner().invoke(app, ["envs", "render", "env-1", "-o", str(tmp_path / "x.png")])
+    assert result.exit_code == 2
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "MUJOCO_GL=osmesa" in lines[0] and "libosmesa6" in lines[0]

@@ -1,0 +1,148 @@
+"""Evaluate a trained run's policy (rl-zoo's "enjoy"): N episodes on its own variant or any
+other of its task, deterministic or stochastic, per-episode CSV, optional GIF or MP4.
+
+The policy is rebuilt from the run folder alone (``config.json`` plus the weights): a DMF run's
+fusion branches come from its own saved weights, not from the primitive folders it was trained
+from, so a moved results folder, a shipped one or a run trained on Ray evaluates the same.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .rundir import RunFolder
+from .training import Episode, rollouts
+
+VIDEO_FPS = 25
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What ``evaluate_run`` measured."""
+
+    run: str
+    task: str
+    env: str
+    deterministic: bool
+    episodes: list[Episode]
+
+    @property
+    def success_rate(self) -> float:
+        return sum(e.success for e in self.episodes) / max(len(self.episodes), 1)
+
+    def mean(self, field: str) -> float:
+        return sum(getattr(e, field) for e in self.episodes) / max(len(self.episodes), 1)
+
+    def to_csv(self) -> str:
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["episode", "seed", "success", "sparse_return", "mgr_return", "length"])
+        for i, e in enumerate(self.episodes):
+            writer.writerow([i, e.seed, f"{e.success:g}", f"{e.sparse_return:.6g}",
+                             f"{e.mgr_return:.6g}", e.length])
+        return buffer.getvalue()
+
+
+def _branches(state: dict[str, torch.Tensor], obs_clip: float) -> list[Any]:
+    """The fusion's branches as saved in a DMF run's weights (first layers and, with
+    ``branch_norm=own``, their normalisers)."""
+    from .fusion import PrimitiveWeights
+
+    prefixes = ("actor.mu.0.fusion.branches.", "actor.mu.0.branches.",
+                "actor.latent_pi.0.fusion.branches.", "actor.latent_pi.0.branches.")
+    prefix = next(p for p in prefixes if f"{p}0.weight" in state)
+    norm = prefix.replace("fusion.branches.", "normalizers.")
+    count = len({k[len(prefix):].split(".")[0] for k in state if k.startswith(prefix)})
+    out = []
+    for i in range(count):
+        weight = state[f"{prefix}{i}.weight"]
+        has_norm = f"{norm}{i}.mean" in state and norm != prefix
+        out.append(PrimitiveWeights(
+            f"branch{i}", weight, state[f"{prefix}{i}.bias"],
+            state[f"{norm}{i}.mean"] if has_norm else torch.zeros(weight.shape[1]),
+            state[f"{norm}{i}.std"] if has_norm else torch.ones(weight.shape[1]), obs_clip))
+    return out
+
+
+def load_trained(folder: Path, env_name: str | None = None, render: bool = False,
+                 size: tuple[int, int] = (480, 360)) -> tuple[Any, Any, dict[str, Any]]:
+    """(model, evaluation env, record) of a complete run folder; the env is the run's variant
+    or ``env_name`` of the same task (register user variants first)."""
+    import gymnasium as gym
+
+    from .config import config_from_dict
+    from .envs import get_variant
+    from .methods import parse_method
+    from .mgr import MGRWrapper
+    from .models import load_state
+    from .render import camera
+
+    run = RunFolder(folder)
+    problem = run.problems(need_model=True)
+    if problem:
+        raise ValueError(f"{folder}: cannot evaluate: {problem}")
+    record = run.read_record()
+    config = config_from_dict(record["config"])
+    method = parse_method(record["method"])
+    spec = get_variant(record["task"], env_name or record["env"])
+    kwargs: dict[str, Any] = {}
+    if render:
+        kwargs = {"render_mode": "rgb_array", "width": size[0], "height": size[1],
+                  "default_camera_config": camera(record["task"])}
+    env = MGRWrapper(gym.make(spec.gym_id, **kwargs), alpha=config.mgr_alpha, mu=config.mgr_mu,
+                     noise_std=0.0)
+    state, _ = load_state(folder)
+    from .training import build_model
+
+    fused = _branches(state, config.obs_clip) if method.init == "dmf" else None
+    model = build_model(method, config, env, 0, (), "cpu", None, fused=fused)
+    model.policy.load_state_dict(state, strict=True)
+    return model, env, record
+
+
+def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
+                 deterministic: bool = True, seed: int = 10_000,
+                 video: Path | None = None) -> Evaluation:
+    """Run the trained policy for ``episodes`` episodes; with ``video``, record them (GIF or
+    MP4, by suffix; needs the render extra and an OpenGL backend)."""
+    if episodes < 1:
+        raise ValueError(f"--episodes {episodes}: need at least 1")
+    if video is not None and video.suffix.lower() not in (".gif", ".mp4"):
+        raise ValueError(f"--video {video}: give a .gif or .mp4 file")
+    if video is not None:
+        from .render import choose_gl_backend
+
+        choose_gl_backend()
+    model, env, record = load_trained(folder, env_name, render=video is not None)
+    frames: list[Any] = []
+    try:
+        results = rollouts(model, env, episodes, seed_base=seed, deterministic=deterministic,
+                           on_frame=(lambda: frames.append(env.render())) if video else None)
+    finally:
+        env.close()
+    if video is not None:
+        write_video(video, frames)
+    return Evaluation(folder.name, record["task"], env_name or record["env"], deterministic,
+                      results)
+
+
+def write_video(path: Path, frames: list[Any], fps: int = VIDEO_FPS) -> Path:
+    """GIF (frame delay in milliseconds, as imageio's pillow writer reads it) or MP4."""
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".mp4":
+        try:
+            imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+        except (ImportError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"{path}: MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg, in "
+                             f"the render extra): {str(exc).splitlines()[0]}") from None
+    else:
+        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    return path

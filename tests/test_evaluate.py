@@ -1,0 +1,54 @@
+"""`dmfbench evaluate`: a trained policy rebuilt from its folder alone reproduces the run's last
+checkpoint, on moved folders and DMF runs whose primitives are gone, and on other variants."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from dmfbench.cli import app
+from dmfbench.evaluate import evaluate_run
+from dmfbench.runs import execute, make_spec
+from dmfbench.training import read_rows
+
+from .conftest import TINY
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("method", ["ddpg-her-mgr", "tl", "dmf3-mgr"])
+def test_evaluate_reproduces_the_last_checkpoint_from_a_moved_folder(method: str, library: Path,
+                                                                     tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    shutil.copytree(library / "primitives", results / "primitives")
+    folder, rows = execute(make_spec(method, "push", "env-2", 0, "smoke", TINY), results,
+                           log=lambda _: None)
+    moved = tmp_path / "elsewhere" / folder.name
+    shutil.copytree(folder, moved)
+    shutil.rmtree(results)  # primitives and all: the folder alone must do
+    result = evaluate_run(moved, episodes=rows[-1].eval_episodes)
+    assert result.success_rate == pytest.approx(rows[-1].success_rate)
+    assert result.mean("sparse_return") == pytest.approx(rows[-1].sparse_return)
+    assert result.mean("mgr_return") == pytest.approx(rows[-1].mgr_return, rel=1e-5)
+
+
+def test_evaluate_cli_other_variant_csv_and_errors(library: Path, tmp_path: Path) -> None:
+    folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), tmp_path,
+                        log=lambda _: None)
+    out = tmp_path / "episodes.csv"
+    result = runner.invoke(app, ["evaluate", "--run", str(folder), "--env", "env-3", "-n", "3",
+                                 "--stochastic", "--csv", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "on push/env-3, 3 stochastic episodes: success" in result.output
+    rows = list(csv.DictReader(out.open()))
+    assert [r["seed"] for r in rows] == ["10000", "10001", "10002"]
+    assert all(r["length"] == "50" for r in rows)
+    bad = runner.invoke(app, ["evaluate", "--run", str(tmp_path / "nope")])
+    assert bad.exit_code == 2 and "cannot evaluate" in bad.output
+    assert runner.invoke(app, ["evaluate", "--run", str(folder), "--video", "x.avi"]
+                         ).exit_code == 2
+    assert read_rows(folder)  # untouched
