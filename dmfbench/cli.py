@@ -516,6 +516,31 @@ def _print_report(report: Any) -> None:
         err_console.print(f"skipped {name}: {why}", highlight=False)
 
 
+@app.command("demo")
+@user_errors
+def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None) -> None:
+    """DMF's effect in minutes: four arms on push env-1 for 15k env steps each, from the shipped
+    pretrained primitives (seed 0), success printed side by side.
+
+    Example: dmfbench demo
+    """
+    import os
+
+    from .demo import run_demo, table
+
+    def event(state: str, job: Any, detail: str) -> None:
+        if job.kind == "run":
+            err_console.print(f"{state:>8} {job.spec.method} {job.folder.name}", highlight=False)
+
+    err_console.print("demo: push env-1, seed 0, 15k env steps an arm, from the shipped "
+                      "primitives (a few minutes on 2 cores)")
+    arms = run_demo(out, workers or os.cpu_count() or 1, on_event=event)
+    typer.echo("\nSuccess rate (50 evaluation episodes; one seed, so a demonstration, not a "
+               "result: the measured table is in the README):\n")
+    typer.echo(table(arms))
+    typer.echo(f"runs in {out}; `dmfbench report --results {out}` draws their curves")
+
+
 @app.command("export")
 @user_errors
 def export_command(source: Annotated[Path, typer.Option("--results", "-r",

@@ -29,7 +29,7 @@ from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_method
 from .models import atomic_write_text
 from .primitives import needed_primitives, primitive_dir, primitive_spec
-from .rundir import MANIFEST, RunFolder
+from .rundir import FAILED_MARK, MANIFEST, RunFolder
 from .runs import make_spec
 
 PLAN = "grid.json"
@@ -329,6 +329,15 @@ def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool =
     return [outcomes[j.key] for j in jobs]
 
 
+def _recorded_status(folder: Path) -> str:
+    """The status ``config.json`` records, or '' when it cannot be read."""
+    try:
+        record = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError):
+        return ""
+    return str(record.get("status", "")) if isinstance(record, dict) else ""
+
+
 def folder_state(folder: Path) -> str:
     """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone."""
     state = RunFolder(folder).state()
@@ -338,13 +347,9 @@ def folder_state(folder: Path) -> str:
         return "missing"
     if is_locked(folder):
         return "running"
-    if (folder / ERRORS).exists() or (folder / "FAILED").exists():
+    if (folder / ERRORS).exists() or (folder / FAILED_MARK).exists() or \
+            _recorded_status(folder) == "failed":
         return "failed"
-    try:
-        if json.loads((folder / "config.json").read_text()).get("status") == "failed":
-            return "failed"
-    except (OSError, ValueError, AttributeError):
-        pass
     if (folder / "state.json").exists():
         return "interrupted"
     return "missing" if not (folder / "config.json").exists() else "interrupted"

@@ -72,8 +72,9 @@ def compare_with_paper(cells: pd.DataFrame) -> pd.DataFrame:
     paper = paper_table().rename(columns={"success_rate": "paper"})
     merged = paper.merge(cells, how="left", on=["task", "env", "method", "checkpoint"])
     merged["difference"] = merged["mean"] - merged["paper"]
+    # Text, not bool/None: the column keeps one dtype whether or not any cell has an interval.
     merged["paper_in_ci"] = [
-        bool(lo <= p <= hi) if np.isfinite(lo) and np.isfinite(hi) else None
+        ("yes" if lo <= p <= hi else "no") if np.isfinite(lo) and np.isfinite(hi) else "no interval"
         for p, lo, hi in zip(merged["paper"], merged["ci_low"], merged["ci_high"])]
     merged["seeds"] = merged["seeds"].fillna(0).astype(int)
     return merged[["task", "env", "method", "checkpoint", "paper", "mean", "ci_low", "ci_high",
@@ -314,6 +315,12 @@ def _markdown_frame(frame: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _float_text(value: float) -> str:
+    """6 significant digits that always read back as a float (``0.0``, never ``0``)."""
+    text = f"{value:.6g}"
+    return text if any(c in text for c in ".enai") else f"{text}.0"
+
+
 def _verdict_line(v: Verdict) -> str:
     return f"- **{v.status}** ({task_title(v.task)}) — {v.claim}: {v.evidence}"
 
@@ -341,9 +348,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     md_table = table_markdown(cells, table_methods, labels, rows)
     write("table.md", md_table)
     write("table.tex", table_latex(cells, table_methods, labels, rows))
-    write("table.csv", cells.to_csv(index=False, float_format="%.6g"))
+    write("table.csv", cells.to_csv(index=False, float_format=_float_text))
     comparison = compare_with_paper(cells)
-    write("paper_vs_measured.csv", comparison.to_csv(index=False, float_format="%.6g"))
+    write("paper_vs_measured.csv", comparison.to_csv(index=False, float_format=_float_text))
     write("paper_vs_measured.md", _markdown_frame(comparison))
     seeds_all = sorted({int(s) for s in frame.seed.unique()})
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))

@@ -25,6 +25,8 @@ from .models import atomic_write_text
 CONFIG, CHECKPOINTS, TIMING = "config.json", "checkpoints.csv", "timing.csv"
 WEIGHTS, WEIGHTS_META = "model.safetensors", "model.json"
 MANIFEST = "manifest.json"
+# Written in place of the failed record when even that cannot be written (a full disk).
+FAILED_MARK = "FAILED"
 RECORD_FILES = (CONFIG, CHECKPOINTS, TIMING)
 MODEL_FILES = (WEIGHTS, WEIGHTS_META)
 MANIFEST_VERSION = 1

@@ -48,7 +48,7 @@ from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
 from .models import atomic_write_text, load_state, save_policy
 from .normalize import flatten_goal_obs
-from .rundir import MANIFEST, RunFolder
+from .rundir import FAILED_MARK, MANIFEST, RunFolder
 
 CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
                      "eval_episodes")
@@ -381,10 +381,6 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
-
-
-# Written in place of the failed record when even that cannot be written (a full disk).
-FAILED_MARK = "FAILED"
 
 
 def _log_mujoco_warnings(path: Path) -> None:

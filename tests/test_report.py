@@ -204,3 +204,16 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
     mgr = next(v for v in report.verdicts if v.claim.startswith("(2)"))
     assert mgr.tests[0].difference == pytest.approx(np.mean([0.1, 0.2, 0.4, 0.5]))
 
+
+
+@pytest.mark.parametrize("seeds", [1, 3])
+def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
+    grid(tmp_path, {"ddpg-her": 0.0, "ddpg-her-mgr": 0.0}, seeds=seeds, noise=0.0)
+    write_report(tmp_path, tmp_path / "out")
+    table = pd.read_csv(tmp_path / "out" / "table.csv")
+    for column in ("mean", "ci_low", "ci_high"):
+        assert table[column].dtype == np.float64, column
+    assert table["seeds"].dtype == np.int64 and table["env_steps"].dtype == np.int64
+    versus = pd.read_csv(tmp_path / "out" / "paper_vs_measured.csv")  # pandas' defaults
+    assert set(versus.paper_in_ci) <= {"yes", "no", "no interval"}
+    assert pd.api.types.is_string_dtype(versus.paper_in_ci)  # whether or not any CI exists
