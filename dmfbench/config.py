@@ -53,7 +53,10 @@ class TrainConfig:
     # Exploration and the OpenAI recipe's extras (see dmfbench.ddpg).
     noise_std: float = 0.2
     random_eps: float = 0.3
-    action_l2: float = 1.0
+    # No action penalty, as the paper's stable-baselines DDPG (OpenAI's HER uses 1.0): measured
+    # in docs/LEARNING.md, MGR twice as fast without it, sparse DDPG-HER at its floor either way
+    # within the quick budget.
+    action_l2: float = 0.0
     clip_return: bool = True
     obs_norm: bool = True
     obs_clip: float = 5.0
@@ -104,12 +107,12 @@ PROFILES: dict[str, TrainConfig] = {
     # 100k env steps: where docs/LEARNING.md's curves first separate MGR from sparse DDPG-HER
     # on push env-1 (~14 min a run on one core; dmf3-mgr, the slowest, ~30 min). Primitives use
     # MGR: sparse ones have not learned to push by 100k steps, so fusing them would test nothing.
-    # Primitives get their own budget and recipe: 150k env steps of MGR without the action
-    # penalty (docs/LEARNING.md: 0.9 success on push env-1 by 50-80k in 2 of 3 seeds), so that
-    # DMF fuses competent models, not half-trained ones.
+    # Primitives get their own budget and recipe: 150k env steps of MGR (docs/LEARNING.md: 0.9
+    # success on push env-1 by 50-80k in 2 of 3 seeds without the action penalty), so that DMF
+    # fuses competent models, not half-trained ones.
     "quick": dataclasses.replace(
         _PAPER, epoch_steps=500, eval_episodes=50, primitive_steps=150_000, net_arch=(256, 256),
-        buffer_size=200_000, primitive_reward="mgr", primitive_set=("action_l2=0",)),
+        buffer_size=200_000, primitive_reward="mgr"),
     "paper": _PAPER,
 }
 

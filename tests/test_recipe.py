@@ -119,12 +119,14 @@ def _reference_step(model: HerDDPG, batch: object) -> None:
     model.critic.requires_grad_(True)
 
 
-def test_gradient_step_equals_sb3_update() -> None:
-    """The lighter update (features computed once per batch) gives bit-identical weights."""
+@pytest.mark.parametrize("penalty", ["action_l2=1", "action_l2=0"])
+def test_gradient_step_equals_sb3_update(penalty: str) -> None:
+    """The lighter update (features computed once per batch) gives bit-identical weights, with
+    OpenAI's action penalty and without it (the default since the sixth session)."""
     # Each model seeds the global RNGs HER sampling uses: build and fill them one after the other.
-    fast = _model()
+    fast = _model(penalty)
     fast.learn(300)
-    reference = _model()
+    reference = _model(penalty)
     reference.learn(300)
     for _ in range(5):
         batch = fast.replay_buffer.sample(16)
