@@ -37,16 +37,26 @@ def task_title(task: str) -> str:
 
 
 def table_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
-    """Table I's rows: per task (registry order) with paper values or results, its target envs."""
+    """Table I's rows: per task (registry order), the paper's target envs, then any other
+    target variant the results hold (a user's), in registry order."""
     paper = paper_table()
     tasks = [t for t in TASK_SPECS if t in set(paper.task) or t in set(frame.task)]
     tasks += sorted(set(frame.task) - set(tasks))
     out = {}
     for task in tasks:
-        envs = [v.name for v in list_variants(task, role="target")] if task in TASK_SPECS else []
-        envs += sorted(set(paper[paper.task == task].env) - set(envs))
-        out[task] = envs
+        named = list(dict.fromkeys(paper[paper.task == task].env))
+        measured = set(frame[frame.task == task].env)
+        targets = [v.name for v in list_variants(task, role="target")] \
+            if task in TASK_SPECS else []
+        out[task] = named + [e for e in targets if e in measured and e not in named]
     return out
+
+
+def claim_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
+    """The cells the paper's claims name: its Table I envs, per task the results hold."""
+    paper = paper_table()
+    return {t: list(dict.fromkeys(paper[paper.task == t].env))
+            for t in table_envs(frame) if t in set(frame.task) and t in set(paper.task)}
 
 
 def _method_order(methods: list[str]) -> list[str]:
@@ -361,7 +371,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     agg = aggregate(frame, labels[-1])
     files += _plot_aggregate(agg, out, labels[-1], caption)
     poi = improvement_probabilities(frame, labels[-1])
-    judged = judge(frame, {t: envs for t, envs in rows.items() if t in set(frame.task)})
+    judged = judge(frame, claim_envs(frame))
     write("verdicts.json", json.dumps({
         "profile": profile,
         "budgets": {f"{t}/{m}": {"checkpoint_env_steps": dict(b.steps),

@@ -57,7 +57,7 @@ _PLACEMENT_FIELDS = ("device", "torch_threads")
 
 def ablation_label(record: dict) -> str:
     """The method, plus what its config changes from its profile (the fields it reads), e.g.
-    ``ddpg-her-mgr [action_l2=0]``: ablations of a method sit beside it in one report."""
+    ``dmf3-mgr [dmf_head=primitive]``: ablations of a method sit beside it in one report."""
     from .config import PROFILES, TrainConfig
     from .methods import parse_method
 

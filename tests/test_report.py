@@ -3,6 +3,7 @@ clear messages for empty, partial and mixed results."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -192,13 +193,13 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
         for seed in range(3):
             make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.1, 0.3, 0.5, 0.7])
             make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.5, 0.8, 0.9, 0.95],
-                     digest="def67890", config={"action_l2": 0.0, "dmf_head": "primitive"})
+                     digest="def67890", config={"action_l2": 1.0, "dmf_head": "primitive"})
             make_run(tmp_path, "push", env, "ddpg-her", seed, [0.0, 0.1, 0.1, 0.2])
     report = write_report(tmp_path, tmp_path / "out")
     table = pd.read_csv(tmp_path / "out" / "table.csv")
     # dmf_head is not read by a scratch method: it does not label the ablation.
-    assert set(table.method) == {"ddpg-her", "ddpg-her-mgr", "ddpg-her-mgr [action_l2=0]"}
-    ablation = table[table.method == "ddpg-her-mgr [action_l2=0]"]
+    assert set(table.method) == {"ddpg-her", "ddpg-her-mgr", "ddpg-her-mgr [action_l2=1]"}
+    ablation = table[table.method == "ddpg-her-mgr [action_l2=1]"]
     assert ablation["mean"].max() == pytest.approx(0.95)
     # The verdicts compare the profile's methods only.
     mgr = next(v for v in report.verdicts if v.claim.startswith("(2)"))
@@ -217,3 +218,17 @@ def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
     versus = pd.read_csv(tmp_path / "out" / "paper_vs_measured.csv")  # pandas' defaults
     assert set(versus.paper_in_ci) <= {"yes", "no", "no interval"}
     assert pd.api.types.is_string_dtype(versus.paper_in_ci)  # whether or not any CI exists
+
+
+def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -> None:
+    from dmfbench.envs import get_variant, register_variant
+
+    register_variant(dataclasses.replace(get_variant("push", "env-1"), name="test-extra"),
+                     replace=True)
+    grid(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5}, seeds=3, noise=0.0)
+    for seed in range(3):
+        make_run(tmp_path, "push", "test-extra", "ddpg-her", seed, [0.1] * 4)
+    report = write_report(tmp_path, tmp_path / "out")
+    assert "| Push | test-extra |" in report.table_markdown
+    mgr = next(v for v in report.verdicts if v.claim.startswith("(2)") and v.task == "push")
+    assert mgr.status == SUPPORTED and mgr.cells == ["push/env-1", "push/env-2", "push/env-3"]
