@@ -14,11 +14,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from dmfbench.simulate import bimodal_coverage, coverage, simulated_frame
+from dmfbench.simulate import bimodal_coverage, coverage, supported_rate
 from dmfbench.stats import mean_ci
-from dmfbench.verdicts import SUPPORTED, judge
-
-TABLE = {"push": ["env-1", "env-2", "env-3"], "slide": ["env-1", "env-2", "env-3"]}
 
 
 def percentile_bootstrap(values: np.ndarray, episodes: int) -> tuple[float, float, float]:
@@ -64,20 +61,6 @@ CASES = [
     ("(3)", {"dmf2-mgr": 0.5, "dmf3-mgr": 0.7}, 5, True),
     ("(4)", {"ddpg-her": 0.4, "tl": 0.4, "dmf3": 0.6}, 5, True),
 ]
-
-
-def supported_rate(claim: str, levels: dict[str, float], seeds: int, trials: int,
-                   seed: int = 1) -> tuple[int, int]:
-    """How often ``claim`` is judged supported, over ``trials`` simulated tables (both tasks)."""
-    rng = np.random.default_rng(seed)
-    hits = total = 0
-    for _ in range(trials):
-        frame = simulated_frame(rng, levels, TABLE, seeds=seeds, episodes=100, spread=0.1)
-        for verdict in judge(frame, TABLE):
-            if verdict.claim.startswith(claim):
-                total += 1
-                hits += verdict.status == SUPPORTED
-    return hits, total
 
 
 def main() -> None:

@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 
 LABELS = (50, 100, 150, 200)
+# Table I's cells: two tasks of three target envs.
+TABLE = {"push": ("env-1", "env-2", "env-3"), "slide": ("env-1", "env-2", "env-3")}
 # Success at the checkpoints relative to the last one: a rising curve.
 SHAPE = (0.4, 0.7, 0.9, 1.0)
 
@@ -82,3 +84,21 @@ def bimodal_coverage(rng: np.random.Generator, interval, low_p: float, high_p: f
         _, lo, hi = interval(values, episodes)
         hits += int(lo - 1e-12 <= truth <= hi + 1e-12)
     return hits / trials
+
+
+def supported_rate(claim: str, levels: Mapping[str, float], seeds: int, trials: int,
+                   seed: int = 1) -> tuple[int, int]:
+    """How often ``claim`` is judged *supported* over ``trials`` simulated tables (both tasks,
+    100 evaluation episodes, seed spread 0.1): (supported, task verdicts)."""
+    from .verdicts import SUPPORTED, judge
+
+    rng = np.random.default_rng(seed)
+    hits = total = 0
+    for _ in range(trials):
+        frame = simulated_frame(rng, levels, TABLE, seeds=seeds, episodes=100, spread=0.1)
+        for verdict in judge(frame, TABLE):
+            if verdict.claim.startswith(claim):
+                total += 1
+                hits += verdict.status == SUPPORTED
+    return hits, total
+

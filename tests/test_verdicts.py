@@ -14,7 +14,7 @@ from scipy import stats as sps
 
 from dmfbench.results import ResultsError, check_budgets
 from dmfbench.rundir import RunFolder
-from dmfbench.simulate import bimodal_coverage, coverage, simulated_frame
+from dmfbench.simulate import bimodal_coverage, coverage, simulated_frame, supported_rate
 from dmfbench.stats import compare, mean_ci
 from dmfbench.verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, judge
 
@@ -26,15 +26,7 @@ TRIALS = 100  # tables per case; two task verdicts each
 
 def _rate(claim: str, levels: dict[str, float], seeds: int, trials: int = TRIALS,
           seed: int = 7) -> tuple[int, int]:
-    rng = np.random.default_rng(seed)
-    hits = total = 0
-    for _ in range(trials):
-        frame = simulated_frame(rng, levels, TABLE, seeds=seeds, episodes=100, spread=0.1)
-        for verdict in judge(frame, TABLE):
-            if verdict.claim.startswith(claim):
-                total += 1
-                hits += verdict.status == SUPPORTED
-    return hits, total
+    return supported_rate(claim, levels, seeds, trials, seed)
 
 
 @pytest.mark.parametrize(("claim", "levels", "seeds"), [
