@@ -144,8 +144,10 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
 @envs_app.command("show")
 @user_errors
 def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3")],
-              task: TaskOpt = "push", variants: VariantsOpt = None) -> None:
-    """Show a variant's full spec and its observation/action dimensions.
+              task: TaskOpt = "push",
+              as_json: Annotated[bool, typer.Option("--json", help="JSON for scripts")] = False,
+              variants: VariantsOpt = None) -> None:
+    """Show a variant's full spec, its contact friction and its observation/action dimensions.
 
     Example: dmfbench envs show env-3 --task push
     """
@@ -166,7 +168,38 @@ def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3
             "table_contact_friction": table_contact_friction(env.unwrapped.model),
             "obstacle_positions": env.unwrapped.obstacle_positions.tolist()}
     env.close()
-    typer.echo(json.dumps(info, indent=2))
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    table = Table(title=f"{task} {name} ({spec.gym_id})", show_header=False)
+    table.add_column("field", style="bold")
+    table.add_column("value")
+    for key, value in _flatten(info):
+        table.add_row(key, value)
+    console.print(table)
+
+
+def _rounded(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_rounded(v) for v in value) + "]"
+    return str(value)
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """``a.b``-keyed rows of a nested spec, numbers rounded for reading (``--json`` is exact)."""
+    rows: list[tuple[str, str]] = []
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            rows += _flatten(value, f"{name}.")
+        elif isinstance(value, (list, tuple)) and value and isinstance(value[0], dict):
+            for i, item in enumerate(value):
+                rows += _flatten(item, f"{name}[{i}].")
+        else:
+            rows.append((name, _rounded(value)))
+    return rows
 
 
 @envs_app.command("render")
@@ -405,11 +438,25 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
 
 
 def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, address: str | None,
-                  gpus_per_run: float, storage: str, retries: int, resume: bool) -> list[Any]:
-    from .grid import plan
+                  gpus_per_run: float, storage: str, retries: int, resume: bool,
+                  dry_run: bool = False) -> list[Any]:
+    import os
 
-    return _run_jobs_cli(plan(grid, out), out, workers, backend, address, gpus_per_run, storage,
-                         retries, resume)
+    from .grid import estimate, plan
+
+    jobs = plan(grid, out)
+    cost = estimate(jobs, out, workers or os.cpu_count() or 1)
+    if dry_run:
+        typer.echo(f"plan: {cost}")
+        for job in jobs:
+            state = "complete" if job.is_complete() else "to train"
+            typer.echo(f"  {job.kind:<9} {job.spec.task}/{job.spec.env} {job.spec.method} "
+                       f"s{job.spec.seed}: {job.spec.config.checkpoint_steps()[-1]:,} env steps, "
+                       f"{state}  {job.folder}")
+        return []
+    err_console.print(f"estimate: {cost}", highlight=False)
+    return _run_jobs_cli(jobs, out, workers, backend, address, gpus_per_run, storage, retries,
+                         resume)
 
 
 def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
@@ -417,7 +464,13 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
                   resume: bool) -> list[Any]:
     import os
 
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from .grid import LocalBackend, RayBackend, run_grid, write_plan
     from .models import ensure_writable
@@ -431,15 +484,21 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
     err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "
                       f"primitives) on {backend} with {runner.workers} workers")
     with Progress(TextColumn("grid"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TextColumn("jobs {task.fields[finished]}/{task.fields[jobs]}"),
                   TextColumn("env steps {task.completed:.0f}/{task.total:.0f}"),
+                  TextColumn("elapsed"), TimeElapsedColumn(),
                   TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress:
         bar = progress.add_task("grid", total=sum(j.spec.config.checkpoint_steps()[-1]
-                                                  for j in jobs))
+                                                  for j in jobs), finished=0, jobs=len(jobs))
+        finished = {"n": 0}
 
         def event(state: str, job: Any, detail: str) -> None:
             name = f"{job.spec.task}/{job.spec.env} {job.spec.method} s{job.spec.seed}"
             if job.kind == "primitive":
                 name = f"primitive {job.spec.task}/{job.spec.env} s{job.spec.seed}"
+            if state in ("done", "skipped", "failed"):
+                finished["n"] += 1
+                progress.update(bar, finished=finished["n"])
             colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow"}
             progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
                                    + (f": {detail}" if detail else ""), highlight=False)
@@ -468,7 +527,10 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
                  resume: ResumeOpt = True,
                  overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
                  config_file: ConfigOpt = None,
-                 variants: VariantsOpt = None) -> None:
+                 variants: VariantsOpt = None,
+                 dry_run: Annotated[bool, typer.Option(
+                     "--dry-run", help="print the plan and its estimated cost; train "
+                                       "nothing")] = False) -> None:
     """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
 
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
@@ -476,7 +538,7 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
                       variants)
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
-                             retries, resume)
+                             retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):
         raise typer.Exit(1)
 
@@ -561,17 +623,18 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
 
 @app.command("report")
 @user_errors
-def report_command(results: Annotated[Path, typer.Option("--results", "-r")] = Path("results"),
-                   out: Annotated[Path | None, typer.Option("--out", "-o", help="report folder "
-                                                            "(default RESULTS/report/PROFILE)")] = None,
+def report_command(results: ResultsOpt = Path("results"),
+                   report_dir: Annotated[Path | None, typer.Option(
+                       "--report-dir", help="where to write the report (default "
+                                            "RESULTS/report/PROFILE)")] = None,
                    profile: Annotated[str | None, typer.Option("--profile", "-p")] = None) -> None:
     """Regenerate Table I, the curves and the verdicts from the results folder alone.
 
-    Example: dmfbench report --results results --out report/
+    Example: dmfbench report --results results/quick --report-dir results/report/quick
     """
     from .report import write_report
 
-    report = write_report(results, out, profile)
+    report = write_report(results, report_dir, profile)
     _print_report(report)
     typer.echo(f"report in {report.files[-1].parent}")
 
@@ -588,7 +651,10 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
                                                            "failure, per job")] = 1,
                       resume: ResumeOpt = True,
                       overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
-                      config_file: ConfigOpt = None, variants: VariantsOpt = None) -> None:
+                      config_file: ConfigOpt = None, variants: VariantsOpt = None,
+                      dry_run: Annotated[bool, typer.Option(
+                          "--dry-run", help="print the plan and its estimated cost; train "
+                                            "nothing")] = False) -> None:
     """Train what is missing (primitives, then runs), then write the report and print Table I.
 
     Example: dmfbench reproduce                     # small profile, minutes on 2 cores
@@ -601,7 +667,9 @@ def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] =
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
                       variants)
     _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
-                  resume)
+                  resume, dry_run)
+    if dry_run:
+        return
     report = write_report(out, None, profile)
     _print_report(report)
     if profile != "paper":

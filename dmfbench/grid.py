@@ -104,6 +104,75 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
     return [*jobs.values(), *runs]
 
 
+# Env steps per second of one run on one core (torch at 1 thread), measured on the reference
+# machine with `benchmarks/throughput.py` at `quick` settings: scratch and TL runs ~120, DMF (3
+# branches in the actor) ~85. Used when the results folder holds no timing of its own.
+DEFAULT_STEPS_PER_S = {"scratch": 120.0, "tl": 120.0, "dmf": 85.0}
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What a plan costs: env steps, core-hours and wall hours for ``workers``."""
+
+    jobs: int
+    primitives: int
+    env_steps: int
+    core_hours: float
+    wall_hours: float
+    workers: int
+    rates: dict[str, float]
+    measured: bool  # rates from this folder's timing.csv files, else the defaults
+
+    def __str__(self) -> str:
+        source = "this results folder's timing.csv" if self.measured else "the reference machine"
+        rates = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.rates.items()))
+        return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env steps: "
+                f"~{self.core_hours:.1f} core-hours, ~{self.wall_hours:.1f} h on {self.workers} "
+                f"workers (env steps/s a core, from {source}: {rates})")
+
+
+def _init_of(job: Job) -> str:
+    return parse_method(job.spec.method).init
+
+
+def measured_rates(results: Path, profile: str) -> dict[str, float]:
+    """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's timing.csv files
+    of ``profile`` (another profile's networks and batches run at another speed)."""
+    import statistics
+
+    samples: dict[str, list[float]] = {}
+    for timing in results.glob("*/timing.csv"):
+        try:
+            record = json.loads((timing.parent / "config.json").read_text())
+            if record.get("profile") != profile:
+                continue
+            init = parse_method(str(record["method"])).init
+            lines = timing.read_text().splitlines()
+            rate = float(lines[-1].split(",")[3])
+        except (OSError, ValueError, KeyError, IndexError):
+            continue
+        if rate > 0:
+            samples.setdefault(init, []).append(rate)
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
+def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
+    """Core-hours and wall time of the jobs not yet complete, from measured throughput."""
+    profile = jobs[0].spec.profile if jobs else ""
+    measured = measured_rates(results, profile) if results.is_dir() else {}
+    rates = {**DEFAULT_STEPS_PER_S, **measured}
+    todo = [j for j in jobs if not j.is_complete()]
+    seconds = {j.key: j.spec.config.checkpoint_steps()[-1] / rates[_init_of(j)] for j in todo}
+    core = sum(seconds.values())
+    # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
+    chain = max((seconds[j.key] + max((seconds.get(str(d), 0.0) for d in j.depends_on),
+                                      default=0.0) for j in todo), default=0.0)
+    wall = max(core / max(workers, 1), chain)
+    return Estimate(len(todo), sum(j.kind == "primitive" for j in todo),
+                    sum(j.spec.config.checkpoint_steps()[-1] for j in todo), core / 3600,
+                    wall / 3600, workers, rates, bool(measured))
+
+
 def write_plan(jobs: Sequence[Job], results: Path) -> None:
     """Record the grid's jobs so ``dmfbench status`` can tell what is missing."""
     atomic_write_text(results / PLAN, json.dumps(

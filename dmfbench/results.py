@@ -33,6 +33,7 @@ class Results:
     frame: pd.DataFrame
     skipped: list[tuple[str, str]] = field(default_factory=list)
     records: dict[str, dict] = field(default_factory=dict)
+    root: Path | None = None  # the folder read, for messages
 
 
 def _record_problem(record: dict) -> str:
@@ -142,7 +143,7 @@ def load_results(root: Path) -> Results:
         records[folder.name] = record or {}
     frame = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
         columns=list(COLUMNS))
-    return Results(frame, skipped, records)
+    return Results(frame, skipped, records, root)
 
 
 def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, str]:
@@ -150,7 +151,8 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
     picks one; a method's ablations are labelled apart (:func:`ablation_label`)."""
     frame = results.frame
     if frame.empty:
-        raise ResultsError("no complete runs to report" + (
+        where = f" in {results.root}" if results.root is not None else ""
+        raise ResultsError(f"no complete runs to report{where}" + (
             f" ({len(results.skipped)} incomplete or corrupted: see above)" if results.skipped
             else "; train some with `dmfbench run` or `dmfbench reproduce`"))
     profiles = sorted(frame["profile"].unique())

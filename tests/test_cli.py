@@ -28,7 +28,7 @@ def test_envs_list_json_has_suite() -> None:
 
 
 def test_envs_show_dims() -> None:
-    result = runner.invoke(app, ["envs", "show", "env-3", "--task", "push"])
+    result = runner.invoke(app, ["envs", "show", "env-3", "--task", "push", "--json"])
     assert result.exit_code == 0
     info = json.loads(result.output)
     assert info["observation_dims"]["observation"] == [25]
@@ -78,3 +78,10 @@ def test_run_unknown_method_and_too_many_primitives(tmp_path) -> None:
                                  "--out", str(tmp_path)])
     assert result.exit_code == 2 and "unknown key" in result.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_envs_show_is_a_rounded_table() -> None:
+    result = runner.invoke(app, ["envs", "show", "env-3", "--task", "push"])
+    assert result.exit_code == 0
+    assert "obstacles[0].xy" in result.output and "table_contact_friction" in result.output
+    assert "1.4830999999999999" not in result.output and "1.483" in result.output

@@ -124,3 +124,20 @@ def test_cli_grid_and_status(tmp_path: Path) -> None:
     assert status.exit_code == 0 and "1 done" in status.output
     bad = CliRunner().invoke(app, ["grid", "--methods", "ddpg-her,ppo", "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "unknown method 'ppo'" in bad.output
+
+
+def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+
+    result = CliRunner().invoke(app, ["grid", "--methods", "ddpg-her,dmf2-mgr", "--tasks", "push",
+                                      "--envs", "env-1", "--seeds", "0,2", "--profile", "quick",
+                                      "-o", str(tmp_path), "--dry-run", "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    first = result.output.splitlines()[0]
+    # 2 seeds x (ddpg-her + dmf2-mgr) runs and 2 seeds x 2 primitives.
+    assert first.startswith("plan: 8 jobs (4 primitives), 1,000,000 env steps: ~")
+    assert "core-hours" in first and "on 2 workers" in first
+    assert " s2: " in result.output and " s1: " not in result.output
+    assert not any(tmp_path.iterdir())

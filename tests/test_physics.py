@@ -43,7 +43,8 @@ def test_object_table_contact_uses_the_surface_friction(task: str, name: str) ->
     assert table_contact_friction(env.unwrapped.model) == pytest.approx(spec.surface.friction)
     assert spec.table_contact_friction == spec.surface.friction
     env.close()
-    shown = json.loads(CliRunner().invoke(app, ["envs", "show", name, "--task", task]).stdout)
+    shown = json.loads(CliRunner().invoke(app, ["envs", "show", name, "--task", task,
+                                                "--json"]).stdout)
     assert shown["table_contact_friction"] == pytest.approx(measured)
 
 
