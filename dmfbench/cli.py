@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import json
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -118,7 +117,8 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
     from .envs import list_variants
 
     _load_variants(variants)
-    rows = [{"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
+    rows: list[dict[str, Any]] = [
+            {"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
              "surface": v.surface.name, "surface_friction": v.surface.friction,
              "object_friction": v.object.friction,
              "table_contact_friction": v.table_contact_friction,
@@ -152,21 +152,25 @@ def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3
     Example: dmfbench envs show env-3 --task push
     """
     import gymnasium as gym
+    from gymnasium import spaces
 
-    from .envs import get_variant
+    from .envs import get_task, get_variant
+    from .envs.fetch import fetch_env
     from .envs.probe import table_contact_friction
 
     _load_variants(variants)
     spec = get_variant(task, name)
     env = gym.make(spec.gym_id)
+    base = fetch_env(env)
     obs_space = env.observation_space
+    assert isinstance(obs_space, spaces.Dict)
     info = {**spec.to_dict(), "gym_id": spec.gym_id,
-            "observation_dims": {k: list(obs_space[k].shape) for k in obs_space},
-            "action_dims": list(env.action_space.shape),
-            "max_episode_steps": env.spec.max_episode_steps,
-            "success_threshold_m": env.unwrapped.distance_threshold,
-            "table_contact_friction": table_contact_friction(env.unwrapped.model),
-            "obstacle_positions": env.unwrapped.obstacle_positions.tolist()}
+            "observation_dims": {k: list(obs_space[k].shape or ()) for k in obs_space.spaces},
+            "action_dims": list(env.action_space.shape or ()),
+            "max_episode_steps": get_task(task).max_episode_steps,
+            "success_threshold_m": base.distance_threshold,
+            "table_contact_friction": table_contact_friction(base.model),
+            "obstacle_positions": base.obstacle_positions.tolist()}
     env.close()
     if as_json:
         typer.echo(json.dumps(info, indent=2))
@@ -735,4 +739,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -53,7 +53,7 @@ class Arm:
 def plan(out: Path, profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES) -> list[Job]:
     """The primitive jobs (already complete once copied) and the four runs."""
     get_profile(profile)
-    primitive_jobs = {}
+    primitive_jobs: dict[str, Job] = {}
     runs = []
     for method, extra in ARMS:
         spec = make_spec(method, TASK, ENV, SEED, profile, [*overrides, *extra])

@@ -75,6 +75,8 @@ class FusionLayer(nn.Module):
 class NormalizedFusion(nn.Module):
     """A :class:`FusionLayer` whose branch i first normalises the raw input with normaliser i."""
 
+    fusion: FusionLayer
+
     def __init__(self, fusion: FusionLayer, normalizers: Sequence[RunningNormalizer]) -> None:
         super().__init__()
         self.fusion = fusion
@@ -140,8 +142,8 @@ class _CheapModeSwitch:
     every submodule; skip the walk when the actor and critic are already in that mode."""
 
     training: bool
-    actor: nn.Module
-    critic: nn.Module
+    actor: Any  # SB3's Actor (TD3) or Actor (SAC): each policy class declares its own
+    critic: Any
 
     def set_training_mode(self, mode: bool) -> None:
         """Put the policy in training or evaluation mode (a no-op when it already is)."""
@@ -177,7 +179,7 @@ class _DMFMixin:
     _dmf_freeze: bool
     _dmf_branch_norm: str
     _fused_mlp: str
-    observation_space: spaces.Dict
+    observation_space: spaces.Space
 
     _dmf_terms: tuple[str, ...]
 
@@ -208,6 +210,7 @@ class _DMFMixin:
         actor = super().make_actor(features_extractor)  # type: ignore[misc]
         if self._dmf_branch_norm == "own":
             # Branches normalise with their primitives' statistics, so the actor sees raw input.
+            assert isinstance(self.observation_space, spaces.Dict)
             actor.features_extractor = GoalObsExtractor(self.observation_space, None)
         fusion, out = self._fusion()
         setattr(actor, self._fused_mlp, fuse_mlp(getattr(actor, self._fused_mlp), fusion, out))
@@ -254,6 +257,8 @@ def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, tor
     primitive's."""
     fusion = fused_mlp[0]
     inner = fusion.fusion if isinstance(fusion, NormalizedFusion) else fusion
+    if not isinstance(inner, FusionLayer):
+        raise ValueError("dmf_head=primitive: this MLP does not start with a fusion layer")
     if "sum" not in inner.terms:
         raise ValueError("dmf_head=primitive needs the fusion's sum term (dmf_terms)")
     d = inner.branch_features
@@ -267,6 +272,7 @@ def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, tor
         for source, target in zip(linears[1:], fused_linears):
             weight = primitive_state[f"{prefix}{source}.weight"]
             layer = fused_mlp[target]
+            assert isinstance(layer, nn.Linear)
             if target == fused_linears[0]:
                 layer.weight.zero_()
                 layer.weight[:, offset:offset + d].copy_(weight / n_branches)

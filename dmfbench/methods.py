@@ -10,8 +10,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-REWARDS = ("sparse", "mgr")
-INITS = ("scratch", "tl", "dmf")
 # Config fields read only by methods that start from primitives, by TL, and by DMF.
 PRIMITIVE_FIELDS = ("primitive_steps", "primitive_reward", "primitive_set")
 TL_FIELDS = ("tl_source",)

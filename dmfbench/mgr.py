@@ -137,7 +137,8 @@ class MGRWrapper(gym.Wrapper):
         achieved, desired = obs["achieved_goal"], obs["desired_goal"]
         goal_free = float(self._goal_free(achieved, info["gripper_pos"]))
         info["mgr_goal_free"] = goal_free
-        info["sparse_reward"] = float(self.env.unwrapped.compute_reward(achieved, desired, {}))
+        fetch: Any = self.env.unwrapped  # a GoalEnv: it has compute_reward
+        info["sparse_reward"] = float(fetch.compute_reward(achieved, desired, {}))
         d_og, d_oe, d_es = distances(achieved, desired, info["gripper_pos"], self._obstacles)
         info["d_og"], info["d_oe"] = float(d_og), float(d_oe)
         info["d_es"] = None if d_es is None else float(d_es)

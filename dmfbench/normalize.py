@@ -22,6 +22,13 @@ class RunningNormalizer(nn.Module):
     std from below (0.01) so constant inputs do not explode.
     """
 
+    # Buffers (registered in __init__), declared for the type checker.
+    count: torch.Tensor
+    sum: torch.Tensor
+    sumsq: torch.Tensor
+    mean: torch.Tensor
+    std: torch.Tensor
+
     def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-2,
                  enabled: bool = True) -> None:
         super().__init__()
@@ -38,25 +45,25 @@ class RunningNormalizer(nn.Module):
         if self.sum.device.type == "cpu":
             # Called once per env step: numpy on views of the CPU buffers costs a fraction of the
             # equivalent torch calls on such small arrays, for the same float64 arithmetic.
-            x = np.asarray(batch, dtype=np.float64).reshape(-1, self.sum.numel())
+            rows = np.asarray(batch, dtype=np.float64).reshape(-1, self.sum.numel())
             count, total, total_sq = self.count.numpy(), self.sum.numpy(), self.sumsq.numpy()
-            count += x.shape[0]
-            total += x.sum(0)
-            total_sq += (x * x).sum(0)
+            count += rows.shape[0]
+            total += rows.sum(0)
+            total_sq += (rows * rows).sum(0)
             mean = total / count
             var = np.maximum(total_sq / count - mean * mean, 0.0)
             self.mean.numpy()[:] = mean
             self.std.numpy()[:] = np.sqrt(np.maximum(var, self.eps**2))
             return
-        x = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
+        x: torch.Tensor = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
                             device=self.sum.device).reshape(-1, self.sum.numel())
         self.count += x.shape[0]
         self.sum += x.sum(0)
         self.sumsq += (x * x).sum(0)
-        mean = self.sum / self.count
-        var = torch.clamp(self.sumsq / self.count - mean * mean, min=0.0)
-        self.mean.copy_(mean.float())
-        self.std.copy_(torch.sqrt(torch.clamp(var, min=self.eps**2)).float())
+        mean_t = self.sum / self.count
+        var_t = torch.clamp(self.sumsq / self.count - mean_t * mean_t, min=0.0)
+        self.mean.copy_(mean_t.float())
+        self.std.copy_(torch.sqrt(torch.clamp(var_t, min=self.eps**2)).float())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalise and clip ``x`` (identity when disabled)."""
@@ -67,7 +74,7 @@ class RunningNormalizer(nn.Module):
 
 def goal_obs_dim(observation_space: spaces.Dict) -> int:
     """Size of the policy input: the observation and the desired goal, concatenated."""
-    return sum(int(np.prod(observation_space[k].shape)) for k in GOAL_OBS_KEYS)
+    return sum(int(np.prod(observation_space[k].shape or ())) for k in GOAL_OBS_KEYS)
 
 
 def flatten_goal_obs(obs: dict[str, np.ndarray]) -> np.ndarray:

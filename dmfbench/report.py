@@ -223,8 +223,7 @@ def _style(index: int) -> dict[str, Any]:
     """A colour, marker and line style per method, so overlapping lines stay visible."""
     import matplotlib
 
-    colours = matplotlib.colormaps["tab10"].colors
-    return {"color": colours[index % len(colours)], "marker": STYLE_MARKERS[index % 10],
+    return {"color": matplotlib.colormaps["tab10"](index % 10), "marker": STYLE_MARKERS[index % 10],
             "linestyle": STYLE_LINES[index % len(STYLE_LINES)], "markersize": 5,
             "markerfacecolor": "none", "linewidth": 1.4}
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
@@ -18,7 +19,7 @@ ProgressHook = Callable[[str, int, int], None]
 
 
 def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "smoke",
-              overrides: Sequence[str] | dict | None = None,
+              overrides: list[str] | dict[str, Any] | None = None,
               primitive_names: Sequence[str] | None = None) -> RunSpec:
     """Validate every input of a run and return its :class:`RunSpec` (one-line errors)."""
     get_task(task)

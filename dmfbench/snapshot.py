@@ -21,15 +21,19 @@ import mujoco
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
-from stable_baselines3.common.base_class import BaseAlgorithm
 
 from .models import ModelFileError, atomic_write_text
 
 POINTER = "state.json"
 
 
-def _unwrap_env(model: BaseAlgorithm) -> Any:
-    return model.get_env().envs[0]  # type: ignore[union-attr]
+# SB3's off-policy algorithms (HerDDPG, TD3, SAC) as a snapshot touches them: their replay buffer,
+# optimisers and private RNG and episode fields, which no common SB3 type declares.
+OffPolicy = Any
+
+
+def _unwrap_env(model: OffPolicy) -> Any:
+    return model.get_env().envs[0]
 
 
 def _find(env: Any, attribute: str) -> Any:
@@ -41,7 +45,7 @@ def _find(env: Any, attribute: str) -> Any:
 
 
 def _rng_state(generator: np.random.Generator) -> dict:
-    return generator.bit_generator.state
+    return dict(generator.bit_generator.state)
 
 
 def _set_rng(generator: np.random.Generator, state: dict) -> None:
@@ -52,7 +56,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def save_snapshot(model: BaseAlgorithm, run_folder: Path, label: int) -> Path:
+def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     """Write a snapshot of ``model`` (and its env) after checkpoint ``label``."""
     folder = run_folder / f"state-{label}"
     if folder.exists():
@@ -78,10 +82,10 @@ def save_snapshot(model: BaseAlgorithm, run_folder: Path, label: int) -> Path:
     arrays["current_ep_start"] = buffer._current_ep_start
     if hasattr(buffer.infos, "values"):
         arrays["goal_free"] = buffer.infos.values[:upto]
-    for key, value in model._last_obs.items():  # type: ignore[union-attr]
+    for key, value in model._last_obs.items():
         arrays[f"last_obs.{key}"] = value
     arrays["last_episode_starts"] = model._last_episode_starts
-    np.savez(folder / "buffer.npz", **arrays)
+    np.savez(folder / "buffer.npz", **arrays)  # type: ignore[arg-type]  # numpy's stub
 
     env = _unwrap_env(model)
     base = env.unwrapped
@@ -90,7 +94,7 @@ def save_snapshot(model: BaseAlgorithm, run_folder: Path, label: int) -> Path:
     mgr = _find(env, "noise_rng")
     explore = getattr(model, "_explore_rng", None)
     torch.save({"torch": torch.get_rng_state()}, folder / "torch_rng.pt")
-    np_state = np.random.get_state()
+    np_state: tuple[Any, ...] = tuple(np.random.get_state(legacy=True))
     state = {
         "label": label,
         "num_timesteps": model.num_timesteps, "episode_num": model._episode_num,
@@ -124,7 +128,7 @@ def read_pointer(run_folder: Path) -> dict | None:
     return pointer if isinstance(pointer, dict) and "folder" in pointer else None
 
 
-def load_snapshot(model: BaseAlgorithm, run_folder: Path) -> int:
+def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
     """Restore ``model`` (built afresh with the run's config) from the run's snapshot; return the
     checkpoint label it was taken at. Every file's hash is checked first."""
     pointer = read_pointer(run_folder)
@@ -164,7 +168,7 @@ def load_snapshot(model: BaseAlgorithm, run_folder: Path) -> int:
 
     # The env must have been reset once (gymnasium's order checks); then its state is replaced.
     vec_env = model.get_env()
-    vec_env.reset()  # type: ignore[union-attr]
+    vec_env.reset()
     env = _unwrap_env(model)
     base = env.unwrapped
     physics = np.asarray(state["physics"], dtype=np.float64)
@@ -185,7 +189,7 @@ def load_snapshot(model: BaseAlgorithm, run_folder: Path) -> int:
     random.setstate((version, tuple(internal), gauss))
     torch.set_rng_state(torch.load(folder / "torch_rng.pt", weights_only=True)["torch"])
 
-    model._last_obs = last_obs  # type: ignore[assignment]
+    model._last_obs = last_obs
     model._last_episode_starts = last_starts
     model.num_timesteps = int(state["num_timesteps"])
     model._episode_num = int(state["episode_num"])

@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 CONFIDENCE = 0.95
@@ -39,7 +40,7 @@ def _binomial_se(values: np.ndarray, episodes: int) -> float:
     return float(np.sqrt(p * (1.0 - p) / trials))
 
 
-def mean_ci(values: Sequence[float], confidence: float = CONFIDENCE,
+def mean_ci(values: ArrayLike, confidence: float = CONFIDENCE,
             episodes: int | None = None) -> tuple[float, float, float]:
     """Mean over seeds and its Student-t interval; (nan, nan) for fewer than 2 values.
 
@@ -81,7 +82,7 @@ class Comparison:
         return bool(self.min_p_value <= alpha)
 
 
-Cells = Mapping[object, Mapping[int, float]]  # cell -> seed -> score
+Cells = Mapping[str, Mapping[int, float]]  # cell (env) -> seed -> score
 
 
 def _t_interval(means: list[float], se2: list[float], dofs: list[int],
@@ -181,10 +182,10 @@ def _pooled_iqm(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
     return stats.trim_mean(np.concatenate(samples, axis=axis), 0.25, axis=axis)
 
 
-def stratified_iqm_ci(cells: Sequence[Sequence[float]],
+def stratified_iqm_ci(cells: Sequence[ArrayLike],
                       confidence: float = CONFIDENCE) -> tuple[float, float, float]:
     """IQM over all (cell, seed) scores, with a bootstrap CI that resamples seeds within cells."""
-    samples = [np.asarray(c, dtype=float) for c in cells if len(c)]
+    samples = [s for s in (np.asarray(c, dtype=float) for c in cells) if s.size]
     if not samples:
         return float("nan"), float("nan"), float("nan")
     point = iqm(np.concatenate(samples))
@@ -198,12 +199,12 @@ def stratified_iqm_ci(cells: Sequence[Sequence[float]],
     return point, float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
-def probability_of_improvement(x_cells: Sequence[Sequence[float]],
-                               y_cells: Sequence[Sequence[float]]) -> float:
+def probability_of_improvement(x_cells: Sequence[ArrayLike],
+                               y_cells: Sequence[ArrayLike]) -> float:
     """P(X > Y) averaged over cells (ties count half): the Mann-Whitney statistic per cell."""
     per_cell = []
-    for x, y in zip(x_cells, y_cells):
-        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    for x_values, y_values in zip(x_cells, y_cells):
+        x, y = np.asarray(x_values, dtype=float), np.asarray(y_values, dtype=float)
         if x.size and y.size:
             greater = (x[:, None] > y[None, :]).mean()
             ties = (x[:, None] == y[None, :]).mean()

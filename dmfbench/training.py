@@ -138,7 +138,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
 
     ``fused`` builds a DMF architecture from these branch weights instead of primitive folders,
     with no TL/DMF initialisation: for loading a trained run's own weights over it."""
-    n_actions = int(np.prod(env.action_space.shape))
+    n_actions = int(np.prod(env.action_space.shape or ()))
     policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch),
                                      "normalize": config.obs_norm, "obs_clip": config.obs_clip}
     if config.adam_fused:
@@ -240,7 +240,8 @@ def rollouts(model: BaseAlgorithm, env: MGRWrapper, episodes: int,
     out = []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed_base + i)
-        done, sparse_ret, mgr_ret, info, steps = False, 0.0, 0.0, {}, 0
+        done, sparse_ret, mgr_ret, steps = False, 0.0, 0.0, 0
+        info: dict[str, Any] = {}
         while not done:
             if on_frame is not None:
                 on_frame()

@@ -20,7 +20,7 @@ the success curve) where the claim is about learning speed.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -194,7 +194,7 @@ def _every_cell_positive(frame: pd.DataFrame, task: str, envs: Sequence[str],
     return won == total, f"mean higher in {won} of {total} cell-checkpoints"
 
 
-def judge(frame: pd.DataFrame, table_envs: dict[str, Sequence[str]]) -> list[Verdict]:
+def judge(frame: pd.DataFrame, table_envs: Mapping[str, Sequence[str]]) -> list[Verdict]:
     """Claims (1)-(4) for every task of ``table_envs`` (task -> the target envs of Table I)."""
     labels = sorted(int(c) for c in frame.label.unique()) if len(frame) else []
     scores_of = SeedScores(frame)

@@ -22,15 +22,8 @@ def __getattr__(name: str) -> object:
     raise AttributeError(name)
 
 
-def make(task: str, env: str, **kwargs: object):
-    """``gymnasium.make`` for the variant ``env`` of ``task`` (with its 50-step time limit)."""
-    import gymnasium as gym
-
-    return gym.make(get_variant(task, env).gym_id, **kwargs)
-
-
 __all__ = [
     "TASK_SPECS", "ObjectSpec", "ObstacleSpec", "SurfaceSpec", "TaskSpec", "VariantError",
     "VariantFetchEnv", "VariantSpec", "get_task", "get_variant", "list_variants",
-    "load_variants_file", "make", "primitives", "register_builtin", "register_variant",
+    "load_variants_file", "primitives", "register_builtin", "register_variant",
 ]

@@ -36,6 +36,14 @@ from .tasks import get_task
 MIN_OBJECT_GRIPPER_START = 0.1
 
 
+def fetch_env(env: Any) -> VariantFetchEnv:
+    """The :class:`VariantFetchEnv` under a (wrapped) gymnasium env; a clear error otherwise."""
+    base = env.unwrapped
+    if not isinstance(base, VariantFetchEnv):
+        raise TypeError(f"expected a dmfbench variant env, got {type(base).__name__}")
+    return base
+
+
 class VariantFetchEnv(MujocoFetchEnv, EzPickle):
     """A Fetch push or slide environment built from a variant spec (see module docstring)."""
 

@@ -103,7 +103,7 @@ def variant_xml(variant: VariantSpec) -> str:
     object_z = task.table_top + obj.half_height
     geoms = "\n".join(f"\t\t\t{g}" for g in _object_geoms(obj))
     obstacles = "".join(
-        _obstacle_body(i, o, tuple(c))  # type: ignore[arg-type]
+        _obstacle_body(i, o, tuple(c))
         for i, (o, c) in enumerate(zip(variant.obstacles, obstacle_centres(variant, task))))
     pairs = "\n".join(
         f'\t\t<pair geom1="{name}" geom2="table0" condim="3" '

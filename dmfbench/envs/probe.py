@@ -24,6 +24,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from .fetch import fetch_env
 from .spec import VariantSpec
 
 # An object whose centre rests more than this far from its upright resting height lies in another
@@ -66,7 +67,7 @@ def table_contact_friction(model: mujoco.MjModel) -> float:
 
 def measured_table_friction(env: gym.Env) -> float | None:
     """The friction of an active object-table contact in ``env``'s current state, if any."""
-    base = env.unwrapped
+    base = fetch_env(env)
     model, data = base.model, base.data
     table, obj = _geom(model, "table0"), set(object_geoms(model))
     for i in range(data.ncon):
@@ -79,7 +80,7 @@ def measured_table_friction(env: gym.Env) -> float | None:
 
 def pusher_action(env: gym.Env, obs: dict[str, np.ndarray]) -> np.ndarray:
     """One action of the scripted pusher (fingers closed)."""
-    base = env.unwrapped
+    base = fetch_env(env)
     variant: VariantSpec = base.variant
     grip, obj, goal = obs["observation"][:3], obs["observation"][3:6], obs["desired_goal"]
     table = base.task.table_top
@@ -154,7 +155,7 @@ class ToppleReport:
 def scripted_push(variant: VariantSpec, episodes: int = 20, seed: int = 0) -> ToppleReport:
     """Run the scripted pusher for ``episodes`` episodes (seeds ``seed``, ``seed + 1``, ...)."""
     env = gym.make(variant.gym_id)
-    base = env.unwrapped
+    base = fetch_env(env)
     body = mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_BODY, "object0")
     rest = base.task.table_top + variant.object.half_height
     lift = np.array([0.0, 0.0, 1.0, -1.0])
