@@ -33,5 +33,18 @@ def test_committed_records_verify(profile: str) -> None:
     assert folders
     for folder in folders:
         assert RunFolder(folder).problems() == "", folder
-    for meta in (ROOT / profile / "primitives").glob("*/*/*/manifest.json"):
-        assert RunFolder(meta.parent).problems(need_model=True) == "", meta.parent
+
+
+PRIMITIVES = sorted(str(p.parent.relative_to(ROOT))
+                    for p in ROOT.glob("*/primitives/*/*/*/manifest.json"))
+
+
+@pytest.mark.parametrize("folder", PRIMITIVES)
+def test_committed_primitives_verify_and_load(folder: str) -> None:
+    """Shipped pretrained primitives are intact and load as DMF branches."""
+    from dmfbench.training import primitive_weights
+
+    path = ROOT / folder
+    assert RunFolder(path).problems(need_model=True) == ""
+    branch = primitive_weights(path)
+    assert branch.weight.shape[1] == 28 and branch.obs_std.min() > 0
