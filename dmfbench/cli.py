@@ -602,7 +602,7 @@ def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None
                       "primitives (a few minutes on 2 cores)")
     arms = run_demo(out, workers or os.cpu_count() or 1, on_event=event)
     typer.echo("\nSuccess rate (50 evaluation episodes; one seed, so a demonstration, not a "
-               "result: the measured table is in the README):\n")
+               "result: the README says where the measured table stands):\n")
     typer.echo(table(arms))
     typer.echo(f"runs in {out}; `dmfbench report --results {out}` draws their curves")
 
