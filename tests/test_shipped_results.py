@@ -11,28 +11,34 @@ from dmfbench.report import write_report
 from dmfbench.rundir import RunFolder
 
 ROOT = Path(__file__).parent.parent / "results"
-# Profiles whose records and report are committed (results/<profile>/, results/report/<profile>/).
-SHIPPED = [p for p in ("quick", "paper") if (ROOT / p).is_dir() and (ROOT / "report" / p).is_dir()]
+# The profiles whose records may be committed (results/<profile>/, results/report/<profile>/).
+PROFILES = ("quick", "paper")
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "verdicts.json", "report.md")
 
 
-@pytest.mark.parametrize("profile", SHIPPED)
-def test_committed_report_regenerates_byte_identical(profile: str, tmp_path: Path) -> None:
-    records = ROOT / profile
-    committed = ROOT / "report" / profile
-    report = write_report(records, tmp_path, profile=profile)
-    assert not report.skipped, report.skipped
-    for name in TEXT_FILES:
-        assert (tmp_path / name).read_text() == (committed / name).read_text(), name
+def _run_folders(profile: str) -> list[Path]:
+    root = ROOT / profile
+    return [p for p in root.iterdir() if p.is_dir() and p.name != "primitives"] \
+        if root.is_dir() else []
 
 
-@pytest.mark.parametrize("profile", SHIPPED)
-def test_committed_records_verify(profile: str) -> None:
-    folders = [p for p in (ROOT / profile).iterdir() if p.is_dir() and p.name != "primitives"]
-    assert folders
-    for folder in folders:
-        assert RunFolder(folder).problems() == "", folder
+def test_committed_records_verify_and_regenerate_their_report(tmp_path: Path) -> None:
+    """Every committed run record verifies, and each profile's records regenerate its committed
+    report (the text files) byte for byte. Until a table is committed there is nothing to
+    regenerate, and a report without records would be an error."""
+    for profile in PROFILES:
+        folders = _run_folders(profile)
+        committed = ROOT / "report" / profile
+        assert committed.is_dir() == bool(folders), f"{profile}: records and report go together"
+        for folder in folders:
+            assert RunFolder(folder).problems() == "", folder
+        if not folders:
+            continue
+        report = write_report(ROOT / profile, tmp_path / profile, profile=profile)
+        assert not report.skipped, report.skipped
+        for name in TEXT_FILES:
+            assert (tmp_path / profile / name).read_text() == (committed / name).read_text(), name
 
 
 PRIMITIVES = sorted(str(p.parent.relative_to(ROOT))
