@@ -1,11 +1,10 @@
 """The main job of the quick start: DMF's effect in minutes, from shipped pretrained primitives.
 
-Push primitives of seed 0 (150k env steps of MGR each, ``quick`` profile) ship in
-``results/quick/primitives/`` (p1 and p2 so far; p3 follows). The demo trains four arms on push
-env-1 for 15k env steps each (checkpoints at 5k, 10k and 15k, 50 evaluation episodes): training
-from scratch with MGR, the paper's DMF-2 + MGR (fusing p1 and p2), DMF-2 + MGR with the layers
-above the fusion from p1 (``dmf_head=primitive``) and transfer learning from p1, and prints their
-success side by side.
+The three push primitives of seed 0 (150k env steps of MGR each, ``quick`` profile) ship in
+``results/quick/primitives/``. The demo trains four arms on push env-1 for 15k env steps each
+(checkpoints at 5k, 10k and 15k, 50 evaluation episodes): training from scratch with MGR, the
+paper's DMF-3 + MGR, DMF-3 + MGR with the critic from p1 (``dmf_critic_init=primitive``) and
+transfer learning from p1, and prints their success side by side.
 Everything it writes is an ordinary results folder (``dmfbench report`` reads it).
 """
 
@@ -31,8 +30,8 @@ TASK, ENV, SEED = "push", "env-1", 0
 OVERRIDES = ("checkpoints=10,20,30",)
 ARMS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("ddpg-her-mgr", ()),
-    ("dmf2-mgr", ()),
-    ("dmf2-mgr", ("dmf_head=primitive",)),
+    ("dmf3-mgr", ()),
+    ("dmf3-mgr", ("dmf_critic_init=primitive",)),
     ("tl-mgr", ()),
 )
 

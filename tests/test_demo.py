@@ -17,11 +17,11 @@ def test_demo_from_shipped_primitives(library: Path, tmp_path: Path) -> None:
                     overrides=[*TINY, "checkpoints=1,2"])
     assert [a.outcome for a in arms] == ["done"] * len(ARMS)
     text = table(arms)
-    assert "dmf2-mgr [dmf_head=primitive]" in text and "tl-mgr" in text
+    assert "dmf3-mgr [dmf_critic_init=primitive]" in text and "tl-mgr" in text
     assert text.count("\n") == 2 + len(ARMS)
     # The primitives were copied, not retrained: the library's files, byte for byte.
     copied = sorted((tmp_path / "demo" / "primitives").glob("push/*/*/model.safetensors"))
-    assert len(copied) == 2  # p1 and p2: DMF-2 and TL from p1
+    assert len(copied) == 3
     for path in copied:
         original = library / path.relative_to(tmp_path / "demo")
         assert path.read_bytes() == original.read_bytes()
