@@ -39,7 +39,9 @@ ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
 ConfigOpt = Annotated[Path | None, typer.Option(
     "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
 
-GridMethods = Annotated[str | None, typer.Option("--methods", help="comma-separated methods")]
+GridMethods = Annotated[str | None, typer.Option(
+    "--methods", help="comma-separated methods, each optionally with its own options as a "
+    "report labels it: 'dmf3-mgr,dmf3-mgr\\[dmf_head=primitive, dmf_terms=sum,fc]'")]
 GridTasks = Annotated[str | None, typer.Option("--tasks", help="comma-separated tasks")]
 GridEnvs = Annotated[str | None, typer.Option("--envs", help="comma-separated envs")]
 Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
@@ -416,6 +418,9 @@ def parse_seeds(value: str | int) -> list[int]:
     except ValueError:
         raise ValueError(f"--seeds {text!r}: give N (seeds 0..N-1) or a list such as 0,2,5"
                          ) from None
+    if not seeds and "," not in text:
+        raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
+                         "to name seeds, give a list such as 0, (seed 0 alone) or 0,2,5")
     if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
                          "no repeats")
@@ -431,10 +436,10 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None) -> Any:
     from .grid import GridSpec
-    from .methods import TABLE_METHODS
+    from .methods import TABLE_METHODS, split_arms
 
     _load_variants(variants)
-    return GridSpec(methods=_split_list(methods, list(TABLE_METHODS)),
+    return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
                     tasks=_split_list(tasks, ["push", "slide"]),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=parse_seeds(seeds), profile=profile, overrides=overrides or [],
@@ -454,7 +459,7 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
         typer.echo(f"plan: {cost}")
         for job in jobs:
             state = "complete" if job.is_complete() else "to train"
-            typer.echo(f"  {job.kind:<9} {job.spec.task}/{job.spec.env} {job.spec.method} "
+            typer.echo(f"  {job.kind:<9} {job.spec.task}/{job.spec.env} {job.label} "
                        f"s{job.spec.seed}: {job.spec.config.checkpoint_steps()[-1]:,} env steps, "
                        f"{state}  {job.folder}")
         return []

@@ -67,6 +67,9 @@ class TrainConfig:
     # DMF choices the paper leaves open.
     dmf_freeze_branches: bool = False
     dmf_branch_norm: str = "own"
+    # The critic: from scratch (the paper), ``primitive`` (the first primitive's critic with the
+    # input statistics it was trained on, which the run's running normaliser then continues
+    # from), or ``fused`` from the primitives' critics the way the actor is (fusion.py).
     dmf_critic_init: str = "scratch"
     # Which of Eq. 2's terms the fusion keeps (an ablation), and how the actor's layers above the
     # fusion start: from scratch (the paper) or from the first primitive reading the branches'
@@ -149,7 +152,7 @@ _CHOICES = {
     "target_update": ("cycle", "step"),
     "goal_selection_strategy": ("future", "final", "episode"),
     "dmf_branch_norm": ("own", "target"),
-    "dmf_critic_init": ("scratch", "primitive"),
+    "dmf_critic_init": ("scratch", "primitive", "fused"),
     "dmf_head": ("scratch", "primitive"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),

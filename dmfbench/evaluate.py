@@ -49,24 +49,42 @@ class Evaluation:
         return buffer.getvalue()
 
 
+def _saved_layers(state: dict[str, torch.Tensor], prefixes: tuple[str, ...]
+                  ) -> tuple[str, list[tuple[torch.Tensor, torch.Tensor]]]:
+    """(prefix, [(weight, bias) of each branch]) of the first of ``prefixes`` in ``state``."""
+    prefix = next((p for p in prefixes if f"{p}0.weight" in state), "")
+    if not prefix:
+        return "", []
+    count = len({k[len(prefix):].split(".")[0] for k in state if k.startswith(prefix)})
+    return prefix, [(state[f"{prefix}{i}.weight"], state[f"{prefix}{i}.bias"])
+                    for i in range(count)]
+
+
 def _branches(state: dict[str, torch.Tensor], obs_clip: float) -> list[Any]:
-    """The fusion's branches as saved in a DMF run's weights (first layers and, with
-    ``branch_norm=own``, their normalisers)."""
+    """The fusion's branches as saved in a DMF run's weights (first layers, with
+    ``branch_norm=own`` their normalisers, and with a fused critic its Q-networks' branches)."""
     from .fusion import PrimitiveWeights
 
-    prefixes = ("actor.mu.0.fusion.branches.", "actor.mu.0.branches.",
-                "actor.latent_pi.0.fusion.branches.", "actor.latent_pi.0.branches.")
-    prefix = next(p for p in prefixes if f"{p}0.weight" in state)
+    prefix, layers = _saved_layers(state, (
+        "actor.mu.0.fusion.branches.", "actor.mu.0.branches.",
+        "actor.latent_pi.0.fusion.branches.", "actor.latent_pi.0.branches."))
     norm = prefix.replace("fusion.branches.", "normalizers.")
-    count = len({k[len(prefix):].split(".")[0] for k in state if k.startswith(prefix)})
+    critics: list[list[tuple[torch.Tensor, torch.Tensor]]] = []
+    while True:
+        q = len(critics)
+        _, q_layers = _saved_layers(state, (f"critic.qf{q}.0.fusion.branches.",
+                                            f"critic.qf{q}.0.branches."))
+        if not q_layers:
+            break
+        critics.append(q_layers)
     out = []
-    for i in range(count):
-        weight = state[f"{prefix}{i}.weight"]
+    for i, (weight, bias) in enumerate(layers):
         has_norm = f"{norm}{i}.mean" in state and norm != prefix
         out.append(PrimitiveWeights(
-            f"branch{i}", weight, state[f"{prefix}{i}.bias"],
+            f"branch{i}", weight, bias,
             state[f"{norm}{i}.mean"] if has_norm else torch.zeros(weight.shape[1]),
-            state[f"{norm}{i}.std"] if has_norm else torch.ones(weight.shape[1]), obs_clip))
+            state[f"{norm}{i}.std"] if has_norm else torch.ones(weight.shape[1]), obs_clip,
+            critic=tuple(q_layers[i] for q_layers in critics)))
     return out
 
 

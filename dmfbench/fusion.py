@@ -10,7 +10,10 @@ layers start from scratch. Choices the paper leaves open are options (see README
 
 * ``freeze_branches``: keep the primitives' first layers fixed (True) or fine-tune them (False);
 * ``branch_norm``: each branch normalises the input with its own primitive's statistics
-  (``"own"``) or with the target run's running statistics (``"target"``).
+  (``"own"``) or with the target run's running statistics (``"target"``);
+* ``fuse_critic``: the critic starts from scratch (the paper; ``False``) or is fused from the
+  primitives' critics the way the actor is (``True``): each Q-network's first layer becomes a
+  fusion of the primitives' critic first layers, which read observation || goal || action.
 """
 
 from __future__ import annotations
@@ -73,7 +76,9 @@ class FusionLayer(nn.Module):
 
 
 class NormalizedFusion(nn.Module):
-    """A :class:`FusionLayer` whose branch i first normalises the raw input with normaliser i."""
+    """A :class:`FusionLayer` whose branch i first normalises the raw input with normaliser i.
+
+    Columns beyond the normalisers' width (a critic's action) pass through unnormalised."""
 
     fusion: FusionLayer
 
@@ -82,10 +87,14 @@ class NormalizedFusion(nn.Module):
         self.fusion = fusion
         self.normalizers = nn.ModuleList(normalizers)
         self.out_features = fusion.out_features
+        self.normalized = int(normalizers[0].mean.numel())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalise per branch, then fuse."""
-        return self.fusion([norm(x) for norm in self.normalizers])
+        if x.shape[-1] == self.normalized:
+            return self.fusion([norm(x) for norm in self.normalizers])
+        obs, rest = x[..., :self.normalized], x[..., self.normalized:]
+        return self.fusion([torch.cat([norm(obs), rest], dim=-1) for norm in self.normalizers])
 
 
 @dataclass
@@ -98,15 +107,20 @@ class PrimitiveWeights:
     obs_mean: torch.Tensor  # (D,)
     obs_std: torch.Tensor  # (D,)
     obs_clip: float = 5.0
+    # The first layer (weight, bias) of each of the primitive's Q-networks, for a fused critic.
+    critic: tuple[tuple[torch.Tensor, torch.Tensor], ...] = ()
 
     def first_layer(self) -> nn.Linear:
         """A fresh ``nn.Linear`` holding a copy of the primitive's first layer."""
-        d, big_d = self.weight.shape
-        layer = nn.Linear(big_d, d)
-        with torch.no_grad():
-            layer.weight.copy_(self.weight)
-            layer.bias.copy_(self.bias)
-        return layer
+        return _linear(self.weight, self.bias)
+
+    def critic_first_layer(self, q_index: int) -> nn.Linear:
+        """A fresh ``nn.Linear`` holding a copy of the first layer of Q-network ``q_index``."""
+        if q_index >= len(self.critic):
+            raise ValueError(f"primitive {self.name}: no first layer of Q-network {q_index} "
+                             f"(it has {len(self.critic)}); a fused critic needs the primitives' "
+                             f"critics, with as many Q-networks as the run's algorithm")
+        return _linear(*self.critic[q_index])
 
     def normalizer(self) -> RunningNormalizer:
         """A normaliser fixed at the primitive's statistics (never updated by the target run)."""
@@ -115,6 +129,14 @@ class PrimitiveWeights:
         norm.std.copy_(self.obs_std)
         norm.count.fill_(1.0)
         return norm
+
+
+def _linear(weight: torch.Tensor, bias: torch.Tensor) -> nn.Linear:
+    layer = nn.Linear(weight.shape[1], weight.shape[0])
+    with torch.no_grad():
+        layer.weight.copy_(weight)
+        layer.bias.copy_(bias)
+    return layer
 
 
 def fuse_mlp(mlp: nn.Sequential, fusion: nn.Module, fusion_out: int) -> nn.Sequential:
@@ -182,9 +204,11 @@ class _DMFMixin:
     observation_space: spaces.Space
 
     _dmf_terms: tuple[str, ...]
+    _dmf_fuse_critic: bool
 
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
-                 branch_norm: str, terms: Sequence[str] = FUSION_TERMS) -> None:
+                 branch_norm: str, terms: Sequence[str] = FUSION_TERMS,
+                 fuse_critic: bool = False) -> None:
         if len(primitives) < 2:
             raise ValueError(f"DMF needs at least 2 primitives, got {len(primitives)}")
         if branch_norm not in BRANCH_NORMS:
@@ -193,9 +217,12 @@ class _DMFMixin:
         self._dmf_freeze = freeze_branches
         self._dmf_branch_norm = branch_norm
         self._dmf_terms = tuple(terms)
+        self._dmf_fuse_critic = fuse_critic
 
-    def _fusion(self) -> tuple[nn.Module, int]:
-        layers = [p.first_layer() for p in self._dmf_primitives]
+    def _fusion(self, q_index: int | None = None) -> tuple[nn.Module, int]:
+        """The actor's fusion layer, or (``q_index``) that of the critic's Q-network."""
+        layers = [p.first_layer() if q_index is None else p.critic_first_layer(q_index)
+                  for p in self._dmf_primitives]
         if self._dmf_freeze:
             for layer in layers:
                 layer.requires_grad_(False)
@@ -216,9 +243,25 @@ class _DMFMixin:
         setattr(actor, self._fused_mlp, fuse_mlp(getattr(actor, self._fused_mlp), fusion, out))
         return actor
 
+    def make_critic(self, features_extractor: Any = None) -> Any:
+        """SB3's critic; with ``fuse_critic``, each Q-network's first layer is a fusion."""
+        critic = super().make_critic(features_extractor)  # type: ignore[misc]
+        if not self._dmf_fuse_critic:
+            return critic
+        if self._dmf_branch_norm == "own":
+            assert isinstance(self.observation_space, spaces.Dict)
+            critic.features_extractor = GoalObsExtractor(self.observation_space, None)
+        for i, q_net in enumerate(critic.q_networks):
+            fusion, out = self._fusion(q_index=i)
+            fused = fuse_mlp(q_net, fusion, out)
+            critic.q_networks[i] = fused
+            critic.add_module(f"qf{i}", fused)  # SB3 registers each Q-network as qf{i}
+        return critic
+
 
 class DMFPolicy(_DMFMixin, GoalTD3Policy):
-    """DMF actor (fusion of primitives' first layers) for SB3's DDPG and TD3; critic from scratch.
+    """DMF actor (fusion of primitives' first layers) for SB3's DDPG and TD3; critic from scratch
+    or fused (``fuse_critic``).
 
     The first layer of the actor's ``mu`` MLP becomes the fusion layer."""
 
@@ -227,8 +270,9 @@ class DMFPolicy(_DMFMixin, GoalTD3Policy):
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own",
-                 terms: Sequence[str] = FUSION_TERMS, **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm, terms)
+                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
+                 **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
 
@@ -240,8 +284,9 @@ class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own",
-                 terms: Sequence[str] = FUSION_TERMS, **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm, terms)
+                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
+                 **kwargs: Any) -> None:
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from .jobs import ERRORS, Job, is_locked, read_progress
-from .methods import parse_method
+from .methods import parse_arm, parse_method
 from .models import atomic_write_text
 from .primitives import needed_primitives, primitive_dir, primitive_spec
 from .rundir import FAILED_MARK, MANIFEST, RunFolder
@@ -41,7 +41,7 @@ COMPLETE_EXIT = 76
 class GridSpec:
     """What a grid covers."""
 
-    methods: Sequence[str]
+    methods: Sequence[str]  # arms: a method, optionally with options, ``dmf3-mgr[dmf_head=primitive]``
     tasks: Sequence[str]
     envs: Sequence[str]
     seeds: Sequence[int]
@@ -85,10 +85,11 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
     runs: list[Job] = []
     for task in grid.tasks:
         for env in grid.envs:
-            for method in grid.methods:
+            for arm in grid.methods:
+                method, options = parse_arm(arm)
                 for seed in grid.seeds:
-                    spec = make_spec(method, task, env, seed, grid.profile, list(grid.overrides),
-                                     grid.primitives)
+                    spec = make_spec(method, task, env, seed, grid.profile,
+                                     [*grid.overrides, *options], grid.primitives)
                     names = needed_primitives(parse_method(method), task, spec.config,
                                               spec.primitives)
                     deps = []

@@ -53,6 +53,17 @@ class Job:
         return RunFolder(self.folder).is_complete(need_model=self.kind == "primitive")
 
     @property
+    def label(self) -> str:
+        """The method and what its config changes from the profile, as reports label it."""
+        from .results import ablation_label
+
+        if self.kind == "primitive":
+            return self.spec.method
+        return ablation_label({"method": self.spec.method, "profile": self.spec.profile,
+                               "config": self.spec.config.to_dict(),
+                               "identity": self.spec.identity()})
+
+    @property
     def key(self) -> str:
         """Unique name of the job: its folder."""
         return str(self.folder)

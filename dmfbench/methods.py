@@ -83,3 +83,42 @@ def parse_method(name: str, available_primitives: int | None = None) -> Method:
 def listed_methods() -> list[Method]:
     """The methods ``dmfbench methods list`` shows."""
     return [parse_method(name) for name in LISTED]
+
+
+def split_arms(text: str) -> list[str]:
+    """``--methods``: commas separate arms, except inside an arm's ``[...]`` options."""
+    arms, depth, current = [], 0, ""
+    for char in text:
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            arms.append(current.strip())
+            current = ""
+        else:
+            current += char
+    arms.append(current.strip())
+    return [arm for arm in arms if arm]
+
+
+def parse_arm(text: str) -> tuple[str, tuple[str, ...]]:
+    """An arm of a grid: a method with its own ``--set`` options, written as a report labels it,
+    e.g. ``dmf3-mgr [dmf_critic_init=primitive, dmf_terms=sum,fc]`` -> ``("dmf3-mgr",
+    ("dmf_critic_init=primitive", "dmf_terms=sum,fc"))``. A part without ``=`` continues the
+    previous option's list value."""
+    name, bracket, rest = text.partition("[")
+    name = name.strip()
+    if not bracket:
+        return name, ()
+    if not rest.rstrip().endswith("]") or "[" in rest or rest.count("]") != 1:
+        raise ValueError(f"method {text!r}: write options as METHOD[key=value, key=value]")
+    options: list[str] = []
+    for part in rest.rstrip()[:-1].split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "=" in part:
+            options.append(part)
+        elif options:
+            options[-1] += f",{part}"
+        else:
+            raise ValueError(f"method {text!r}: option {part!r} is not key=value")
+    return name, tuple(options)

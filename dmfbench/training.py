@@ -123,11 +123,15 @@ def primitive_weights(folder: Path) -> PrimitiveWeights:
     """Read the first actor layer and input statistics of a saved primitive."""
     state, meta = load_state(folder)
     first = meta.get("first_layer", "actor.mu.0")
+    critic: list[tuple[Any, Any]] = []  # (weight, bias) tensors
+    while f"critic.qf{len(critic)}.0.weight" in state:
+        q = len(critic)
+        critic.append((state[f"critic.qf{q}.0.weight"], state[f"critic.qf{q}.0.bias"]))
     return PrimitiveWeights(
         name=str(meta.get("variant", folder.name)),
         weight=state[f"{first}.weight"], bias=state[f"{first}.bias"],
         obs_mean=state["obs_normalizer.mean"], obs_std=state["obs_normalizer.std"],
-        obs_clip=float(meta.get("obs_clip", 5.0)))
+        obs_clip=float(meta.get("obs_clip", 5.0)), critic=tuple(critic))
 
 
 def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
@@ -153,7 +157,8 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
                                                           for p in primitive_dirs]
         policy_kwargs.update(primitives=branches,
                              freeze_branches=config.dmf_freeze_branches,
-                             branch_norm=config.dmf_branch_norm, terms=config.dmf_terms)
+                             branch_norm=config.dmf_branch_norm, terms=config.dmf_terms,
+                             fuse_critic=config.dmf_critic_init == "fused")
         policy_class = DMFSACPolicy if sac else DMFPolicy
     common: dict[str, Any] = {
         "learning_rate": config.learning_rate, "buffer_size": config.buffer_size,

@@ -20,13 +20,15 @@ from .conftest import TINY
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("method", ["ddpg-her-mgr", "tl", "dmf3-mgr"])
-def test_evaluate_reproduces_the_last_checkpoint_from_a_moved_folder(method: str, library: Path,
-                                                                     tmp_path: Path) -> None:
+@pytest.mark.parametrize(("method", "options"), [
+    ("ddpg-her-mgr", []), ("tl", []), ("dmf3-mgr", []),
+    ("dmf2-mgr", ["dmf_critic_init=fused"])])
+def test_evaluate_reproduces_the_last_checkpoint_from_a_moved_folder(
+        method: str, options: list[str], library: Path, tmp_path: Path) -> None:
     results = tmp_path / "results"
     shutil.copytree(library / "primitives", results / "primitives")
-    folder, rows = execute(make_spec(method, "push", "env-2", 0, "smoke", TINY), results,
-                           log=lambda _: None)
+    folder, rows = execute(make_spec(method, "push", "env-2", 0, "smoke", [*TINY, *options]),
+                           results, log=lambda _: None)
     moved = tmp_path / "elsewhere" / folder.name
     shutil.copytree(folder, moved)
     shutil.rmtree(results)  # primitives and all: the folder alone must do

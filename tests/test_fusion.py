@@ -3,6 +3,8 @@ DDPG, TD3 and SAC."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import pytest
 import torch
@@ -143,3 +145,47 @@ def test_dmf_head_from_primitive_starts_as_the_primitive(library) -> None:
     paper = build_model(parse_method("dmf2"), make_spec("dmf2", "push", "env-1", 0, "smoke",
                                                         TINY).config, env, 0, [p1, p1])
     assert not np.allclose(paper.predict(batch, deterministic=True)[0], a_tl, atol=1e-3)
+
+
+def _with_critics(prims: list[PrimitiveWeights], n_q: int, d: int = 32) -> list[PrimitiveWeights]:
+    gen = torch.Generator().manual_seed(2)
+    big_d = prims[0].weight.shape[1] + 4  # observation || goal || action
+    return [dataclasses.replace(p, critic=tuple((torch.randn(d, big_d, generator=gen),
+                                                 torch.randn(d, generator=gen))
+                                                for _ in range(n_q))) for p in prims]
+
+
+@pytest.mark.parametrize(("algo", "policy", "n_q"), [(DDPG, DMFPolicy, 1), (TD3, DMFPolicy, 2),
+                                                     (SAC, DMFSACPolicy, 2)])
+def test_fused_critic_starts_from_the_primitives_critics_and_trains(algo, policy, n_q) -> None:
+    prims = _with_critics(_primitives(3), n_q)
+    model = _model(algo, policy, prims, fuse_critic=True)
+    for critic in (model.policy.critic, model.policy.critic_target):
+        assert critic.features_extractor.normalizer is None  # branches normalise ("own")
+        for q, q_net in enumerate(critic.q_networks):
+            assert q_net is getattr(critic, f"qf{q}")
+            fused = q_net[0]
+            assert isinstance(fused, NormalizedFusion)
+            for branch, prim in zip(fused.fusion.branches, prims):
+                torch.testing.assert_close(branch.weight.data, prim.critic[q][0])
+            for norm, prim in zip(fused.normalizers, prims):
+                torch.testing.assert_close(norm.std, prim.obs_std)
+    # The branches normalise the observation and pass the action through: Q equals the MLP on
+    # (own-normalised observation || action) computed by hand.
+    critic = model.policy.critic
+    obs, action = torch.randn(5, 28), torch.rand(5, 4) * 2 - 1
+    fused = critic.q_networks[0][0]
+    h = [torch.relu(b(torch.cat([n(obs), action], 1)))
+         for b, n in zip(fused.fusion.branches, fused.normalizers)]
+    expected = torch.cat([sum(h), h[0] * h[1] * h[2], fused.fusion.fc(torch.cat(h, 1))], 1)
+    torch.testing.assert_close(fused(torch.cat([obs, action], 1)), expected)
+    optimised = {id(p) for group in critic.optimizer.param_groups for p in group["params"]}
+    assert all(id(p) in optimised for p in critic.parameters())
+    before = fused.fusion.fc.weight.detach().clone()
+    model.learn(300)
+    assert not torch.equal(fused.fusion.fc.weight.detach(), before), "the critic's fusion trains"
+
+
+def test_fused_critic_needs_the_primitives_critics() -> None:
+    with pytest.raises(ValueError, match="no first layer of Q-network 0"):
+        _model(DDPG, DMFPolicy, _primitives(2), fuse_critic=True)

@@ -141,3 +141,36 @@ def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None
     assert "core-hours" in first and "on 2 workers" in first
     assert " s2: " in result.output and " s1: " not in result.output
     assert not any(tmp_path.iterdir())
+
+
+def test_arms_parse_as_reports_label_them() -> None:
+    from dmfbench.methods import parse_arm, split_arms
+
+    text = "ddpg-her,dmf3-mgr[dmf_head=primitive],dmf3-mgr [dmf_critic_init=fused, dmf_terms=sum,fc]"
+    arms = split_arms(text)
+    assert arms == ["ddpg-her", "dmf3-mgr[dmf_head=primitive]",
+                    "dmf3-mgr [dmf_critic_init=fused, dmf_terms=sum,fc]"]
+    assert parse_arm(arms[0]) == ("ddpg-her", ())
+    assert parse_arm(arms[2]) == ("dmf3-mgr", ("dmf_critic_init=fused", "dmf_terms=sum,fc"))
+    for bad in ("dmf3-mgr[dmf_head=primitive", "dmf3-mgr[sum]", "dmf3-mgr[a=1]]"):
+        with pytest.raises(ValueError, match="dmf3-mgr"):
+            parse_arm(bad)
+
+
+def test_grid_arms_are_separate_runs_sharing_primitives(tmp_path: Path) -> None:
+    from dmfbench.grid import GridSpec, plan
+
+    grid = GridSpec(methods=["dmf2-mgr", "dmf2-mgr[dmf_critic_init=primitive]",
+                             "dmf2-mgr[dmf_terms=sum,fc]"],
+                    tasks=["push"], envs=["env-1"], seeds=[0], profile="smoke")
+    jobs = plan(grid, tmp_path)
+    primitives = [j for j in jobs if j.kind == "primitive"]
+    runs = [j for j in jobs if j.kind == "run"]
+    assert len(primitives) == 2 and len(runs) == 3
+    assert len({j.folder for j in runs}) == 3
+    assert runs[1].spec.config.dmf_critic_init == "primitive"
+    assert runs[2].spec.config.dmf_terms == ("sum", "fc")
+    assert all(r.depends_on == runs[0].depends_on for r in runs)
+    with pytest.raises(ValueError, match="dmf_critic_init"):
+        plan(GridSpec(methods=["dmf2-mgr[dmf_critic_init=nope]"], tasks=["push"],
+                      envs=["env-1"], seeds=[0]), tmp_path)
