@@ -10,6 +10,7 @@ from typing import Annotated, Any, TypeVar
 
 import click
 import typer
+from rich.markup import escape
 from rich.console import Console
 from rich.table import Table
 
@@ -58,6 +59,11 @@ SeedsOpt = Annotated[str, typer.Option(
     "--seeds", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
 
 
+
+def _add_row(table: Table, *cells: object) -> None:
+    """A table row of plain text: brackets in labels, names and paths are not rich markup."""
+    table.add_row(*(escape(str(c)) for c in cells))
+
 def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[str]:
     from .config import read_config_file
 
@@ -75,7 +81,7 @@ def user_errors(func: F) -> F:
         except (typer.Exit, typer.Abort, click.exceptions.ClickException):
             raise  # typer.Exit is a RuntimeError: it must keep its own exit code
         except (ValueError, RuntimeError, OSError) as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
 
     return wrapper  # type: ignore[return-value]
@@ -134,7 +140,7 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
                 "object-table friction", "obstacles", "gym id"):
         table.add_column(col)
     for r in rows:
-        table.add_row(r["task"], r["name"], r["role"], f"{r['object']} ({r['object_friction']:g})",
+        _add_row(table, r["task"], r["name"], r["role"], f"{r['object']} ({r['object_friction']:g})",
                       r["surface"], f"{r['table_contact_friction']:g}", str(r["obstacles"]),
                       r["gym_id"])
     console.print(table)
@@ -181,7 +187,7 @@ def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3
     table.add_column("field", style="bold")
     table.add_column("value")
     for key, value in _flatten(info):
-        table.add_row(key, value)
+        _add_row(table, key, value)
     console.print(table)
 
 
@@ -274,7 +280,7 @@ def methods_list() -> None:
     table.add_column("method")
     table.add_column("what it is")
     for method in listed_methods():
-        table.add_row(method.name, method.description)
+        _add_row(table, method.name, method.description)
     console.print(table)
 
 
@@ -306,12 +312,12 @@ def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> 
 
 
 def _print_checkpoints(title: str, rows: list[Any]) -> None:
-    table = Table(title=title)
+    table = Table(title=escape(title))
     for col in ("checkpoint", "env steps", "success", "return (sparse)", "return (MGR)",
                 "env steps/s"):
         table.add_column(col, justify="right")
     for r in rows:
-        table.add_row(str(r.label), str(r.env_steps), f"{r.success_rate:.3f}",
+        _add_row(table, str(r.label), str(r.env_steps), f"{r.success_rate:.3f}",
                       f"{r.sparse_return:.1f}", f"{r.mgr_return:.1f}", f"{r.steps_per_s:.0f}")
     console.print(table)
 
@@ -396,13 +402,13 @@ def primitives_list(out: ResultsOpt = Path("results"),
     if not rows:
         typer.echo(f"no primitives under {out / 'primitives'}")
         return
-    table = Table(title=f"primitives in {out / 'primitives'}")
+    table = Table(title=escape(f"primitives in {out / 'primitives'}"))
     for col in ("task", "variant", "seed", "profile", "status", "env steps", "final success",
                 "key"):
         table.add_column(col)
     for r in rows:
         success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
-        table.add_row(r["task"], r["variant"], str(r["seed"]), str(r["profile"]),
+        _add_row(table, r["task"], r["variant"], str(r["seed"]), str(r["profile"]),
                       str(r["status"]), str(r["env_steps"]), success, r["key"])
     console.print(table)
 
@@ -502,15 +508,16 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
         finished = {"n": 0}
 
         def event(state: str, job: Any, detail: str) -> None:
-            name = f"{job.spec.task}/{job.spec.env} {job.spec.method} s{job.spec.seed}"
+            name = f"{job.spec.task}/{job.spec.env} {job.label} s{job.spec.seed}"
             if job.kind == "primitive":
                 name = f"primitive {job.spec.task}/{job.spec.env} s{job.spec.seed}"
+            name = escape(name)  # an arm's [options] are text, not rich markup
             if state in ("done", "skipped", "failed"):
                 finished["n"] += 1
                 progress.update(bar, finished=finished["n"])
             colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow"}
             progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
-                                   + (f": {detail}" if detail else ""), highlight=False)
+                                   + (f": {escape(detail)}" if detail else ""), highlight=False)
 
         outcomes = run_grid(jobs, runner, retries=retries, resume=resume, on_event=event,
                             on_progress=lambda done, total: progress.update(bar, completed=done))
@@ -520,7 +527,7 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
                       f"{counts['failed']} failed")
     for o in outcomes:
         if o.state == "failed":
-            err_console.print(f"  failed {o.job.folder.name}: {o.reason}", highlight=False)
+            err_console.print(escape(f"  failed {o.job.folder.name}: {o.reason}"), highlight=False)
     return outcomes
 
 
@@ -567,13 +574,13 @@ def status_command(out: ResultsOpt = Path("results"),
         typer.echo(json.dumps(rows, indent=2))
         return
     counts: dict[str, int] = {}
-    table = Table(title=f"grid status in {out}")
+    table = Table(title=escape(f"grid status in {out}"))
     for col in ("state", "kind", "task", "env", "method", "seed", "env steps", "error"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
-        table.add_row(r["state"], r["kind"], str(r["task"]), str(r["env"]), str(r["method"]),
-                      str(r["seed"]), f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
+        _add_row(table, r["state"], r["kind"], str(r["task"]), str(r["env"]),
+                      str(r.get("label") or r["method"]), str(r["seed"]), f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 
@@ -584,7 +591,7 @@ def _print_report(report: Any) -> None:
     for verdict in report.verdicts:
         typer.echo(f"[{verdict.status}] {verdict.task}: {verdict.claim}: {verdict.evidence}")
     for name, why in report.skipped:
-        err_console.print(f"skipped {name}: {why}", highlight=False)
+        err_console.print(escape(f"skipped {name}: {why}"), highlight=False)
 
 
 @app.command("demo")

@@ -178,7 +178,8 @@ def write_plan(jobs: Sequence[Job], results: Path) -> None:
     """Record the grid's jobs so ``dmfbench status`` can tell what is missing."""
     atomic_write_text(results / PLAN, json.dumps(
         {"jobs": [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
-                   "env": j.spec.env, "method": j.spec.method, "seed": j.spec.seed,
+                   "env": j.spec.env, "method": j.spec.method, "label": j.label,
+                   "seed": j.spec.seed,
                    "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]},
         indent=1))
 

@@ -85,3 +85,18 @@ def test_envs_show_is_a_rounded_table() -> None:
     assert result.exit_code == 0
     assert "obstacles[0].xy" in result.output and "table_contact_friction" in result.output
     assert "1.4830999999999999" not in result.output and "1.483" in result.output
+
+
+def test_user_text_is_never_rich_markup(tmp_path) -> None:
+    """Brackets in what a user typed are printed as typed, never parsed as markup (where
+    ``[/x]`` would crash the error printer and ``[dmf_head=primitive]`` would vanish)."""
+    result = runner.invoke(app, ["run", "--method", "dmf2[/oops]", "-o", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "dmf2[/oops]" in result.output and "Traceback" not in result.output
+    plan = {"jobs": [{"kind": "run", "folder": str(tmp_path / "x"), "task": "push",
+                      "env": "env-1", "method": "dmf2-mgr", "label": "dmf2-mgr [dmf_head=primitive]",
+                      "seed": 0, "total_env_steps": 10}]}
+    (tmp_path / "grid.json").write_text(json.dumps(plan))
+    result = runner.invoke(app, ["status", "-o", str(tmp_path)], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "[dmf_head=" in result.output and "…" not in result.output
