@@ -41,7 +41,7 @@ class HerBuffer(HerReplayBuffer):
         """SB3's ``HerReplayBuffer.sample`` step by step, with the valid-index scan cached."""
         valid_indices = self._valid_indices()
         if valid_indices.size == 0:
-            raise RuntimeError("unable to sample before the end of the first episode; raise "
+            raise ValueError("unable to sample before the end of the first episode; raise "
                                "learning_starts above the episode length")
         sampled = np.random.choice(valid_indices, size=batch_size, replace=True)
         batch_indices, env_indices = np.unravel_index(sampled, self.ep_length.shape)

@@ -4,26 +4,31 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import click
 import typer
-from rich.markup import escape
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
+from .config import PROFILES
+from .envs import TASK_SPECS
+from .exits import ExitCode, exit_code
 
+# Plain click help (rich_markup_mode=None): typer's rich help shows a <bool> metavar on every
+# flag and reads brackets in help text ([[variant]]) as markup.
 app = typer.Typer(help="Reproduce and extend Deep Model Fusion RL (Wang et al., ROBIO 2019).",
-                  no_args_is_help=True, add_completion=False)
+                  no_args_is_help=True, add_completion=False, rich_markup_mode=None)
 envs_app = typer.Typer(help="The environment suite: FetchPush and FetchSlide variants.",
-                       no_args_is_help=True)
+                       no_args_is_help=True, rich_markup_mode=None)
 methods_app = typer.Typer(help="The methods of the paper's Table I and Figs. 5-6.",
-                          no_args_is_help=True)
+                          no_args_is_help=True, rich_markup_mode=None)
 primitives_app = typer.Typer(help="The primitive models DMF fuses and TL starts from.",
-                             no_args_is_help=True)
+                             no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(envs_app, name="envs")
 app.add_typer(methods_app, name="methods")
 app.add_typer(primitives_app, name="primitives")
@@ -32,31 +37,70 @@ console = Console()
 err_console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
-TaskOpt = Annotated[str, typer.Option("--task", "-t", help="push or slide")]
+def _choice(*decls: str, names: Sequence[str], help: str) -> Any:
+    """An option whose value is one of ``names``: listed in --help and completed by shells; the
+    library validates it (a one-line error naming the valid ones)."""
+    names = list(names)
+    return typer.Option(*decls, metavar="[" + "|".join(names) + "]",
+                        autocompletion=lambda: names, help=help)
+
+
+def _method_names() -> list[str]:
+    from .methods import listed_methods
+
+    return [m.name for m in listed_methods()]
+
+
+TaskOpt = Annotated[str, _choice("--task", "-t", names=TASK_SPECS, help="the task")]
+ProfileOpt = Annotated[str, _choice(
+    "--profile", "-p", names=PROFILES,
+    help="budget and sizes: smoke (seconds, plumbing only), quick (100k env steps), paper "
+         "(the paper's 1M); README 'Profiles'")]
+MethodOpt = Annotated[str, typer.Option(
+    "--method", "-m", metavar="METHOD", autocompletion=_method_names,
+    help="ddpg-her, ddpg-her-mgr, tl, tl-mgr, dmfN, dmfN-mgr (N >= 2); dmfbench methods list")]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", metavar="KEY=VALUE",
+    help="override one config field (repeatable), e.g. --set action_l2=1; README "
+         "'Hyperparameters'")]
 VariantsOpt = Annotated[Path | None, typer.Option(
     "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
 ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
                                           help="results folder")]
 ConfigOpt = Annotated[Path | None, typer.Option(
     "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
+OnlyProfileOpt = Annotated[str | None, _choice(
+    "--profile", "-p", names=PROFILES, help="only runs of this profile (default: the one profile "
+                                            "the folder holds)")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="JSON for scripts")]
 
 GridMethods = Annotated[str | None, typer.Option(
-    "--methods", help="comma-separated methods, each optionally with its own options as a "
-    "report labels it: 'dmf3-mgr,dmf3-mgr\\[dmf_head=primitive, dmf_terms=sum,fc]'")]
-GridTasks = Annotated[str | None, typer.Option("--tasks", help="comma-separated tasks")]
-GridEnvs = Annotated[str | None, typer.Option("--envs", help="comma-separated envs")]
+    "--methods", metavar="ARMS",
+    help="comma-separated methods, each optionally with its own options as a report labels it, "
+         "e.g. 'dmf3-mgr,dmf3-mgr[dmf_head=primitive, dmf_terms=sum,fc]' "
+         "(default: Table I's ddpg-her,ddpg-her-mgr,dmf2-mgr,dmf3-mgr)")]
+GridTasks = Annotated[str | None, typer.Option(
+    "--tasks", metavar="TASKS", help=f"comma-separated tasks (default: {','.join(TASK_SPECS)})")]
+GridEnvs = Annotated[str | None, typer.Option(
+    "--envs", metavar="ENVS", help="comma-separated variants (default: env-1,env-2,env-3)")]
 Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
                                                                        "all cores)")]
-Backend = Annotated[str, typer.Option("--backend", help="local or ray")]
+Backend = Annotated[str, _choice("--backend", names=("local", "ray"),
+                                 help="local processes or a Ray cluster")]
 Address = Annotated[str | None, typer.Option("--address", help="Ray cluster: auto or HOST:PORT")]
 GpusPerRun = Annotated[float, typer.Option("--gpus-per-run", help="GPU fraction per Ray task")]
-Storage = Annotated[str, typer.Option("--ray-storage", help="driver (files returned to the "
-                                                            "driver) or shared (common path)")]
+Storage = Annotated[str, _choice("--ray-storage", names=("driver", "shared"),
+                                 help="driver: files returned to the driver; shared: every node "
+                                      "writes the results folder at one path")]
+RetriesOpt = Annotated[int, typer.Option("--retries", help="attempts after a failure, each "
+                                                           "resuming from the last snapshot")]
+DryRunOpt = Annotated[bool, typer.Option(
+    "--dry-run", help="print the plan and its estimated cost; train nothing")]
 ResumeOpt = Annotated[bool, typer.Option(
     "--resume/--restart", help="continue a partial run from its last snapshot (default), or "
                                "discard the snapshot and start over")]
 SeedsOpt = Annotated[str, typer.Option(
-    "--seeds", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
+    "--seeds", metavar="N|LIST", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
 
 
 
@@ -72,7 +116,8 @@ def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[st
 
 
 def user_errors(func: F) -> F:
-    """Turn the library's ValueErrors into a one-line error and exit status 2."""
+    """Turn errors a user can fix into a one-line error and the exit status ``exits`` gives
+    them (2 for bad input); any other exception keeps its traceback."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -80,9 +125,13 @@ def user_errors(func: F) -> F:
             return func(*args, **kwargs)
         except (typer.Exit, typer.Abort, click.exceptions.ClickException):
             raise  # typer.Exit is a RuntimeError: it must keep its own exit code
-        except (ValueError, RuntimeError, OSError) as exc:
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
+        except Exception as exc:
+            code = exit_code(exc)
+            if code is None:
+                raise  # not an error a user can fix: a bug, with its traceback
+            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False,
+                              soft_wrap=True)
+            raise typer.Exit(int(code)) from None
 
     return wrapper  # type: ignore[return-value]
 
@@ -115,8 +164,9 @@ def main_options(version: Annotated[bool, typer.Option(
 
 @envs_app.command("list")
 @user_errors
-def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
-              as_json: Annotated[bool, typer.Option("--json", help="JSON for scripts")] = False,
+def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPECS,
+                                                  help="one task (default: all)")] = None,
+              as_json: JsonOpt = False,
               variants: VariantsOpt = None) -> None:
     """List every variant: task, name, role, object, surface friction, obstacles, gym id.
 
@@ -140,9 +190,9 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
                 "object-table friction", "obstacles", "gym id"):
         table.add_column(col)
     for r in rows:
-        _add_row(table, r["task"], r["name"], r["role"], f"{r['object']} ({r['object_friction']:g})",
-                      r["surface"], f"{r['table_contact_friction']:g}", str(r["obstacles"]),
-                      r["gym_id"])
+        _add_row(table, r["task"], r["name"], r["role"],
+                 f"{r['object']} ({r['object_friction']:g})", r["surface"],
+                 f"{r['table_contact_friction']:g}", r["obstacles"], r["gym_id"])
     console.print(table)
     console.print("object-table friction: what MuJoCo uses for that contact (the surface's, set "
                   "by an explicit contact pair). The object's friction applies against the gripper and "
@@ -153,7 +203,7 @@ def envs_list(task: Annotated[str | None, typer.Option("--task", "-t")] = None,
 @user_errors
 def envs_show(name: Annotated[str, typer.Argument(help="variant name, e.g. env-3")],
               task: TaskOpt = "push",
-              as_json: Annotated[bool, typer.Option("--json", help="JSON for scripts")] = False,
+              as_json: JsonOpt = False,
               variants: VariantsOpt = None) -> None:
     """Show a variant's full spec, its contact friction and its observation/action dimensions.
 
@@ -317,23 +367,21 @@ def _print_checkpoints(title: str, rows: list[Any]) -> None:
                 "env steps/s"):
         table.add_column(col, justify="right")
     for r in rows:
-        _add_row(table, str(r.label), str(r.env_steps), f"{r.success_rate:.3f}",
-                      f"{r.sparse_return:.1f}", f"{r.mgr_return:.1f}", f"{r.steps_per_s:.0f}")
+        _add_row(table, r.label, r.env_steps, f"{r.success_rate:.3f}", f"{r.sparse_return:.1f}",
+                 f"{r.mgr_return:.1f}", f"{r.steps_per_s:.0f}")
     console.print(table)
 
 
 @app.command("run")
 @user_errors
 def run_command(
-    method: Annotated[str, typer.Option("--method", "-m", help="e.g. ddpg-her, dmf3-mgr")],
+    method: MethodOpt,
     task: TaskOpt = "push",
     env: Annotated[str, typer.Option("--env", "-e", help="variant, e.g. env-1")] = "env-1",
-    seed: Annotated[int, typer.Option("--seed", "-s")] = 0,
-    profile: Annotated[str, typer.Option("--profile", "-p",
-                                         help="smoke, quick or paper")] = "smoke",
+    seed: Annotated[int, typer.Option("--seed", "-s", help="seed of training (0..2**31-1)")] = 0,
+    profile: ProfileOpt = "smoke",
     out: ResultsOpt = Path("results"),
-    overrides: Annotated[list[str] | None, typer.Option(
-        "--set", help="override a config field, key=value (repeatable)")] = None,
+    overrides: SetOpt = None,
     primitives: Annotated[str | None, typer.Option(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
     resume: ResumeOpt = True,
@@ -359,10 +407,10 @@ def run_command(
 @user_errors
 def primitives_train(task: TaskOpt = "push",
                      seeds: SeedsOpt = "1",
-                     profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+                     profile: ProfileOpt = "smoke",
                      out: ResultsOpt = Path("results"), workers: Workers = None,
                      resume: ResumeOpt = True,
-                     overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                     overrides: SetOpt = None,
                      variants: VariantsOpt = None) -> None:
     """Train a model on every primitive variant of a task for each seed (missing ones only),
     under the same locks and records as a grid.
@@ -382,13 +430,13 @@ def primitives_train(task: TaskOpt = "push",
     for outcome in outcomes:
         typer.echo(f"{outcome.state:>8} {outcome.job.folder}")
     if any(o.state == "failed" for o in outcomes):
-        raise typer.Exit(1)
+        raise typer.Exit(int(ExitCode.FAILED))
 
 
 @primitives_app.command("list")
 @user_errors
 def primitives_list(out: ResultsOpt = Path("results"),
-                    as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
+                    as_json: JsonOpt = False) -> None:
     """List the primitives in the library under the results folder.
 
     Example: dmfbench primitives list --results results
@@ -408,8 +456,8 @@ def primitives_list(out: ResultsOpt = Path("results"),
         table.add_column(col)
     for r in rows:
         success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
-        _add_row(table, r["task"], r["variant"], str(r["seed"]), str(r["profile"]),
-                      str(r["status"]), str(r["env_steps"]), success, r["key"])
+        _add_row(table, r["task"], r["variant"], r["seed"], r["profile"], r["status"],
+                 r["env_steps"], success, r["key"])
     console.print(table)
 
 
@@ -535,18 +583,16 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
 @user_errors
 def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: GridEnvs = None,
                  seeds: SeedsOpt = "1",
-                 profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+                 profile: ProfileOpt = "smoke",
                  out: ResultsOpt = Path("results"), workers: Workers = None,
                  backend: Backend = "local", address: Address = None,
                  gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
-                 retries: Annotated[int, typer.Option("--retries")] = 1,
+                 retries: RetriesOpt = 1,
                  resume: ResumeOpt = True,
-                 overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                 overrides: SetOpt = None,
                  config_file: ConfigOpt = None,
                  variants: VariantsOpt = None,
-                 dry_run: Annotated[bool, typer.Option(
-                     "--dry-run", help="print the plan and its estimated cost; train "
-                                       "nothing")] = False) -> None:
+                 dry_run: DryRunOpt = False) -> None:
     """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
 
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
@@ -556,13 +602,13 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):
-        raise typer.Exit(1)
+        raise typer.Exit(int(ExitCode.FAILED))
 
 
 @app.command("status")
 @user_errors
 def status_command(out: ResultsOpt = Path("results"),
-                   as_json: Annotated[bool, typer.Option("--json")] = False) -> None:
+                   as_json: JsonOpt = False) -> None:
     """Show the state of the last grid (done, running, failed, interrupted, missing).
 
     Example: dmfbench status --results results
@@ -579,8 +625,8 @@ def status_command(out: ResultsOpt = Path("results"),
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
-        _add_row(table, r["state"], r["kind"], str(r["task"]), str(r["env"]),
-                      str(r.get("label") or r["method"]), str(r["seed"]), f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
+        _add_row(table, r["state"], r["kind"], r["task"], r["env"], r.get("label") or r["method"],
+                 r["seed"], f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 
@@ -625,7 +671,7 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
                                                         help="results folder to read")],
                    target: Annotated[Path, typer.Option("--to", help="folder to write, e.g. "
                                                         "results/quick")],
-                   profile: Annotated[str | None, typer.Option("--profile", "-p")] = None) -> None:
+                   profile: OnlyProfileOpt = None) -> None:
     """Copy complete runs' records (no weights, snapshots or logs) and complete primitives into
     a folder that can be committed and reported from.
 
@@ -643,7 +689,7 @@ def report_command(results: ResultsOpt = Path("results"),
                    report_dir: Annotated[Path | None, typer.Option(
                        "--report-dir", help="where to write the report (default "
                                             "RESULTS/report/PROFILE)")] = None,
-                   profile: Annotated[str | None, typer.Option("--profile", "-p")] = None) -> None:
+                   profile: OnlyProfileOpt = None) -> None:
     """Regenerate Table I, the curves and the verdicts from the results folder alone.
 
     Example: dmfbench report --results results/quick --report-dir results/report/quick
@@ -657,20 +703,17 @@ def report_command(results: ResultsOpt = Path("results"),
 
 @app.command("reproduce")
 @user_errors
-def reproduce_command(profile: Annotated[str, typer.Option("--profile", "-p")] = "smoke",
+def reproduce_command(profile: ProfileOpt = "smoke",
                       tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
                       seeds: SeedsOpt = "1",
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
                       gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
-                      retries: Annotated[int, typer.Option("--retries", help="attempts after a "
-                                                           "failure, per job")] = 1,
+                      retries: RetriesOpt = 1,
                       resume: ResumeOpt = True,
-                      overrides: Annotated[list[str] | None, typer.Option("--set")] = None,
+                      overrides: SetOpt = None,
                       config_file: ConfigOpt = None, variants: VariantsOpt = None,
-                      dry_run: Annotated[bool, typer.Option(
-                          "--dry-run", help="print the plan and its estimated cost; train "
-                                            "nothing")] = False) -> None:
+                      dry_run: DryRunOpt = False) -> None:
     """Train what is missing (primitives, then runs), then write the report and print Table I.
 
     Example: dmfbench reproduce                     # small profile, minutes on 2 cores
@@ -734,8 +777,11 @@ def evaluate_command(
 @app.command("render")
 @user_errors
 def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder")],
-                   output: Annotated[Path, typer.Option("--output", "-o")] = Path("rollout.gif"),
-                   episodes: int = 1, seed: int = 10_000) -> None:
+                   output: Annotated[Path, typer.Option(
+                       "--output", "-o", help="the GIF to write")] = Path("rollout.gif"),
+                   episodes: Annotated[int, typer.Option(help="episodes to record")] = 1,
+                   seed: Annotated[int, typer.Option(help="seed of the first episode")] = 10_000
+                   ) -> None:
     """Render a rollout of a run's trained policy in its variant as a GIF (render extra).
 
     Example: dmfbench render --run results/push_env-1_dmf3-mgr_s0_smoke_xxxx -o rollout.gif

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_arm, parse_method
 from .models import atomic_write_text
@@ -33,8 +34,8 @@ from .rundir import FAILED_MARK, MANIFEST, RunFolder
 from .runs import make_spec
 
 PLAN = "grid.json"
-LOCKED_EXIT = 75
-COMPLETE_EXIT = 76
+LOCKED_EXIT = int(ExitCode.LOCKED)
+COMPLETE_EXIT = int(ExitCode.COMPLETE)
 
 
 @dataclass
@@ -301,10 +302,9 @@ class RayBackend:
         except Exception as exc:  # the task's exception, re-raised by Ray
             cause = getattr(exc, "cause", None) or exc
             text = f"{type(cause).__name__}: {cause}".splitlines()[0]
-            if "FolderLocked" in text:
-                return LOCKED_EXIT, text
-            if "AlreadyComplete" in text:
-                return COMPLETE_EXIT, text
+            code = exit_code(cause)
+            if code in (ExitCode.LOCKED, ExitCode.COMPLETE):
+                return int(code), text
             job.folder.mkdir(parents=True, exist_ok=True)
             with open(job.folder / ERRORS, "a") as handle_:
                 handle_.write(f"{text}\n")

@@ -20,19 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from .config import RunSpec, config_from_dict
+from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
 from .models import atomic_write_text
 
 LOCK = ".lock"
 PROGRESS = "progress.json"
 ERRORS = "errors.log"
-
-
-class FolderLocked(RuntimeError):
-    """Another process is training into this folder."""
-
-
-class AlreadyComplete(RuntimeError):
-    """The folder was completed (by another process) before this one got its lock."""
 
 
 @dataclass
@@ -189,15 +182,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         job.load_variants()
         execute_job(job, resume="--resume" in args)
-    except FolderLocked as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 75  # EX_TEMPFAIL: someone else is on it
-    except AlreadyComplete:
-        return 76
-    except Exception as exc:  # the traceback is in the folder's errors.log
-        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    except Exception as exc:  # a training failure's traceback is in the folder's errors.log
+        code = exit_code(exc)
+        if code != ExitCode.COMPLETE:
+            print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return int(code if code in (ExitCode.LOCKED, ExitCode.COMPLETE) else ExitCode.FAILED)
+    return int(ExitCode.OK)
 
 
 if __name__ == "__main__":

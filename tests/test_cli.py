@@ -100,3 +100,36 @@ def test_user_text_is_never_rich_markup(tmp_path) -> None:
     result = runner.invoke(app, ["status", "-o", str(tmp_path)], terminal_width=200)
     assert result.exit_code == 0, result.output
     assert "[dmf_head=" in result.output and "…" not in result.output
+
+
+def _commands(group, path=()):
+    import click
+
+    for name, command in group.commands.items():
+        if isinstance(command, click.Group):
+            yield from _commands(command, (*path, name))
+        else:
+            yield (*path, name), command
+
+
+def test_every_option_has_help_and_choices_are_listed() -> None:
+    """--help documents every option, lists the choices of enumerated ones (tasks and profiles
+    from their registries), and prints flags and bracketed text as written."""
+    import typer.main
+
+    from dmfbench.config import PROFILES
+    from dmfbench.envs import TASK_SPECS
+
+    group = typer.main.get_command(app)
+    missing = [f"{' '.join(path)} {param.opts[0]}" for path, command in _commands(group)
+               for param in command.params
+               if param.param_type_name == "option" and not param.help
+               and param.opts[0] not in ("--help",)]
+    assert not missing, missing
+    text = runner.invoke(app, ["grid", "--help"], terminal_width=200).output
+    assert f"[{'|'.join(PROFILES)}]" in text and "[local|ray]" in text
+    assert f"(default: {','.join(TASK_SPECS)})" in text
+    assert "--dry-run  " in text or "--dry-run\n" in text or "--dry-run " in text
+    assert "<bool>" not in text
+    run_help = runner.invoke(app, ["run", "--help"], terminal_width=200).output
+    assert f"[{'|'.join(TASK_SPECS)}]" in run_help and "[[variant]]" in run_help

@@ -219,3 +219,40 @@ def test_plain_rerun_resumes_and_restart_discards(tmp_path: Path) -> None:
     fresh = subprocess.run([*args, "--restart"], capture_output=True, text=True, timeout=300)
     assert fresh.returncode == 0, fresh.stderr
     assert "discarding its snapshot" in fresh.stderr and "resuming" not in fresh.stderr
+
+
+def test_one_table_maps_exceptions_to_exit_codes() -> None:
+    """Every command and worker classifies errors the same way; unexpected ones are bugs."""
+    from dmfbench.ddpg import TrainingDiverged
+    from dmfbench.envs.spec import VariantError
+    from dmfbench.exits import AlreadyComplete, ExitCode, exit_code
+    from dmfbench.render import RenderUnavailable
+
+    assert exit_code(FolderLocked("x")) == ExitCode.LOCKED == 75
+    assert exit_code(AlreadyComplete("x")) == ExitCode.COMPLETE == 76
+    assert exit_code(TrainingDiverged("nan")) == ExitCode.FAILED == 1
+    assert exit_code(VariantError("bad")) == exit_code(ValueError()) == ExitCode.USAGE == 2
+    assert exit_code(RenderUnavailable("no GL")) == exit_code(OSError("full")) == 2
+    assert exit_code(RuntimeError("mat1 and mat2 shapes cannot be multiplied")) is None
+    assert exit_code(KeyError("x")) is None
+
+
+def test_an_unexpected_error_keeps_its_traceback() -> None:
+    """A bug (here a RuntimeError from inside a command) is not dressed up as bad input."""
+    import typer
+
+    from dmfbench.cli import user_errors
+
+    @user_errors
+    def broken() -> None:
+        raise RuntimeError("mat1 and mat2 shapes cannot be multiplied")
+
+    @user_errors
+    def bad_input() -> None:
+        raise ValueError("--seed -1: must be in 0..2147483647")
+
+    with pytest.raises(RuntimeError, match="shapes"):
+        broken()
+    with pytest.raises(typer.Exit) as caught:
+        bad_input()
+    assert caught.value.exit_code == 2
