@@ -119,7 +119,7 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     from .training import build_model
 
     fused = _branches(state, config.obs_clip) if method.init == "dmf" else None
-    model = build_model(method, config, env, 0, (), "cpu", None, fused=fused)
+    model = build_model(method, config, env, 0, (), "cpu", fused=fused)
     model.policy.load_state_dict(state, strict=True)
     return model, env, record
 

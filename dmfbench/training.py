@@ -29,6 +29,7 @@ import torch
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import HParam, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.noise import NormalActionNoise
 
 from . import __version__
@@ -136,7 +137,6 @@ def primitive_weights(folder: Path) -> PrimitiveWeights:
 
 def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
                 primitive_dirs: Sequence[Path] = (), device: str = "cpu",
-                tensorboard_log: str | None = None,
                 fused: Sequence[PrimitiveWeights] | None = None) -> BaseAlgorithm:
     """The SB3 model of a method: its policy, HER buffer, and initial weights (TL or DMF).
 
@@ -170,7 +170,6 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         "replay_buffer_kwargs": {"n_sampled_goal": config.n_sampled_goal,
                                  "goal_selection_strategy": config.goal_selection_strategy},
         "policy_kwargs": policy_kwargs, "seed": seed, "device": device, "verbose": 0,
-        "tensorboard_log": tensorboard_log,
     }
     noise = NormalActionNoise(np.zeros(n_actions), config.noise_std * np.ones(n_actions))
     model: BaseAlgorithm
@@ -368,7 +367,7 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
             continue
         t0 = time.perf_counter()
         model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
-                    reset_num_timesteps=False, tb_log_name="run")
+                    reset_num_timesteps=False)
         train_s += time.perf_counter() - t0
         _check_finite(model)
         success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
@@ -387,6 +386,40 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
+
+
+TENSORBOARD = "tb"
+
+
+class _RunTensorBoard(TensorBoardOutputFormat):
+    """SB3's TensorBoard writer, opened with ``purge_step``: a resumed run hides what the
+    interrupted process logged after its last snapshot, so each step appears once."""
+
+    def __init__(self, folder: str, purge_step: int | None) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.writer = SummaryWriter(log_dir=folder, purge_step=purge_step)
+        self._is_closed = False
+
+
+def run_logger(folder: Path, run: RunSpec, env_steps: int) -> Logger:
+    """One TensorBoard stream per run folder, across all its ``learn`` calls and resumes (SB3
+    opens a new event file per ``learn`` unless given a logger), with the run's identity and
+    hyperparameters in TensorBoard's HPARAMS tab."""
+    # The snapshot was taken after the checkpoint's evaluation was logged at its env step:
+    # only later events belong to the work the interrupted process lost.
+    writer = _RunTensorBoard(str(folder), purge_step=env_steps + 1 if env_steps else None)
+    logger = Logger(str(folder), [writer])
+    if env_steps == 0:
+        hparams: dict[str, bool | str | float | None] = {
+            "method": run.method, "task": run.task, "env": run.env, "seed": run.seed,
+            "profile": run.profile}
+        for key, value in run.config.to_dict().items():
+            hparams[key] = ",".join(map(str, value)) if isinstance(value, list) else value
+        logger.record("hparams", HParam(hparams, {"eval/success_rate": 0.0}),
+                      exclude=("stdout", "log", "json", "csv"))
+        logger.dump(0)
+    return logger
 
 
 def _log_mujoco_warnings(path: Path) -> None:
@@ -423,8 +456,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
                    noise_std=config.mgr_noise_std, seed=run.seed)
     eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
     assert isinstance(eval_env, MGRWrapper)
-    model = build_model(method, config, env, run.seed, primitive_dirs, device,
-                        tensorboard_log=str(out / "tb"))
+    model = build_model(method, config, env, run.seed, primitive_dirs, device)
     total = config.checkpoint_steps()[-1]
     callbacks: list[BaseCallback] = [NormalizerCallback()]
     if on_progress is not None:
@@ -440,6 +472,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         if pointer is not None:
             log(f"{run.run_id}: discarding its snapshot (--restart); training from the start")
         _clear_partial(out)
+    model.set_logger(run_logger(out / TENSORBOARD, run, model.num_timesteps))
     previous_wall = rows[-1].wall_s if rows and np.isfinite(rows[-1].wall_s) else 0.0
     previous_train = (rows[-1].env_steps / rows[-1].steps_per_s
                       if rows and np.isfinite(rows[-1].steps_per_s) else 0.0)
@@ -464,6 +497,8 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
             with contextlib.suppress(OSError), (out / FAILED_MARK).open("w") as handle:
                 handle.write(record["error"][:200])
         raise
+    finally:
+        model.logger.close()
     first_layer = "actor.latent_pi.0" if config.algo == "sac" else "actor.mu.0"
     save_policy(model.policy, out, {
         "method": run.method, "task": run.task, "variant": run.env, "seed": run.seed,

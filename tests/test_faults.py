@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import random
@@ -79,6 +80,24 @@ def test_sigkill_then_resume_equals_uninterrupted(method: str, library: Path,
         (reference.folder / "checkpoints.csv").read_text()
     assert json.loads((victim.folder / "config.json").read_text())["status"] == "done"
     assert not list(victim.folder.glob("state-*")), "a finished run drops its snapshot"
+    # TensorBoard: one event file per process, and one stream in which every checkpoint's
+    # evaluation appears once, at its env step (the killed process's later events purged).
+    steps = [int(r["env_steps"]) for r in csv.DictReader(
+        (reference.folder / "checkpoints.csv").open())]
+    assert len(list((reference.folder / "tb").glob("events.*"))) == 1
+    assert len(list((victim.folder / "tb").glob("events.*"))) == 2
+    for folder in (reference.folder, victim.folder):
+        stream = _tensorboard(folder / "tb")
+        assert [e.step for e in stream.Scalars("eval/success_rate")] == steps
+        assert stream.PluginTagToContent("hparams"), "the run's hyperparameters (HPARAMS tab)"
+
+
+def _tensorboard(folder: Path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    accumulator = EventAccumulator(str(folder))
+    accumulator.Reload()
+    return accumulator
 
 
 def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) -> None:
