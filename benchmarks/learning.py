@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", default="ddpg-her")
     parser.add_argument("--task", default="push")
     parser.add_argument("--env", default="p1")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", nargs="+", default=["3"],
+                        help="N (seeds 0..N-1) or a list: 0,2,5 or 0 2 5 (as dmfbench's --seeds)")
     parser.add_argument("--steps", type=int, default=250_000)
     parser.add_argument("--every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=50)
@@ -120,6 +121,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-train", action="store_true",
                         help="only plot what the run folders hold (partial runs included)")
     args = parser.parse_args(argv)
+    from dmfbench.runs import parse_seeds
+
+    try:
+        args.seeds = parse_seeds(",".join(args.seeds) if len(args.seeds) > 1 else args.seeds[0])
+    except ValueError as exc:
+        parser.error(str(exc))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.workers == 1:  # in this process: tracebacks and Ctrl-C as usual

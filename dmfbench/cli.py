@@ -424,7 +424,7 @@ def primitives_train(task: TaskOpt = "push",
     _load_variants(variants)
     config = apply_overrides(get_profile(profile), overrides or [])
     names = [v.name for v in primitive_variants(task)]
-    jobs = plan_primitives(out, task, names, profile, parse_seeds(seeds), config,
+    jobs = plan_primitives(out, task, names, profile, _parse_seeds(seeds), config,
                            [str(variants.resolve())] if variants else [])
     outcomes = _run_jobs_cli(jobs, out, workers, "local", None, 0.0, "driver", 1, resume)
     for outcome in outcomes:
@@ -461,24 +461,10 @@ def primitives_list(out: ResultsOpt = Path("results"),
     console.print(table)
 
 
-def parse_seeds(value: str | int) -> list[int]:
-    """``--seeds``: N means seeds 0..N-1; a comma-separated list names them (``0,2,5``)."""
-    text = str(value).strip()
-    try:
-        if "," in text:
-            seeds = [int(part) for part in text.split(",") if part.strip()]
-        else:
-            seeds = list(range(int(text)))
-    except ValueError:
-        raise ValueError(f"--seeds {text!r}: give N (seeds 0..N-1) or a list such as 0,2,5"
-                         ) from None
-    if not seeds and "," not in text:
-        raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
-                         "to name seeds, give a list such as 0, (seed 0 alone) or 0,2,5")
-    if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
-                         "no repeats")
-    return seeds
+def _parse_seeds(value: str) -> list[int]:
+    from .runs import parse_seeds
+
+    return parse_seeds(value)
 
 
 def _split_list(value: str | None, default: list[str]) -> list[str]:
@@ -496,7 +482,7 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
     return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
                     tasks=_split_list(tasks, ["push", "slide"]),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
-                    seeds=parse_seeds(seeds), profile=profile, overrides=overrides or [],
+                    seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
                     variants_files=[str(variants.resolve())] if variants else [])
 
 

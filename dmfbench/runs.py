@@ -69,3 +69,23 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
                                  train, log)
 
     return folder, train(spec, folder)
+
+
+def parse_seeds(value: str | int) -> list[int]:
+    """``--seeds``: N means seeds 0..N-1; a comma-separated list names them (``0,2,5``)."""
+    text = str(value).strip()
+    try:
+        if "," in text:
+            seeds = [int(part) for part in text.split(",") if part.strip()]
+        else:
+            seeds = list(range(int(text)))
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: give N (seeds 0..N-1) or a list such as 0,2,5"
+                         ) from None
+    if not seeds and "," not in text:
+        raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
+                         "to name seeds, give a list such as 0, (seed 0 alone) or 0,2,5")
+    if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
+                         "no repeats")
+    return seeds
