@@ -290,7 +290,10 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "env": run.env, "seed": run.seed, "profile": run.profile,
         "config": run.config.to_dict(), "config_digest": run.digest(),
         "reward": method.reward, "init": method.init,
-        "primitives": [str(p) for p in primitive_dirs],
+        # Relative to the results root (the library's layout, primitives/<task>/<name>/<key>),
+        # so a moved results folder or a run trained in a Ray task's temporary folder still
+        # names its primitives.
+        "primitives": [Path(*Path(p).parts[-4:]).as_posix() for p in primitive_dirs],
         "variant": get_variant(run.task, run.env).to_dict(),
         "identity": run.identity(),
         "checkpoint_env_steps": {str(r.label): r.env_steps for r in rows},

@@ -4,6 +4,7 @@ checkpoint, on moved folders and DMF runs whose primitives are gone, and on othe
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 from pathlib import Path
 
@@ -29,6 +30,9 @@ def test_evaluate_reproduces_the_last_checkpoint_from_a_moved_folder(
     shutil.copytree(library / "primitives", results / "primitives")
     folder, rows = execute(make_spec(method, "push", "env-2", 0, "smoke", [*TINY, *options]),
                            results, log=lambda _: None)
+    record = json.loads((folder / "config.json").read_text())
+    assert all(not Path(p).is_absolute() and (results / p / "manifest.json").is_file()
+               for p in record["primitives"]), record["primitives"]
     moved = tmp_path / "elsewhere" / folder.name
     shutil.copytree(folder, moved)
     shutil.rmtree(results)  # primitives and all: the folder alone must do
