@@ -15,7 +15,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
-from .config import PROFILES
+from .config import ALGOS, PROFILES
 from .envs import TASK_SPECS
 from .exits import ExitCode, exit_code
 
@@ -79,6 +79,13 @@ GridMethods = Annotated[str | None, typer.Option(
     help="comma-separated methods, each optionally with its own options as a report labels it, "
          "e.g. 'dmf3-mgr,dmf3-mgr[dmf_head=primitive, dmf_terms=sum,fc]' "
          "(default: Table I's ddpg-her,ddpg-her-mgr,dmf2-mgr,dmf3-mgr)")]
+GridAlgos = Annotated[str | None, typer.Option(
+    "--algos", metavar="ALGOS",
+    help=f"comma-separated algorithms, an axis of the grid ({', '.join(ALGOS)}; default: the "
+         "config's, ddpg as the paper)")]
+AlgoOpt = Annotated[str | None, _choice(
+    "--algo", names=ALGOS, help="the learner under the method (default: the config's, ddpg as "
+                                "the paper); shorthand for --set algo=...")]
 GridTasks = Annotated[str | None, typer.Option(
     "--tasks", metavar="TASKS", help=f"comma-separated tasks (default: {','.join(TASK_SPECS)})")]
 GridEnvs = Annotated[str | None, typer.Option(
@@ -382,6 +389,7 @@ def run_command(
     profile: ProfileOpt = "smoke",
     out: ResultsOpt = Path("results"),
     overrides: SetOpt = None,
+    algo: AlgoOpt = None,
     primitives: Annotated[str | None, typer.Option(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
     resume: ResumeOpt = True,
@@ -396,7 +404,8 @@ def run_command(
 
     _load_variants(variants)
     names = [p.strip() for p in primitives.split(",")] if primitives else None
-    spec = make_spec(method, task, env, seed, profile, _overrides(config_file, overrides), names)
+    options = [*([f"algo={algo}"] if algo else []), *_overrides(config_file, overrides)]
+    spec = make_spec(method, task, env, seed, profile, options, names)
     folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
                                                          resume=resume))
     _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
@@ -474,13 +483,15 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 
 
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
-               profile: str, overrides: list[str] | None, variants: Path | None) -> Any:
+               profile: str, overrides: list[str] | None, variants: Path | None,
+               algos: str | None = None) -> Any:
     from .grid import GridSpec
     from .methods import TABLE_METHODS, split_arms
 
     _load_variants(variants)
     return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
-                    tasks=_split_list(tasks, ["push", "slide"]),
+                    algos=_split_list(algos, []),
+                    tasks=_split_list(tasks, list(TASK_SPECS)),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
                     variants_files=[str(variants.resolve())] if variants else [])
@@ -567,7 +578,8 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
 
 @app.command("grid")
 @user_errors
-def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: GridEnvs = None,
+def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: GridTasks = None,
+                 envs: GridEnvs = None,
                  seeds: SeedsOpt = "1",
                  profile: ProfileOpt = "smoke",
                  out: ResultsOpt = Path("results"), workers: Workers = None,
@@ -584,7 +596,7 @@ def grid_command(methods: GridMethods = None, tasks: GridTasks = None, envs: Gri
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
     """
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants)
+                      variants, algos)
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):
@@ -691,6 +703,7 @@ def report_command(results: ResultsOpt = Path("results"),
 @user_errors
 def reproduce_command(profile: ProfileOpt = "smoke",
                       tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
+                      algos: GridAlgos = None,
                       seeds: SeedsOpt = "1",
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
@@ -710,7 +723,7 @@ def reproduce_command(profile: ProfileOpt = "smoke",
 
     get_profile(profile)
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants)
+                      variants, algos)
     _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
                   resume, dry_run)
     if dry_run:

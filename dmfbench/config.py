@@ -24,69 +24,85 @@ PAPER_CHECKPOINTS = (50, 100, 150, 200)
 ALGOS = ("ddpg", "td3", "sac")
 
 
+# Which part of the config each field belongs to. A method reads some sections (``methods.py``)
+# and an algorithm some more (``ALGO_SECTIONS``); a run's identity hashes exactly the fields of
+# the sections it reads, so a new option only declares its section where it is defined.
+SECTIONS = ("budget", "learner", "exploration", "ddpg", "her", "mgr", "primitives", "tl", "dmf",
+            "compute")
+# The sections only some algorithms read: Gaussian action noise (DDPG, TD3; SAC explores by its
+# entropy) and the OpenAI recipe's extras, which dmfbench.ddpg adds to SB3's DDPG alone.
+ALGO_SECTIONS = {"ddpg": ("exploration", "ddpg"), "td3": ("exploration",), "sac": ()}
+
+
+def _in(section: str, default: Any) -> Any:
+    assert section in SECTIONS, section
+    return field(default=default, metadata={"section": section})
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Every hyperparameter of a run; each field can be changed with ``--set field=value``."""
+    """Every hyperparameter of a run, by section; each can be changed with ``--set name=value``."""
 
     # Budget and evaluation.
-    epoch_steps: int = 5000
-    checkpoints: tuple[int, ...] = PAPER_CHECKPOINTS
-    eval_episodes: int = 100
-    # The primitives' budget in env steps, apart from the run's epoch_steps and checkpoints, so
-    # that changing a target run's budget never retrains the primitives it shares.
-    primitive_steps: int = 1_000_000
+    epoch_steps: int = _in("budget", 5000)
+    checkpoints: tuple[int, ...] = _in("budget", PAPER_CHECKPOINTS)
+    eval_episodes: int = _in("budget", 100)
     # Learner (SB3 DDPG by default; td3 and sac use the same networks and buffer).
-    algo: str = "ddpg"
-    net_arch: tuple[int, ...] = (256, 256, 256)
-    learning_rate: float = 1e-3
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    gamma: float = 0.98
-    tau: float = 0.05
-    learning_starts: int = 1000
-    episodes_per_cycle: int = 2
-    updates_per_cycle: int = 40
-    target_update: str = "cycle"
-    # HER.
-    n_sampled_goal: int = 4
-    goal_selection_strategy: str = "future"
-    # Exploration and the OpenAI recipe's extras (see dmfbench.ddpg).
-    noise_std: float = 0.2
-    random_eps: float = 0.3
+    algo: str = _in("learner", "ddpg")
+    net_arch: tuple[int, ...] = _in("learner", (256, 256, 256))
+    learning_rate: float = _in("learner", 1e-3)
+    batch_size: int = _in("learner", 256)
+    buffer_size: int = _in("learner", 1_000_000)
+    gamma: float = _in("learner", 0.98)
+    tau: float = _in("learner", 0.05)
+    learning_starts: int = _in("learner", 1000)
+    episodes_per_cycle: int = _in("learner", 2)
+    updates_per_cycle: int = _in("learner", 40)
+    obs_norm: bool = _in("learner", True)
+    obs_clip: float = _in("learner", 5.0)
+    # Exploration noise (DDPG and TD3).
+    noise_std: float = _in("exploration", 0.2)
+    # The OpenAI HER recipe's extras on DDPG (see dmfbench.ddpg).
+    random_eps: float = _in("ddpg", 0.3)
     # No action penalty, as the paper's stable-baselines DDPG (OpenAI's HER uses 1.0): measured
     # in docs/LEARNING.md, MGR twice as fast without it, sparse DDPG-HER at its floor either way
     # within the quick budget.
-    action_l2: float = 0.0
-    clip_return: bool = True
-    obs_norm: bool = True
-    obs_clip: float = 5.0
-    # MGR (paper Eq. 4).
-    mgr_alpha: tuple[float, ...] = (0.3, 0.35, 0.35)
-    mgr_mu: float = 0.1
-    mgr_noise_std: float = 0.005
+    action_l2: float = _in("ddpg", 0.0)
+    clip_return: bool = _in("ddpg", True)
+    target_update: str = _in("ddpg", "cycle")
+    # HER.
+    n_sampled_goal: int = _in("her", 4)
+    goal_selection_strategy: str = _in("her", "future")
+    # MGR (paper Eq. 4); every run reads it: its evaluation reports the MGR return too.
+    mgr_alpha: tuple[float, ...] = _in("mgr", (0.3, 0.35, 0.35))
+    mgr_mu: float = _in("mgr", 0.1)
+    mgr_noise_std: float = _in("mgr", 0.005)
+    # The primitives a TL or DMF run starts from: their budget in env steps (apart from the
+    # run's epoch_steps and checkpoints, so that changing a target run's budget never retrains
+    # the primitives it shares), their reward, and their own recipe as ``key=value`` overrides
+    # of this config (recorded in each primitive's config.json), e.g. ("action_l2=0",).
+    primitive_steps: int = _in("primitives", 1_000_000)
+    primitive_reward: str = _in("primitives", "sparse")
+    primitive_set: tuple[str, ...] = _in("primitives", ())
+    # Transfer learning's source primitive.
+    tl_source: str = _in("tl", "p1")
     # DMF choices the paper leaves open.
-    dmf_freeze_branches: bool = False
-    dmf_branch_norm: str = "own"
+    dmf_freeze_branches: bool = _in("dmf", False)
+    dmf_branch_norm: str = _in("dmf", "own")
     # The critic: from scratch (the paper), ``primitive`` (the first primitive's critic with the
     # input statistics it was trained on, which the run's running normaliser then continues
     # from), or ``fused`` from the primitives' critics the way the actor is (fusion.py).
-    dmf_critic_init: str = "scratch"
+    dmf_critic_init: str = _in("dmf", "scratch")
     # Which of Eq. 2's terms the fusion keeps (an ablation), and how the actor's layers above the
     # fusion start: from scratch (the paper) or from the first primitive reading the branches'
     # mean (``primitive``: a DMF that starts where the primitives are).
-    dmf_terms: tuple[str, ...] = ("sum", "product", "fc")
-    dmf_head: str = "scratch"
-    primitive_reward: str = "sparse"
-    # The primitives' own recipe: ``key=value`` overrides of this config for the primitives a run
-    # uses (recorded in each primitive's config.json), e.g. ("action_l2=0",).
-    primitive_set: tuple[str, ...] = ()
-    # Transfer learning source primitive.
-    tl_source: str = "p1"
+    dmf_terms: tuple[str, ...] = _in("dmf", ("sum", "product", "fc"))
+    dmf_head: str = _in("dmf", "scratch")
     # Compute. ``adam_fused`` uses torch's fused Adam kernel: the same update in one pass over
     # memory (~2x faster optimiser steps), equal to the default kernel up to float rounding.
-    adam_fused: bool = False
-    device: str = "auto"
-    torch_threads: int = 1
+    adam_fused: bool = _in("compute", False)
+    device: str = _in("compute", "auto")
+    torch_threads: int = _in("compute", 1)
 
     def checkpoint_steps(self) -> list[int]:
         """Env steps behind each checkpoint label."""
@@ -99,6 +115,22 @@ class TrainConfig:
     def digest(self) -> str:
         """Short hash of the full config; runs with different configs never share a folder."""
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+
+
+def fields_in(*sections: str) -> tuple[str, ...]:
+    """The names of the config fields in ``sections``, in definition order."""
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown config sections {sorted(unknown)}; valid: {', '.join(SECTIONS)}")
+    return tuple(f.name for f in dataclasses.fields(TrainConfig)
+                 if f.metadata["section"] in sections)
+
+
+def unread_fields(method: str, algo: str) -> tuple[str, ...]:
+    """The config fields a run of ``method`` with ``algo`` never reads: left out of its
+    identity, so changing them (e.g. ``dmf_head`` for a scratch run) forces no rerun."""
+    read = set(parse_method(method).sections) | set(ALGO_SECTIONS[algo])
+    return fields_in(*(s for s in SECTIONS if s not in read))
 
 
 _PAPER = TrainConfig()
@@ -338,8 +370,8 @@ class RunSpec:
             return dict(json.loads(self.identity_json))
         method = parse_method(self.method)
         defaults = TrainConfig()
-        relevant = dataclasses.replace(
-            self.config, **{name: getattr(defaults, name) for name in method.unused_fields})
+        relevant = dataclasses.replace(self.config, **{
+            name: getattr(defaults, name) for name in unread_fields(method.name, self.config.algo)})
         names = needed_primitives(method, self.task, self.config, self.primitives)
         return {"config": relevant.to_dict(),
                 "variant": get_variant(self.task, self.env).to_dict(),
@@ -349,6 +381,9 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         """Folder name of the run, unique per method, task, env, seed, profile, the config
-        fields the method uses and its primitives."""
-        return f"{self.task}_{self.env}_{self.method}_s{self.seed}_{self.profile}_{self.digest()}"
+        fields the method uses and its primitives; the algorithm is named unless DDPG (the
+        paper's), e.g. ``push_env-1_dmf3-mgr_sac_s0_quick_1a2b3c4d``."""
+        algo = "" if self.config.algo == "ddpg" else f"_{self.config.algo}"
+        return (f"{self.task}_{self.env}_{self.method}{algo}_s{self.seed}_{self.profile}_"
+                f"{self.digest()}")
 

@@ -15,6 +15,7 @@ when ``resume``; their errors stay in the folder's ``errors.log``; one failure n
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -50,6 +51,7 @@ class GridSpec:
     overrides: Sequence[str] = ()
     primitives: Sequence[str] | None = None
     variants_files: Sequence[str] = ()
+    algos: Sequence[str] = ()  # an axis of algorithms; empty: the config's (ddpg, the paper's)
 
 
 @dataclass
@@ -86,11 +88,13 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
     runs: list[Job] = []
     for task in grid.tasks:
         for env in grid.envs:
-            for arm in grid.methods:
+            algos: Sequence[str | None] = list(grid.algos) or [None]
+            for arm, algo in itertools.product(grid.methods, algos):
                 method, options = parse_arm(arm)
+                algo_option = [f"algo={algo}"] if algo else []
                 for seed in grid.seeds:
                     spec = make_spec(method, task, env, seed, grid.profile,
-                                     [*grid.overrides, *options], grid.primitives)
+                                     [*grid.overrides, *algo_option, *options], grid.primitives)
                     names = needed_primitives(parse_method(method), task, spec.config,
                                               spec.primitives)
                     deps = []

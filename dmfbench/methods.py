@@ -10,11 +10,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-# Config fields read only by methods that start from primitives, by TL, and by DMF.
-PRIMITIVE_FIELDS = ("primitive_steps", "primitive_reward", "primitive_set")
-TL_FIELDS = ("tl_source",)
-DMF_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "dmf_terms",
-              "dmf_head")
+# The config sections (config.SECTIONS) every method reads, and those its initialisation adds;
+# the algorithm's own sections come from config.ALGO_SECTIONS.
+COMMON_SECTIONS = ("budget", "learner", "her", "mgr", "compute")
+INIT_SECTIONS = {"scratch": (), "tl": ("primitives", "tl"), "dmf": ("primitives", "dmf")}
 
 
 @dataclass(frozen=True)
@@ -32,12 +31,9 @@ class Method:
         return self.reward == "mgr"
 
     @property
-    def unused_fields(self) -> tuple[str, ...]:
-        """Config fields this method never reads: they are left out of its run's identity, so
-        changing them (e.g. ``primitive_reward`` for a scratch run) does not force a rerun."""
-        if self.init == "scratch":
-            return PRIMITIVE_FIELDS + TL_FIELDS + DMF_FIELDS
-        return DMF_FIELDS if self.init == "tl" else TL_FIELDS
+    def sections(self) -> tuple[str, ...]:
+        """The config sections this method reads (besides its algorithm's)."""
+        return COMMON_SECTIONS + INIT_SECTIONS[self.init]
 
     @property
     def description(self) -> str:

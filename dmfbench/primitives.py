@@ -16,16 +16,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .config import RunSpec, TrainConfig, apply_overrides
+from .config import RunSpec, TrainConfig, apply_overrides, fields_in
 from .envs import get_variant, primitives
 from .methods import Method
 from .rundir import RunFolder
 
-# Options that only matter for the run that *uses* primitives, not for training one.
-_USER_ONLY_FIELDS = ("dmf_freeze_branches", "dmf_branch_norm", "dmf_critic_init", "dmf_terms",
-                     "dmf_head", "tl_source",
-                     "primitive_steps", "primitive_set", "checkpoints", "eval_episodes",
-                     "epoch_steps")
+# Options that only matter for the run that *uses* primitives, not for training one: the run's
+# budget, TL's and DMF's options, and the primitives' own budget and recipe (applied by
+# primitive_config). primitive_reward stays: it is the primitive's own method.
+_USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set")
 # A primitive is evaluated at this many evenly spaced checkpoints (its learning curve).
 PRIMITIVE_CHECKPOINTS = 4
 
@@ -119,10 +118,15 @@ def list_library(results: Path) -> list[dict[str, Any]]:
             from .training import read_rows
 
             success = read_rows(meta.parent)[-1].success_rate
+        steps = final[-1] if final else 0
+        if state != "done":
+            from .jobs import read_progress
+
+            steps = max(steps, int((read_progress(meta.parent) or {}).get("env_steps", 0)))
         rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
                      "seed": record.get("seed"), "profile": record.get("profile"),
                      "status": state, "final_success": success,
-                     "env_steps": final[-1] if final else 0, "path": str(meta.parent)})
+                     "env_steps": steps, "path": str(meta.parent)})
     return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 
 

@@ -59,16 +59,16 @@ _PLACEMENT_FIELDS = ("device", "torch_threads")
 def ablation_label(record: dict) -> str:
     """The method, plus what its config changes from its profile (the fields it reads), e.g.
     ``dmf3-mgr [dmf_head=primitive]``: ablations of a method sit beside it in one report."""
-    from .config import PROFILES, TrainConfig
-    from .methods import parse_method
+    from .config import ALGO_SECTIONS, PROFILES, TrainConfig, unread_fields
 
     method = str(record["method"])
     profile = PROFILES.get(str(record.get("profile")))
     config = record.get("config", {})
     if profile is None or not isinstance(config, dict):
         return method
+    algo = config.get("algo", "ddpg")
     try:
-        unused = set(parse_method(method).unused_fields)
+        unused = set(unread_fields(method, algo if algo in ALGO_SECTIONS else "ddpg"))
     except ValueError:
         return method
     reference = profile.to_dict()

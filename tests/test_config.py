@@ -74,3 +74,51 @@ def test_run_identity_follows_what_the_method_uses() -> None:
     assert run_id("dmf2-mgr") == run_id("dmf2-mgr", names=["p1", "p2"])
     assert run_id("dmf2-mgr") != run_id("dmf2-mgr", names=["p2", "p3"])
     assert run_id("tl") != run_id("tl", names=["p3"])
+
+
+def test_every_field_declares_its_section_and_methods_read_sections() -> None:
+    """Run identity follows from the sections: a scratch run ignores the primitives', TL's and
+    DMF's options, TL ignores DMF's, DMF ignores TL's, and TD3/SAC ignore DDPG's extras (SAC
+    also the Gaussian noise)."""
+    import dataclasses
+
+    from dmfbench.config import SECTIONS, TrainConfig, fields_in, unread_fields
+
+    for f in dataclasses.fields(TrainConfig):
+        assert f.metadata.get("section") in SECTIONS, f.name
+    assert sorted(fields_in(*SECTIONS)) == sorted(f.name for f in dataclasses.fields(TrainConfig))
+    dmf, tl, prim = set(fields_in("dmf")), set(fields_in("tl")), set(fields_in("primitives"))
+    assert set(unread_fields("ddpg-her", "ddpg")) == dmf | tl | prim
+    assert set(unread_fields("tl-mgr", "ddpg")) == dmf
+    assert set(unread_fields("dmf3", "ddpg")) == tl
+    extras = {"random_eps", "action_l2", "clip_return", "target_update"}
+    assert set(unread_fields("dmf3", "td3")) == tl | extras
+    assert set(unread_fields("ddpg-her", "sac")) == dmf | tl | prim | extras | {"noise_std"}
+    with pytest.raises(ValueError, match="unknown config sections"):
+        fields_in("nope")
+
+
+def test_options_an_algorithm_does_not_read_do_not_change_its_run() -> None:
+    from dmfbench.runs import make_spec
+
+    def run_id(*options: str) -> str:
+        return make_spec("ddpg-her", "push", "env-1", 0, "smoke", list(options)).run_id
+
+    assert run_id("algo=sac") == run_id("algo=sac", "action_l2=1", "noise_std=0.5")
+    assert run_id("algo=td3") != run_id("algo=td3", "noise_std=0.5")
+    assert run_id() != run_id("action_l2=1")
+
+
+def test_run_identity_is_stable_across_code_versions() -> None:
+    """The identity scheme names shipped and running results: it must not drift when the code
+    is reorganised (these hashes are those of the seventh session's ablation runs)."""
+    from dmfbench.runs import make_spec
+
+    def digest(method: str, *options: str) -> str:
+        return make_spec(method, "push", "env-1", 0, "quick",
+                         ["checkpoints=10,25,50", *options]).run_id.rsplit("_", 1)[1]
+
+    assert digest("ddpg-her-mgr") == "6a64917f"
+    assert digest("tl-mgr") == "6058722d"
+    assert digest("dmf3-mgr") == "6d438d14"
+    assert digest("dmf3-mgr", "dmf_critic_init=primitive") == "287670b7"

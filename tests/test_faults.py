@@ -24,8 +24,9 @@ from .conftest import TINY
 LONGER = [*TINY, "epoch_steps=4"]
 
 
-def _job(library: Path, method: str, folder: Path, seed: int = 0) -> Job:
-    spec = make_spec(method, "push", "env-2", seed, "smoke", LONGER)
+def _job(library: Path, method: str, folder: Path, seed: int = 0,
+         options: tuple[str, ...] = ()) -> Job:
+    spec = make_spec(method, "push", "env-2", seed, "smoke", [*LONGER, *options])
     from dmfbench.methods import parse_method
 
     names = needed_primitives(parse_method(method), "push", spec.config)
@@ -53,14 +54,19 @@ def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Pa
     assert (a / "checkpoints.csv").read_text() != (c / "checkpoints.csv").read_text()
 
 
-@pytest.mark.parametrize("method", ["ddpg-her-mgr", "dmf2"])
-def test_sigkill_then_resume_equals_uninterrupted(method: str, library: Path,
-                                                  tmp_path: Path) -> None:
-    reference = _job(library, method, tmp_path / "reference")
+@pytest.mark.parametrize(("method", "options"), [
+    ("ddpg-her-mgr", ()), ("dmf2", ()),
+    # The other algorithms' own state (TD3's delayed updates, SAC's entropy coefficient and its
+    # optimiser) must survive a kill too.
+    ("ddpg-her-mgr", ("algo=td3",)), ("ddpg-her", ("algo=sac",))],
+    ids=["ddpg-her-mgr", "dmf2", "td3", "sac"])
+def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[str, ...],
+                                                  library: Path, tmp_path: Path) -> None:
+    reference = _job(library, method, tmp_path / "reference", options=options)
     proc = _run_job(reference, tmp_path)
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
 
-    victim = _job(library, method, tmp_path / "victim")
+    victim = _job(library, method, tmp_path / "victim", options=options)
     proc = _run_job(victim, tmp_path)
     deadline = time.monotonic() + 300
     # Kill once the first snapshot exists, somewhere inside the second checkpoint's training.
@@ -68,7 +74,7 @@ def test_sigkill_then_resume_equals_uninterrupted(method: str, library: Path,
         assert proc.poll() is None, "the run ended before it could be killed"
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    time.sleep(random.Random(method).uniform(0.0, 1.0))  # a random point after the snapshot
+    time.sleep(random.Random(f"{method}{options}").uniform(0.0, 1.0))  # after the snapshot
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     record = json.loads((victim.folder / "config.json").read_text())

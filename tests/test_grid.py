@@ -174,3 +174,22 @@ def test_grid_arms_are_separate_runs_sharing_primitives(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="dmf_critic_init"):
         plan(GridSpec(methods=["dmf2-mgr[dmf_critic_init=nope]"], tasks=["push"],
                       envs=["env-1"], seeds=[0]), tmp_path)
+
+
+def test_algorithms_are_an_axis(tmp_path: Path) -> None:
+    """--algos crosses every arm with each algorithm: own folders (named by their algorithm),
+    own primitives, and report labels that tell them apart."""
+    grid = GridSpec(methods=["ddpg-her", "dmf2-mgr"], tasks=["push"], envs=["env-1"], seeds=[0],
+                    profile="smoke", algos=["ddpg", "sac"])
+    runs = [j for j in plan(grid, tmp_path) if j.kind == "run"]
+    assert [(j.spec.method, j.spec.config.algo) for j in runs] == [
+        ("ddpg-her", "ddpg"), ("ddpg-her", "sac"), ("dmf2-mgr", "ddpg"), ("dmf2-mgr", "sac")]
+    assert "_ddpg-her_s0_" in runs[0].folder.name and "_ddpg-her_sac_s0_" in runs[1].folder.name
+    assert runs[1].label == "ddpg-her [algo=sac]"
+    assert runs[2].depends_on != runs[3].depends_on  # SAC fuses SAC primitives
+    runner = CliRunner()
+    result = runner.invoke(app, ["grid", "--dry-run", "--algos", "td3", "--methods", "tl",
+                                 "--tasks", "push", "--envs", "env-1", "-o", str(tmp_path)])
+    assert result.exit_code == 0 and "tl [algo=td3]" in result.output
+    bad = runner.invoke(app, ["run", "--method", "tl", "--algo", "ppo", "-o", str(tmp_path)])
+    assert bad.exit_code == 2 and "ppo" in bad.output

@@ -54,3 +54,20 @@ def test_committed_primitives_verify_and_load(folder: str) -> None:
     assert RunFolder(path).problems(need_model=True) == ""
     branch = primitive_weights(path)
     assert branch.weight.shape[1] == 28 and branch.obs_std.min() > 0
+
+
+@pytest.mark.parametrize("folder", PRIMITIVES)
+def test_committed_primitives_are_where_the_code_looks_for_them(folder: str) -> None:
+    """The library's content addresses do not drift: the current code finds each shipped
+    primitive under the key it was trained under."""
+    import json
+
+    from dmfbench.config import get_profile
+    from dmfbench.primitives import primitive_dir
+
+    path = ROOT / folder
+    record = json.loads((path / "config.json").read_text())
+    profile = get_profile(record["profile"])
+    root = ROOT / record["profile"]
+    assert primitive_dir(root, record["task"], record["env"], record["profile"], record["seed"],
+                         profile) == path
