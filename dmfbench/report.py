@@ -154,6 +154,88 @@ def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int],
     return "\n".join(lines) + "\n"
 
 
+def _base_method(label: str) -> str:
+    """``dmf3-mgr [dmf_head=primitive]`` -> ``dmf3-mgr``: the method an ablation varies."""
+    return label.split(" [", 1)[0]
+
+
+def _scratch_for(label: str) -> str:
+    """The from-scratch arm with the same reward: what transfer must beat."""
+    return "ddpg-her-mgr" if _base_method(label).endswith("-mgr") else "ddpg-her"
+
+
+def _by_seed(rows: pd.DataFrame, label: str) -> dict[Any, dict[int, float]]:
+    """One cell's success per seed for ``label``, in the form ``stats.compare`` takes."""
+    chosen = rows[rows.method == label]
+    return {"cell": dict(zip(chosen.seed.astype(int), chosen.success_rate))}
+
+
+def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
+    """Every arm (method or ablation label) of every cell at its first and last checkpoints,
+    against the from-scratch arm of its reward and, for an ablation, against the method it
+    varies: the difference of seed means, its 95% interval and the one-sided permutation p
+    (arm > reference), seeds paired when both have the same ones."""
+    from .stats import compare
+
+    rows = []
+    episodes = int(frame["eval_episodes"].max()) if len(frame) else None
+    for (task, env), cell in frame.groupby(["task", "env"]):
+        labels = sorted(int(c) for c in cell.label.unique())
+        for arm in _method_order(sorted(cell.method.unique())):
+            for checkpoint in dict.fromkeys((labels[0], labels[-1])):
+                at = cell[cell.label == checkpoint]
+                own = _by_seed(at, arm)["cell"]
+                if not own:
+                    continue
+                mean, low, high = mean_ci(np.array(list(own.values())), episodes=episodes)
+                row: dict[str, Any] = {"task": task, "env": env, "arm": arm,
+                                       "checkpoint": checkpoint, "seeds": len(own),
+                                       "success": mean, "ci_low": low, "ci_high": high}
+                for column, reference in (("scratch", _scratch_for(arm)),
+                                          ("method", _base_method(arm))):
+                    other = _by_seed(at, reference)["cell"]
+                    if reference == arm or not other:
+                        row.update({f"vs_{column}": "", f"vs_{column}_diff": float("nan"),
+                                    f"vs_{column}_low": float("nan"),
+                                    f"vs_{column}_high": float("nan"),
+                                    f"vs_{column}_p": float("nan")})
+                        continue
+                    result = compare(_by_seed(at, arm), _by_seed(at, reference), episodes=episodes)
+                    row.update({f"vs_{column}": reference, f"vs_{column}_diff": result.difference,
+                                f"vs_{column}_low": result.ci_low,
+                                f"vs_{column}_high": result.ci_high,
+                                f"vs_{column}_p": result.p_value})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def arms_markdown(arms: pd.DataFrame) -> str:
+    """The arm comparisons as one Markdown table per cell."""
+    if not len(arms):
+        return "(no runs)\n"
+
+    def versus(row: Any, column: str) -> str:
+        if not getattr(row, f"vs_{column}"):
+            return ""
+        if not np.isfinite(getattr(row, f"vs_{column}_low")) or row.seeds < 2:
+            return (f"{getattr(row, f'vs_{column}_diff'):+.2f} (one seed: no interval), "
+                    f"p={getattr(row, f'vs_{column}_p'):.3f}")
+        return (f"{getattr(row, f'vs_{column}_diff'):+.2f} [{getattr(row, f'vs_{column}_low'):+.2f}, "
+                f"{getattr(row, f'vs_{column}_high'):+.2f}], p={getattr(row, f'vs_{column}_p'):.3f}")
+
+    out = []
+    for (task, env), cell in arms.groupby(["task", "env"], sort=False):
+        out += [f"**{task_title(task)} {env}**", "",
+                "| arm | checkpoint | seeds | success [95% CI] | vs scratch: difference "
+                "[95% CI], p | vs the method it varies |", "|---|---|---|---|---|---|"]
+        for row in cell.itertuples(index=False):
+            out.append(f"| {row.arm} | {row.checkpoint} | {row.seeds} | {_fmt(row.success, 2)} "
+                       f"[{_fmt(row.ci_low, 2)}, {_fmt(row.ci_high, 2)}] | "
+                       f"{versus(row, 'scratch')} | {versus(row, 'method')} |")
+        out.append("")
+    return "\n".join(out)
+
+
 def _seed_scores(frame: pd.DataFrame, method: str, label: int | None = None,
                  value: str = "success_rate") -> dict[tuple[str, str], np.ndarray]:
     """Per cell, one score per seed: at checkpoint ``label``, or the mean over checkpoints."""
@@ -361,6 +443,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     comparison = compare_with_paper(cells)
     write("paper_vs_measured.csv", comparison.to_csv(index=False, float_format=_float_text))
     write("paper_vs_measured.md", _markdown_frame(comparison))
+    arms = arm_comparisons(frame)
+    write("arms.csv", arms.to_csv(index=False, float_format=_float_text))
     seeds_all = sorted({int(s) for s in frame.seed.unique()})
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, seeds {seeds_all}\n{budget_line}"
@@ -412,6 +496,12 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "![aggregate](aggregate_iqm.png)", "",
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
+        "## Every arm against scratch and against the method it varies", "",
+        "Success at the first and last checkpoints; differences of seed means with 95% "
+        "intervals and one-sided permutation p-values (arm above the reference), as in "
+        "`arms.csv`. One arm's p-value is one test: read many side by side as a screen, not as "
+        "verdicts. In one cell with n paired seeds the smallest p-value is 2^-n (0.125 at 3 "
+        "seeds, 0.031 at 5): there the interval says more.", "", arms_markdown(arms),
         "## Curves", "", "![success](curves_success_rate.png)", "",
         "![return](curves_sparse_return.png)", "", "![MGR return](curves_mgr_return.png)", "",
     ]

@@ -204,6 +204,18 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
     # The verdicts compare the profile's methods only.
     mgr = next(v for v in report.verdicts if v.claim.startswith("(2)"))
     assert mgr.tests[0].difference == pytest.approx(np.mean([0.1, 0.2, 0.4, 0.5]))
+    # Every arm against scratch of its reward and against the method it varies.
+    arms = pd.read_csv(tmp_path / "out" / "arms.csv")
+    row = arms[(arms.env == "env-1") & (arms.arm == "ddpg-her-mgr [action_l2=1]")
+               & (arms.checkpoint == 50)].iloc[0]
+    assert row.seeds == 3 and row.success == pytest.approx(0.5)
+    assert row.vs_scratch == "ddpg-her-mgr" and row.vs_method == "ddpg-her-mgr"
+    assert row.vs_scratch_diff == pytest.approx(0.4) and row.vs_scratch_p == pytest.approx(0.125)
+    sparse = arms[(arms.arm == "ddpg-her") & (arms.checkpoint == 200)].iloc[0]
+    assert sparse.vs_scratch != sparse.vs_scratch  # it is the sparse reward's scratch arm: NaN
+    assert set(arms.checkpoint) == {50, 200}
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "| ddpg-her-mgr [action_l2=1] | 50 | 3 | 0.50 [" in text and "p=0.125" in text
 
 
 
