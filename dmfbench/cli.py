@@ -17,6 +17,7 @@ from rich.table import Table
 from . import __version__
 from .config import ALGOS, PROFILES
 from .envs import TASK_SPECS
+from .envs.tasks import paper_tasks
 from .exits import ExitCode, exit_code
 
 # Plain click help (rich_markup_mode=None): typer's rich help shows a <bool> metavar on every
@@ -87,7 +88,9 @@ AlgoOpt = Annotated[str | None, _choice(
     "--algo", names=ALGOS, help="the learner under the method (default: the config's, ddpg as "
                                 "the paper); shorthand for --set algo=...")]
 GridTasks = Annotated[str | None, typer.Option(
-    "--tasks", metavar="TASKS", help=f"comma-separated tasks (default: {','.join(TASK_SPECS)})")]
+    "--tasks", metavar="TASKS",
+    help=f"comma-separated tasks, of {', '.join(TASK_SPECS)} (default: the paper's, "
+         f"{','.join(paper_tasks())})")]
 GridEnvs = Annotated[str | None, typer.Option(
     "--envs", metavar="ENVS", help="comma-separated variants (default: env-1,env-2,env-3)")]
 Workers = Annotated[int | None, typer.Option("--workers", "-j", help="local processes (default: "
@@ -491,7 +494,7 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
     _load_variants(variants)
     return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
                     algos=_split_list(algos, []),
-                    tasks=_split_list(tasks, list(TASK_SPECS)),
+                    tasks=_split_list(tasks, paper_tasks()),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
                     variants_files=[str(variants.resolve())] if variants else [])
@@ -669,7 +672,11 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
                                                         help="results folder to read")],
                    target: Annotated[Path, typer.Option("--to", help="folder to write, e.g. "
                                                         "results/quick")],
-                   profile: OnlyProfileOpt = None) -> None:
+                   profile: OnlyProfileOpt = None,
+                   with_primitives: Annotated[bool, typer.Option(
+                       "--primitives/--no-primitives",
+                       help="copy the complete primitives too (weights included)")] = True
+                   ) -> None:
     """Copy complete runs' records (no weights, snapshots or logs) and complete primitives into
     a folder that can be committed and reported from.
 
@@ -677,7 +684,7 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
     """
     from .results import export_results
 
-    written = export_results(source, target, profile)
+    written = export_results(source, target, profile, primitives=with_primitives)
     typer.echo(f"exported {len(written)} folders from {source} to {target}")
 
 

@@ -52,8 +52,8 @@ def camera(task: str) -> dict:
 
     spec = get_task(task)
     lookat = np.array([*spec.workspace_centre, spec.table_top + 0.05])
-    if task == "slide":
-        lookat[0] += 0.25
+    # Towards the goal region where it is offset from the start (slide's, 40 cm ahead).
+    lookat[:2] += 0.625 * np.asarray(spec.target_offset[:2])
     return {**CLOSE_CAMERA, "lookat": lookat}
 
 

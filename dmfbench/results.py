@@ -221,11 +221,13 @@ def check_budgets(frame: pd.DataFrame) -> None:
                                "from its own results folder")
 
 
-def export_results(source: Path, target: Path, profile: str | None = None) -> list[Path]:
+def export_results(source: Path, target: Path, profile: str | None = None,
+                   primitives: bool = True) -> list[Path]:
     """Copy what a shipped results folder needs from ``source`` into ``target``: each complete
     run's records (``RunFolder.export_records``: config, checkpoints, timing, a manifest of its
     own; weights listed as not shipped) and each complete primitive whole (weights included:
-    DMF and TL runs need them). Only ``profile``'s runs when given; incomplete ones are left out.
+    DMF and TL runs need them; ``primitives=False`` leaves them out, e.g. when another shipped
+    folder holds them). Only ``profile``'s runs when given; incomplete ones are left out.
     Returns the folders written."""
     import shutil
 
@@ -241,7 +243,7 @@ def export_results(source: Path, target: Path, profile: str | None = None) -> li
         if profile is not None and run.read_record().get("profile") != profile:
             continue
         written.append(run.export_records(target / folder.name).path)
-    for meta in sorted((source / "primitives").glob("*/*/*/config.json")):
+    for meta in sorted((source / "primitives").glob("*/*/*/config.json") if primitives else []):
         primitive = RunFolder(meta.parent)
         if not primitive.is_complete(need_model=True):
             continue

@@ -14,6 +14,8 @@ import hashlib
 import json
 import random
 import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +58,109 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@dataclass(frozen=True)
+class Part:
+    """One piece of training state kept in ``state.json``: how to read it from a model (as
+    JSON) and how to put it back. Parts are restored in order, after the env's first reset."""
+
+    name: str
+    get: Callable[[OffPolicy], Any]
+    set: Callable[[OffPolicy, Any], None]
+
+
+def _rng_part(name: str, owner: Callable[[OffPolicy], np.random.Generator | None]) -> Part:
+    """A numpy Generator's state; an owner that has none (no MGR, no random actions) gives
+    None, which is restored as nothing."""
+    def get(model: OffPolicy) -> dict | None:
+        generator = owner(model)
+        return _rng_state(generator) if generator is not None else None
+
+    def set_(model: OffPolicy, state: dict | None) -> None:
+        generator = owner(model)
+        if generator is not None and state is not None:
+            _set_rng(generator, state)
+
+    return Part(name, get, set_)
+
+
+def _attribute_part(name: str, attribute: str, kind: Callable[[Any], Any] = int) -> Part:
+    def set_(model: OffPolicy, value: Any) -> None:
+        if hasattr(model, attribute):
+            setattr(model, attribute, kind(value))
+
+    return Part(name, lambda model: kind(getattr(model, attribute, 0)), set_)
+
+
+def _get_numpy_global(_: OffPolicy) -> list:
+    kind, keys, *rest = tuple(np.random.get_state(legacy=True))
+    return [kind, np.asarray(keys).tolist(), *rest]
+
+
+def _set_numpy_global(_: OffPolicy, state: list) -> None:
+    kind, keys, *rest = state
+    np.random.set_state((kind, np.asarray(keys, dtype=np.uint32), *rest))
+
+
+def _get_python_random(_: OffPolicy) -> list:
+    version, internal, gauss = random.getstate()
+    return [version, list(internal), gauss]
+
+
+def _set_python_random(_: OffPolicy, state: list) -> None:
+    version, internal, gauss = state
+    random.setstate((version, tuple(internal), gauss))
+
+
+def _get_physics(model: OffPolicy) -> list:
+    base = _unwrap_env(model).unwrapped
+    physics = np.zeros(mujoco.mj_stateSize(base.model, mujoco.mjtState.mjSTATE_INTEGRATION))
+    mujoco.mj_getState(base.model, base.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
+    return physics.tolist()
+
+
+def _set_physics(model: OffPolicy, physics: list) -> None:
+    base = _unwrap_env(model).unwrapped
+    mujoco.mj_setState(base.model, base.data, np.asarray(physics, dtype=np.float64),
+                       mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(base.model, base.data)
+
+
+def _set_goal(model: OffPolicy, goal: list) -> None:
+    _unwrap_env(model).unwrapped.goal = np.asarray(goal)
+
+
+# Everything but the tensors and arrays (policy, optimisers, replay buffer, torch's RNG), which
+# have files of their own. The names are state.json's keys.
+PARTS: tuple[Part, ...] = (
+    _attribute_part("num_timesteps", "num_timesteps"),
+    _attribute_part("episode_num", "_episode_num"),
+    _attribute_part("n_updates", "_n_updates"),
+    Part("buffer_pos", lambda m: int(m.replay_buffer.pos),
+         lambda m, pos: setattr(m.replay_buffer, "pos", int(pos))),
+    Part("buffer_full", lambda m: bool(m.replay_buffer.full),
+         lambda m, full: setattr(m.replay_buffer, "full", bool(full))),
+    Part("numpy_global", _get_numpy_global, _set_numpy_global),
+    Part("python_random", _get_python_random, _set_python_random),
+    Part("physics", _get_physics, _set_physics),
+    Part("goal", lambda m: _unwrap_env(m).unwrapped.goal.tolist(), _set_goal),
+    _rng_part("env_rng", lambda m: _unwrap_env(m).unwrapped.np_random),
+    _rng_part("action_space_rng", lambda m: _unwrap_env(m).action_space.np_random),
+    _rng_part("model_action_space_rng", lambda m: m.action_space.np_random),
+    _rng_part("mgr_rng", lambda m: getattr(_find(_unwrap_env(m), "noise_rng"), "noise_rng", None)),
+    _rng_part("explore_rng", lambda m: getattr(m, "_explore_rng", None)),
+)
+BUFFER_FIELDS = ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length")
+
+
+def _optimisers(model: OffPolicy) -> dict[str, Any]:
+    """The optimisers whose state a snapshot keeps, by name (SAC adds its entropy's)."""
+    out = {name: getattr(model.policy, name).optimizer for name in ("actor", "critic")
+           if hasattr(model.policy, name)}
+    if getattr(model, "ent_coef_optimizer", None) is not None:
+        out["ent_coef"] = model.ent_coef_optimizer
+    return out
+
+
 def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     """Write a snapshot of ``model`` (and its env) after checkpoint ``label``."""
     folder = run_folder / f"state-{label}"
@@ -64,12 +169,12 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     folder.mkdir(parents=True)
     policy = {k: v.detach().cpu().clone().contiguous() for k, v in model.policy.state_dict().items()}
     save_file(policy, str(folder / "policy.safetensors"))
-    optimisers = {name: getattr(model.policy, name).optimizer.state_dict()
-                  for name in ("actor", "critic") if hasattr(model.policy, name)}
-    if getattr(model, "ent_coef_optimizer", None) is not None:
-        optimisers["ent_coef"] = model.ent_coef_optimizer.state_dict()
+    optimisers: dict[str, Any] = {name: opt.state_dict()
+                                  for name, opt in _optimisers(model).items()}
+    if "ent_coef" in optimisers:
         optimisers["log_ent_coef"] = {"value": model.log_ent_coef.detach().clone()}
     torch.save(optimisers, folder / "optimizers.pt")
+    torch.save({"torch": torch.get_rng_state()}, folder / "torch_rng.pt")
 
     buffer = model.replay_buffer
     upto = buffer.buffer_size if buffer.full else buffer.pos
@@ -77,7 +182,7 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     for key in buffer.observations:
         arrays[f"obs.{key}"] = buffer.observations[key][:upto]
         arrays[f"next_obs.{key}"] = buffer.next_observations[key][:upto]
-    for name in ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length"):
+    for name in BUFFER_FIELDS:
         arrays[name] = getattr(buffer, name)[:upto]
     arrays["current_ep_start"] = buffer._current_ep_start
     if hasattr(buffer.infos, "values"):
@@ -87,28 +192,7 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     arrays["last_episode_starts"] = model._last_episode_starts
     np.savez(folder / "buffer.npz", **arrays)  # type: ignore[arg-type]  # numpy's stub
 
-    env = _unwrap_env(model)
-    base = env.unwrapped
-    physics = np.zeros(mujoco.mj_stateSize(base.model, mujoco.mjtState.mjSTATE_INTEGRATION))
-    mujoco.mj_getState(base.model, base.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
-    mgr = _find(env, "noise_rng")
-    explore = getattr(model, "_explore_rng", None)
-    torch.save({"torch": torch.get_rng_state()}, folder / "torch_rng.pt")
-    np_state: tuple[Any, ...] = tuple(np.random.get_state(legacy=True))
-    state = {
-        "label": label,
-        "num_timesteps": model.num_timesteps, "episode_num": model._episode_num,
-        "n_updates": getattr(model, "_n_updates", 0),
-        "buffer_pos": buffer.pos, "buffer_full": buffer.full,
-        "numpy_global": [np_state[0], np_state[1].tolist(), *np_state[2:]],
-        "python_random": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
-        "env_rng": _rng_state(base.np_random),
-        "action_space_rng": _rng_state(env.action_space.np_random),
-        "model_action_space_rng": _rng_state(model.action_space.np_random),
-        "mgr_rng": _rng_state(mgr.noise_rng) if mgr is not None else None,
-        "explore_rng": _rng_state(explore) if explore is not None else None,
-        "physics": physics.tolist(), "goal": base.goal.tolist(),
-    }
+    state = {"label": label, **{part.name: part.get(model) for part in PARTS}}
     atomic_write_text(folder / "state.json", json.dumps(state))
     files = {p.name: _sha256(p) for p in sorted(folder.iterdir())}
     previous = read_pointer(run_folder)
@@ -141,14 +225,12 @@ def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
             raise ModelFileError(f"{path}: snapshot file missing or corrupted")
     state = json.loads((folder / "state.json").read_text())
     model.policy.load_state_dict(load_file(str(folder / "policy.safetensors")), strict=True)
-    optimisers = torch.load(folder / "optimizers.pt", weights_only=True)
-    for name in ("actor", "critic"):
-        if name in optimisers:
-            getattr(model.policy, name).optimizer.load_state_dict(optimisers[name])
-    if "ent_coef" in optimisers:
+    saved = torch.load(folder / "optimizers.pt", weights_only=True)
+    for name, optimiser in _optimisers(model).items():
+        optimiser.load_state_dict(saved[name])
+    if "log_ent_coef" in saved:
         with torch.no_grad():
-            model.log_ent_coef.copy_(optimisers["log_ent_coef"]["value"])
-        model.ent_coef_optimizer.load_state_dict(optimisers["ent_coef"])
+            model.log_ent_coef.copy_(saved["log_ent_coef"]["value"])
 
     buffer = model.replay_buffer
     with np.load(folder / "buffer.npz", allow_pickle=False) as arrays:
@@ -156,43 +238,18 @@ def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
         for key in buffer.observations:
             buffer.observations[key][:upto] = arrays[f"obs.{key}"]
             buffer.next_observations[key][:upto] = arrays[f"next_obs.{key}"]
-        for name in ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length"):
+        for name in BUFFER_FIELDS:
             getattr(buffer, name)[:upto] = arrays[name]
         buffer._current_ep_start[:] = arrays["current_ep_start"]
         if "goal_free" in arrays.files:
             buffer.infos.values[:upto] = arrays["goal_free"]
-        last_obs = {key[len("last_obs."):]: arrays[key].copy() for key in arrays.files
-                    if key.startswith("last_obs.")}
-        last_starts = arrays["last_episode_starts"].copy()
-    buffer.pos, buffer.full = int(state["buffer_pos"]), bool(state["buffer_full"])
+        model._last_obs = {key[len("last_obs."):]: arrays[key].copy() for key in arrays.files
+                           if key.startswith("last_obs.")}
+        model._last_episode_starts = arrays["last_episode_starts"].copy()
 
     # The env must have been reset once (gymnasium's order checks); then its state is replaced.
-    vec_env = model.get_env()
-    vec_env.reset()
-    env = _unwrap_env(model)
-    base = env.unwrapped
-    physics = np.asarray(state["physics"], dtype=np.float64)
-    mujoco.mj_setState(base.model, base.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
-    mujoco.mj_forward(base.model, base.data)
-    base.goal = np.asarray(state["goal"])
-    _set_rng(base.np_random, state["env_rng"])
-    _set_rng(env.action_space.np_random, state["action_space_rng"])
-    _set_rng(model.action_space.np_random, state["model_action_space_rng"])
-    mgr = _find(env, "noise_rng")
-    if mgr is not None and state["mgr_rng"] is not None:
-        _set_rng(mgr.noise_rng, state["mgr_rng"])
-    if getattr(model, "_explore_rng", None) is not None and state["explore_rng"] is not None:
-        _set_rng(model._explore_rng, state["explore_rng"])
-    kind, keys, *rest = state["numpy_global"]
-    np.random.set_state((kind, np.asarray(keys, dtype=np.uint32), *rest))
-    version, internal, gauss = state["python_random"]
-    random.setstate((version, tuple(internal), gauss))
+    model.get_env().reset()
+    for part in PARTS:
+        part.set(model, state[part.name])
     torch.set_rng_state(torch.load(folder / "torch_rng.pt", weights_only=True)["torch"])
-
-    model._last_obs = last_obs
-    model._last_episode_starts = last_starts
-    model.num_timesteps = int(state["num_timesteps"])
-    model._episode_num = int(state["episode_num"])
-    if hasattr(model, "_n_updates"):
-        model._n_updates = int(state["n_updates"])
     return int(state["label"])

@@ -128,7 +128,7 @@ def test_every_option_has_help_and_choices_are_listed() -> None:
     assert not missing, missing
     text = runner.invoke(app, ["grid", "--help"], terminal_width=200).output
     assert f"[{'|'.join(PROFILES)}]" in text and "[local|ray]" in text
-    assert f"(default: {','.join(TASK_SPECS)})" in text
+    assert f"of {', '.join(TASK_SPECS)} (default: the paper's, push,slide)" in text
     assert "--dry-run  " in text or "--dry-run\n" in text or "--dry-run " in text
     assert "<bool>" not in text
     run_help = runner.invoke(app, ["run", "--help"], terminal_width=200).output

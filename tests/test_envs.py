@@ -144,14 +144,17 @@ def test_envs_xml_files_are_current_and_load(task: str, name: str, tmp_path) -> 
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object0") >= 0
 
 
-def test_stock_primitive_matches_fetchpush() -> None:
-    """p1 of push is the stock FetchPush-v4 task: the same states, goals and dynamics."""
+@pytest.mark.parametrize(("stock_id", "ours_id"), [("FetchPush-v4", "dmfbench/Push-p1-v0"),
+                                                  ("FetchPickAndPlace-v4", "dmfbench/Pick-p1-v0")])
+def test_stock_primitive_matches_the_stock_task(stock_id: str, ours_id: str) -> None:
+    """p1 of push (pick) is the stock FetchPush-v4 (FetchPickAndPlace-v4) task: the same
+    states, goals (in the air for half of pick's) and dynamics, fingers included."""
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
-    stock = gym.make("FetchPush-v4")
-    ours = gym.make("dmfbench/Push-p1-v0")
-    for seed in range(3):
+    stock = gym.make(stock_id)
+    ours = gym.make(ours_id)
+    for seed in range(4):
         a, _ = stock.reset(seed=seed)
         b, _ = ours.reset(seed=seed)
         np.testing.assert_allclose(a["desired_goal"], b["desired_goal"], atol=1e-6)

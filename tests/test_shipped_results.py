@@ -11,9 +11,10 @@ from dmfbench.report import write_report
 from dmfbench.rundir import RunFolder
 
 ROOT = Path(__file__).parent.parent / "results"
-# The profiles whose records may be committed (results/<profile>/, results/report/<profile>/).
-PROFILES = ("quick", "paper")
-TEXT_FILES = ("table.md", "table.tex", "table.csv", "paper_vs_measured.csv",
+# The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
+# profile of their runs: a profile's table, and the seventh session's ablations of DMF.
+SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick"}
+TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "verdicts.json", "report.md")
 
 
@@ -27,18 +28,18 @@ def test_committed_records_verify_and_regenerate_their_report(tmp_path: Path) ->
     """Every committed run record verifies, and each profile's records regenerate its committed
     report (the text files) byte for byte. Until a table is committed there is nothing to
     regenerate, and a report without records would be an error."""
-    for profile in PROFILES:
-        folders = _run_folders(profile)
-        committed = ROOT / "report" / profile
-        assert committed.is_dir() == bool(folders), f"{profile}: records and report go together"
+    for name, profile in SHIPPED.items():
+        folders = _run_folders(name)
+        committed = ROOT / "report" / name
+        assert committed.is_dir() == bool(folders), f"{name}: records and report go together"
         for folder in folders:
             assert RunFolder(folder).problems() == "", folder
         if not folders:
             continue
-        report = write_report(ROOT / profile, tmp_path / profile, profile=profile)
+        report = write_report(ROOT / name, tmp_path / name, profile=profile)
         assert not report.skipped, report.skipped
-        for name in TEXT_FILES:
-            assert (tmp_path / profile / name).read_text() == (committed / name).read_text(), name
+        for text in TEXT_FILES:
+            assert (tmp_path / name / text).read_text() == (committed / text).read_text(), text
 
 
 PRIMITIVES = sorted(str(p.parent.relative_to(ROOT))

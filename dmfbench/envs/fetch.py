@@ -45,7 +45,8 @@ def fetch_env(env: Any) -> VariantFetchEnv:
 
 
 class VariantFetchEnv(MujocoFetchEnv, EzPickle):
-    """A Fetch push or slide environment built from a variant spec (see module docstring)."""
+    """A Fetch push, slide or pick-and-place environment built from a variant spec (see module
+    docstring)."""
 
     def __init__(self, variant: VariantSpec, reward_type: str = "sparse", **kwargs: Any) -> None:
         self.variant = variant
@@ -63,10 +64,10 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
             self,
             model_path=str(materialise(variant)),
             has_object=True,
-            block_gripper=True,
+            block_gripper=task.block_gripper,
             n_substeps=20,
             gripper_extra_height=task.gripper_extra_height,
-            target_in_the_air=False,
+            target_in_the_air=task.target_in_the_air,
             target_offset=np.asarray(task.target_offset),
             obj_range=task.obj_range,
             target_range=task.target_range,
@@ -118,9 +119,10 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
                 object_velp, object_velr, grip_velp, gripper_vel)
 
     def _step_callback(self) -> None:
-        # As the stock code: keep the blocked fingers closed (by cached address), then forward.
-        self.data.qpos[self._block_qpos] = 0.0
-        mujoco.mj_forward(self.model, self.data)
+        # As the stock code: keep blocked fingers closed (by cached address), then forward.
+        if self.block_gripper:
+            self.data.qpos[self._block_qpos] = 0.0
+            mujoco.mj_forward(self.model, self.data)
 
     @property
     def obstacle_positions(self) -> np.ndarray:

@@ -105,6 +105,13 @@ def variant_xml(variant: VariantSpec) -> str:
     obstacles = "".join(
         _obstacle_body(i, o, tuple(c))
         for i, (o, c) in enumerate(zip(variant.obstacles, obstacle_centres(variant, task))))
+    # A gripper that opens and closes (pick-and-place) has the stock position actuators on its
+    # fingers; push and slide keep the fingers blocked and have none.
+    fingers = "" if task.block_gripper else "".join(
+        f'\n\t\t<position ctrllimited="true" ctrlrange="0 0.2" '
+        f'joint="robot0:{side}_gripper_finger_joint" kp="30000" '
+        f'name="robot0:{side}_gripper_finger_joint" user="1"/>' for side in ("l", "r"))
+    actuators = f"<actuator>{fingers}\n\t</actuator>" if fingers else "<actuator/>"
     pairs = "\n".join(
         f'\t\t<pair geom1="{name}" geom2="table0" condim="3" '
         f'friction="{surface.friction:.6g} {surface.friction:.6g} 0.005 0.0001 0.0001"/>'
@@ -151,7 +158,7 @@ def variant_xml(variant: VariantSpec) -> str:
 {pairs}
 \t</contact>
 
-\t<actuator/>
+\t{actuators}
 </mujoco>
 """
 

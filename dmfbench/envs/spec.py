@@ -12,7 +12,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-TASKS = ("push", "slide")
+from .tasks import TASK_SPECS
+
+TASKS = tuple(TASK_SPECS)  # the task registry's names
 ROLES = ("primitive", "target")
 
 # Number of size parameters each shape takes, and what they mean (all in metres, half-extents).

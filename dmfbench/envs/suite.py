@@ -17,6 +17,8 @@ contact pair); ``object.friction`` applies to the object's contacts with the gri
 
 from __future__ import annotations
 
+import dataclasses
+
 from .spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantSpec
 
 BREAD_RGBA = (0.82, 0.6, 0.3, 1.0)
@@ -97,6 +99,18 @@ def _slide_variants() -> list[VariantSpec]:
     ]
 
 
+def _pick_variants() -> list[VariantSpec]:
+    """Pick-and-place (not in the paper): push's primitives and targets, to be lifted. The
+    targets' objects fit between the open fingers (10 cm): the bread across its 4.4 cm width,
+    the lemon across 5 cm, the lying cereal box across 7 cm."""
+    out = []
+    for variant in _push_variants():
+        description = variant.description.replace("stock FetchPush", "stock FetchPickAndPlace")
+        out.append(dataclasses.replace(variant, task="pick", description=description))
+    return out
+
+
 def builtin_variants() -> list[VariantSpec]:
-    """Every built-in variant, push first, in the documented order (primitives p1, p2, p3 first)."""
-    return _push_variants() + _slide_variants()
+    """Every built-in variant, by task (push, slide, pick), each in the documented order
+    (primitives p1, p2, p3 first)."""
+    return _push_variants() + _slide_variants() + _pick_variants()

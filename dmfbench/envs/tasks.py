@@ -1,8 +1,9 @@
-"""The two Fetch tasks of the paper and the geometry of their workspaces.
+"""The Fetch tasks and the geometry of their workspaces: the paper's push and slide, and
+pick-and-place (an extension the paper does not measure).
 
-The numbers mirror gymnasium-robotics' FetchPush-v4 and FetchSlide-v4 (``push.py``, ``slide.py``,
-``push.xml``, ``slide.xml``) so that a primitive with the stock object and surface *is* the stock
-task. Positions are world coordinates in metres.
+The numbers mirror gymnasium-robotics' FetchPush-v4, FetchSlide-v4 and FetchPickAndPlace-v4
+(``push.py``, ``slide.py``, ``pick_and_place.py`` and their XML) so that a primitive with the
+stock object and surface *is* the stock task. Positions are world coordinates in metres.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ class TaskSpec:
     # initial qpos), so the gripper never knocks it over; each reset then moves it.
     object_park_xy: tuple[float, float] = (1.25, 0.53)
     max_episode_steps: int = 50
+    # Push and slide keep the fingers closed; pick-and-place opens and closes them (the 4th
+    # action), and half of its goals float above the table (up to 45 cm).
+    block_gripper: bool = True
+    target_in_the_air: bool = False
+    # Whether the paper's Table I measures this task (grids and reproduce default to those).
+    in_paper: bool = True
 
     @property
     def table_top(self) -> float:
@@ -85,7 +92,31 @@ SLIDE = TaskSpec(
     object_park_xy=(1.7, 1.1),
 )
 
-TASK_SPECS: dict[str, TaskSpec] = {"push": PUSH, "slide": SLIDE}
+PICK = TaskSpec(
+    name="pick",
+    title="Pick and place",
+    robot_slide0=0.405,
+    gripper_extra_height=0.2,
+    target_offset=(0.0, 0.0, 0.0),
+    obj_range=0.15,
+    target_range=0.15,
+    distance_threshold=0.05,
+    floor_pos=(0.8, 0.75, 0.0),
+    floor_size=(0.85, 0.70, 1.0),
+    table_pos=(1.3, 0.75, 0.2),
+    table_size=(0.25, 0.35, 0.2),
+    workspace_centre=(1.3419, 0.7491),
+    block_gripper=False,
+    target_in_the_air=True,
+    in_paper=False,
+)
+
+TASK_SPECS: dict[str, TaskSpec] = {"push": PUSH, "slide": SLIDE, "pick": PICK}
+
+
+def paper_tasks() -> list[str]:
+    """The tasks the paper's Table I measures, in registry order."""
+    return [name for name, spec in TASK_SPECS.items() if spec.in_paper]
 
 
 def get_task(name: str) -> TaskSpec:
