@@ -253,8 +253,10 @@ def _ray_task(job_json: str, resume: bool, shared: bool,
     with tempfile.TemporaryDirectory(prefix="dmfbench-ray-") as tmp:
         root = Path(tmp)
         deps = []
-        for index, folder in enumerate(job.primitive_dirs):
-            local = root / "primitives" / str(index)
+        for folder in job.primitive_dirs:
+            # The library's layout (primitives/<task>/<name>/<key>), so that the run records
+            # its primitives as it would on the driver.
+            local = root / Path(*folder.parts[-4:])
             local.mkdir(parents=True)
             for name in ("model.safetensors", "model.json", "config.json"):
                 (local / name).write_bytes(inputs[f"{folder}/{name}"])

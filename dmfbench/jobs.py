@@ -146,8 +146,12 @@ def read_progress(folder: Path) -> dict[str, Any] | None:
 
 
 def execute_job(job: Job, resume: bool = False,
-                on_progress: Callable[[int, int], None] | None = None) -> None:
-    """Train a job's folder under its lock; failures are logged in the folder and re-raised."""
+                on_progress: Callable[[int, int], None] | None = None,
+                log: Callable[[str], None] = lambda _: None) -> list[Any]:
+    """Train a job's folder under its lock, the one way every command trains a folder: a
+    corrupt folder is set aside first, progress goes to ``progress.json`` (and
+    ``on_progress``), a failure's traceback to ``errors.log`` before it is re-raised. Returns
+    the checkpoint rows."""
     import time
 
     from .rundir import RunFolder
@@ -165,8 +169,8 @@ def execute_job(job: Job, resume: bool = False,
                 on_progress(steps, total)
 
         try:
-            train_run(job.spec, job.folder, job.primitive_dirs, on_progress=progress,
-                      log=lambda _: None, resume=resume)
+            return train_run(job.spec, job.folder, job.primitive_dirs, on_progress=progress,
+                             log=log, resume=resume)
         except Exception:
             with open(job.folder / ERRORS, "a") as handle:
                 handle.write(traceback.format_exc() + "\n")

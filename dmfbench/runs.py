@@ -8,12 +8,13 @@ from typing import Any
 
 from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
-from .jobs import folder_lock
+from .exits import AlreadyComplete
+from .jobs import Job, execute_job
 from .methods import parse_method
 from .models import ensure_writable
 from .primitives import ensure_primitives, needed_primitives
 from .rundir import RunFolder
-from .training import CheckpointResult, read_rows, train_run
+from .training import CheckpointResult, read_rows
 
 ProgressHook = Callable[[str, int, int], None]
 
@@ -57,9 +58,11 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
         hook = None if progress is None else (
             lambda steps, total: progress(f"{run.task}/{run.env} {run.method}", steps, total))
-        with folder_lock(out):
-            return train_run(run, out, train_primitives(run), on_progress=hook, log=log,
-                             resume=resume)
+        job = Job("run" if run is spec else "primitive", run, out, train_primitives(run))
+        try:
+            return execute_job(job, resume=resume, on_progress=hook, log=log)
+        except AlreadyComplete:  # another process finished it while this one waited
+            return read_rows(out)
 
     def train_primitives(run: RunSpec) -> list[Path]:
         run_method = parse_method(run.method)

@@ -59,7 +59,7 @@ def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
     record = json.loads((folder / "config.json").read_text())
     assert [Path(p).parent.name for p in record["primitives"]] == ["p1", "p3"]
     env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0)
-    dirs = [Path(p) for p in record["primitives"]]
+    dirs = [library / p for p in record["primitives"]]  # relative to the results root
     fresh = build_model(parse_method("dmf2-mgr"), spec.config, env, 5, dirs)
     state, meta = load_state(folder)
     fresh.policy.load_state_dict(state, strict=True)

@@ -1,0 +1,77 @@
+"""Same seed and config, same numbers: train tiny runs of every method with this tree's code and
+with an earlier commit's, and compare their ``checkpoints.csv`` byte for byte.
+
+A refactoring of the experiment layer must not change what a run computes. This trains the
+primitives and one run of each method on both code versions, each in its own results folder
+(its own process, ``PYTHONPATH`` pointing at that version), then diffs the records:
+
+    python benchmarks/same_results.py --ref b5765e6
+
+Both versions run on this machine, so CPU differences cannot explain a mismatch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = ("ddpg-her", "ddpg-her-mgr", "tl", "tl-mgr", "dmf2", "dmf3-mgr")
+TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_starts=50",
+        "updates_per_cycle=4", "net_arch=32,32", "batch_size=32", "buffer_size=5000"]
+
+TRAIN = """
+import json, sys
+from pathlib import Path
+from dmfbench.runs import execute, make_spec
+results, methods, options = Path(sys.argv[1]), sys.argv[2].split(","), sys.argv[3:]
+out = {}
+for method in methods:
+    folder, _ = execute(make_spec(method, "push", "env-2", 0, "smoke", options), results,
+                        log=lambda _: None)
+    out[method] = (folder / "checkpoints.csv").read_text()
+print(json.dumps(out))
+"""
+
+
+def train(code: Path, results: Path, methods: list[str]) -> dict[str, str]:
+    """Train ``methods`` with the package in ``code``; their checkpoints.csv by method."""
+    env = {**os.environ, "PYTHONPATH": str(code)}
+    done = subprocess.run([sys.executable, "-c", TRAIN, str(results), ",".join(methods), *TINY],
+                          env=env, cwd=results.parent, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"training with {code} failed:\n{done.stderr[-2000:]}")
+    return dict(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ref", required=True, help="the commit to compare with, e.g. HEAD~5")
+    parser.add_argument("--methods", default=",".join(METHODS))
+    args = parser.parse_args(argv)
+    methods = [m for m in args.methods.split(",") if m]
+    with tempfile.TemporaryDirectory(prefix="dmfbench-same-") as tmp:
+        old = Path(tmp) / "ref"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(old),
+                        args.ref], check=True, capture_output=True)
+        try:
+            before = train(old, Path(tmp) / "results-ref", methods)
+            after = train(ROOT, Path(tmp) / "results-now", methods)
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
+                           check=False, capture_output=True)
+    same = [m for m in methods if before[m] == after[m]]
+    for method in methods:
+        print(f"{method:<14} {'identical' if method in same else 'DIFFERENT'}")
+    print(f"{len(same)}/{len(methods)} methods give byte-identical checkpoints.csv "
+          f"({args.ref} vs this tree)")
+    return 0 if len(same) == len(methods) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

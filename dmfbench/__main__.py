@@ -1,0 +1,5 @@
+"""``python -m dmfbench``: the same as the ``dmfbench`` command."""
+
+from .cli import main
+
+raise SystemExit(main())
