@@ -352,11 +352,20 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
         ax.axis("off")
     import textwrap
 
-    fig.suptitle("\n".join(textwrap.fill(line, 40 * ncols) for line in caption.splitlines()),
+    fig.suptitle("\n".join(textwrap.fill(line, max(40 * ncols, 70)) for line in caption.splitlines()),
                  fontsize=9)
-    fig.legend(list(handles.values()), list(handles), loc="lower center",
-               ncol=min(4, len(handles)), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.06 + 0.02 * ((len(handles) - 1) // 4), 1, 0.95))
+    # As many legend columns as the figure's width holds at the longest label (ablation labels
+    # are long), and room below the panels for every row of them.
+    width, height = fig.get_size_inches()
+    width = max(width, 6.5)
+    longest = max((len(label) for label in handles), default=1)
+    columns = max(1, min(len(handles), int(width // (0.062 * longest + 0.55))))
+    rows = -(-len(handles) // columns)
+    height += 0.2 * rows
+    fig.set_size_inches(width, height)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=columns,
+               fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, min(0.6, (0.15 + 0.2 * rows) / height), 1, 0.95))
     return _save_figure(fig, out, f"curves_{value}", layout=False)
 
 
