@@ -505,8 +505,12 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
                   dry_run: bool = False) -> list[Any]:
     import os
 
-    from .grid import estimate, plan
+    from .grid import BACKENDS, estimate, plan
 
+    if backend not in BACKENDS:  # before any plan is printed, dry run or not
+        raise ValueError(f"--backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if storage not in ("driver", "shared"):
+        raise ValueError(f"--ray-storage {storage!r}; valid: driver, shared")
     jobs = plan(grid, out)
     cost = estimate(jobs, out, workers or os.cpu_count() or 1)
     if dry_run:
@@ -525,7 +529,6 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
 def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
                   address: str | None, gpus_per_run: float, storage: str, retries: int,
                   resume: bool) -> list[Any]:
-    import os
 
     from rich.progress import (
         BarColumn,
@@ -535,15 +538,12 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
         TimeRemainingColumn,
     )
 
-    from .grid import LocalBackend, RayBackend, run_grid, write_plan
+    from .grid import make_backend, run_grid, write_plan
     from .models import ensure_writable
 
-    if backend not in ("local", "ray"):
-        raise ValueError(f"--backend {backend!r}; valid: local, ray")
     ensure_writable(out)
+    runner = make_backend(backend, workers, address, gpus_per_run, storage)
     write_plan(jobs, out)
-    runner = (LocalBackend(workers or os.cpu_count() or 1) if backend == "local"
-              else RayBackend(address, gpus_per_run, storage))
     err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "
                       f"primitives) on {backend} with {runner.workers} workers")
     with Progress(TextColumn("grid"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),

@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job, is_locked, read_progress
@@ -210,6 +210,41 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+class Backend(Protocol):
+    """Where a grid's jobs run: ``start`` launches one, ``poll`` says whether it ended and how
+    (an exit status of ``exits.ExitCode`` and the error's last line), ``close`` cleans up."""
+
+    workers: int
+
+    def start(self, job: Job, resume: bool) -> Any:
+        """Launch ``job``; return a handle for ``poll``."""
+        ...
+
+    def poll(self, handle: Any) -> tuple[int, str] | None:
+        """None while the job runs, else (exit status, error text)."""
+        ...
+
+    def close(self) -> None:
+        """Release what the backend holds (files, a Ray it started)."""
+        ...
+
+
+BACKENDS = ("local", "ray")
+
+
+def make_backend(kind: str, workers: int | None = None, address: str | None = None,
+                 gpus_per_run: float = 0.0, storage: str = "driver") -> Backend:
+    """The backend called ``kind``: ``local`` processes (``workers``, default all cores) or
+    ``ray`` tasks (on the cluster at ``address``, or a local Ray)."""
+    import os
+
+    if kind == "local":
+        return LocalBackend(workers or os.cpu_count() or 1)
+    if kind == "ray":
+        return RayBackend(address, gpus_per_run, storage)
+    raise ValueError(f"--backend {kind!r}; valid: {', '.join(BACKENDS)}")
+
+
 class LocalBackend:
     """Each job in its own ``python -m dmfbench.jobs`` process."""
 
@@ -330,7 +365,7 @@ class RayBackend:
             self.ray.shutdown()
 
 
-def run_grid(jobs: Sequence[Job], backend: Any, retries: int = 1, resume: bool = False,
+def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bool = False,
              on_event: Callable[[str, Job, str], None] = lambda *_: None,
              on_progress: Callable[[int, int], None] = lambda *_: None,
              poll_s: float = 0.2) -> list[Outcome]:
