@@ -502,6 +502,8 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         raise
     finally:
         model.logger.close()
+        env.close()  # on failure too: MuJoCo models and renderers are not left to the GC
+        eval_env.close()
     first_layer = "actor.latent_pi.0" if config.algo == "sac" else "actor.mu.0"
     save_policy(model.policy, out, {
         "method": run.method, "task": run.task, "variant": run.env, "seed": run.seed,
@@ -516,6 +518,4 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     for path in out.glob("state-*"):
         shutil.rmtree(path, ignore_errors=True)
     (out / "state.json").unlink(missing_ok=True)
-    env.close()
-    eval_env.close()
     return rows

@@ -83,7 +83,10 @@ def _as_test(command: str, workspace: Path) -> list[str]:
 def test_every_readme_command_runs(workspace: Path) -> None:
     """Each as its own process, as a user types it; training first, so that status, report,
     export and render find runs whatever the README's order."""
-    (workspace / "envs_xml").mkdir()
+    import shutil
+
+    shutil.copytree(README.parent / "envs_xml", workspace / "envs_xml",
+                    ignore=shutil.ignore_patterns("fetch_assets"))
     ran = []
     commands = readme_commands()
     commands.sort(key=lambda c: not c.startswith(("dmfbench run", "dmfbench primitives train")))

@@ -22,7 +22,12 @@ ASSETS_LINK = "fetch_assets"
 
 def fetch_assets_dir() -> Path:
     """The ``envs/assets`` folder of the installed gymnasium-robotics."""
-    import gymnasium_robotics
+    import contextlib
+    import io
+
+    # Its import prints a notice about Adroit envs, which dmfbench does not use.
+    with contextlib.redirect_stderr(io.StringIO()):
+        import gymnasium_robotics
 
     return Path(gymnasium_robotics.__file__).parent / "envs" / "assets"
 
