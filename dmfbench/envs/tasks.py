@@ -8,6 +8,7 @@ stock object and surface *is* the stock task. Positions are world coordinates in
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,19 +93,13 @@ SLIDE = TaskSpec(
     object_park_xy=(1.7, 1.1),
 )
 
-PICK = TaskSpec(
+# FetchPickAndPlace's scene is push's (pick_and_place.xml = push.xml plus finger actuators); the
+# gripper starts 20 cm higher, opens and closes, and half of the goals float.
+PICK = dataclasses.replace(
+    PUSH,
     name="pick",
     title="Pick and place",
-    robot_slide0=0.405,
     gripper_extra_height=0.2,
-    target_offset=(0.0, 0.0, 0.0),
-    obj_range=0.15,
-    target_range=0.15,
-    distance_threshold=0.05,
-    floor_pos=(0.8, 0.75, 0.0),
-    floor_size=(0.85, 0.70, 1.0),
-    table_pos=(1.3, 0.75, 0.2),
-    table_size=(0.25, 0.35, 0.2),
     workspace_centre=(1.3419, 0.7491),
     block_gripper=False,
     target_in_the_air=True,
