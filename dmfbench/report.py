@@ -375,7 +375,9 @@ def _plot_aggregate(table: pd.DataFrame, out: Path, label: int, caption: str) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 1.0 + 0.45 * len(table)))
+    # Wide enough for the longest method label on the y axis (ablation labels are long).
+    longest = max((len(METHOD_TITLES.get(m, m)) for m in table.method), default=10)
+    fig, ax = plt.subplots(figsize=(max(6.5, 3.5 + 0.075 * longest), 1.0 + 0.45 * len(table)))
     y = np.arange(len(table))
     for index, row in enumerate(table.itertuples()):
         style = _style(index)
@@ -384,13 +386,14 @@ def _plot_aggregate(table: pd.DataFrame, out: Path, label: int, caption: str) ->
         ax.errorbar([row.iqm], [index], xerr=[[low], [high]], fmt=style["marker"],
                     color=style["color"], capsize=4, markersize=7)
     ax.set_yticks(y, [METHOD_TITLES.get(m, m) for m in table.method])
-    ax.set_xlabel(f"IQM success at checkpoint {label} (95% stratified bootstrap CI)")
+    ax.set_xlabel(f"IQM success at checkpoint {label}\n(95% stratified bootstrap CI)")
     ax.set_xlim(-0.02, 1.02)
     ax.grid(alpha=0.3, axis="x")
     ax.invert_yaxis()
     import textwrap
 
-    ax.set_title("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
+    # Over the whole figure, not the axes: long labels push the axes to the right.
+    fig.suptitle("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
     return _save_figure(fig, out, "aggregate_iqm")
 
 
