@@ -87,6 +87,9 @@ GridAlgos = Annotated[str | None, typer.Option(
 AlgoOpt = Annotated[str | None, _choice(
     "--algo", names=ALGOS, help="the learner under the method (default: the config's, ddpg as "
                                 "the paper); shorthand for --set algo=...")]
+GridPrimitives = Annotated[str | None, typer.Option(
+    "--primitives", metavar="NAMES",
+    help="comma-separated primitives every TL/DMF run uses, e.g. p1,p3 (default: the first N)")]
 GridTasks = Annotated[str | None, typer.Option(
     "--tasks", metavar="TASKS",
     help=f"comma-separated tasks, of {', '.join(TASK_SPECS)} (default: the paper's, "
@@ -487,13 +490,14 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None,
-               algos: str | None = None) -> Any:
+               algos: str | None = None, primitives: str | None = None) -> Any:
     from .grid import GridSpec
     from .methods import TABLE_METHODS, split_arms
 
     _load_variants(variants)
     return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
                     algos=_split_list(algos, []),
+                    primitives=_split_list(primitives, []) or None,
                     tasks=_split_list(tasks, paper_tasks()),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
@@ -582,7 +586,7 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
 @app.command("grid")
 @user_errors
 def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: GridTasks = None,
-                 envs: GridEnvs = None,
+                 envs: GridEnvs = None, primitives: GridPrimitives = None,
                  seeds: SeedsOpt = "1",
                  profile: ProfileOpt = "smoke",
                  out: ResultsOpt = Path("results"), workers: Workers = None,
@@ -599,7 +603,7 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
     """
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants, algos)
+                      variants, algos, primitives)
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):

@@ -193,3 +193,13 @@ def test_algorithms_are_an_axis(tmp_path: Path) -> None:
     assert result.exit_code == 0 and "tl [algo=td3]" in result.output
     bad = runner.invoke(app, ["run", "--method", "tl", "--algo", "ppo", "-o", str(tmp_path)])
     assert bad.exit_code == 2 and "ppo" in bad.output
+
+
+def test_grid_takes_the_primitives_to_fuse(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["grid", "--dry-run", "--methods", "dmf2-mgr", "--tasks",
+                                      "push", "--envs", "env-1", "--primitives", "p2,p3",
+                                      "-o", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "primitive push/p2" in result.output and "primitive push/p3" in result.output
+    assert "primitive push/p1" not in result.output
+    assert "dmf2-mgr [primitives=p2,p3]" in result.output
