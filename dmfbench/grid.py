@@ -31,6 +31,7 @@ from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_arm, parse_method
 from .models import atomic_write_text
 from .primitives import needed_primitives, primitive_dir, primitive_spec
+from .results import ablation_label
 from .rundir import FAILED_MARK, MANIFEST, RunFolder
 from .runs import make_spec
 
@@ -505,10 +506,35 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     for entry in planned:
         folder = Path(entry["folder"])
         state = folder_state(folder)
-        progress = read_progress(folder) or {}
-        rows.append({**entry, "state": state, "env_steps": progress.get("env_steps", 0),
+        record = _read_record_or_none(folder)
+        rows.append({**entry, "label": entry.get("label") or _label_of(entry, record),
+                     "state": state, "env_steps": _env_steps(folder, record),
                      "error": _last_error(folder) if state == "failed" else ""})
     return rows
+
+
+def _read_record_or_none(folder: Path) -> dict[str, Any] | None:
+    try:
+        return RunFolder(folder).read_record()
+    except ValueError:
+        return None
+
+
+def _label_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
+    """A plan written before grids recorded labels: the label from the run's own record."""
+    if entry.get("kind") == "run" and record is not None:
+        return ablation_label(record)
+    return str(entry.get("method", "?"))
+
+
+def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
+    """Env steps trained: the live progress, else the record's last checkpoint (an exported or
+    copied folder keeps no ``progress.json``)."""
+    progress = read_progress(folder)
+    if progress and "env_steps" in progress:
+        return int(progress["env_steps"])
+    steps = (record or {}).get("checkpoint_env_steps") or {}
+    return max((int(v) for v in steps.values()), default=0) if isinstance(steps, dict) else 0
 
 
 __all__ = ["GridSpec", "LocalBackend", "Outcome", "RayBackend", "plan", "run_grid",

@@ -203,3 +203,17 @@ def test_grid_takes_the_primitives_to_fuse(tmp_path: Path) -> None:
     assert "primitive push/p2" in result.output and "primitive push/p3" in result.output
     assert "primitive push/p1" not in result.output
     assert "dmf2-mgr [primitives=p2,p3]" in result.output
+
+
+def test_status_reads_exported_records(local_results: Path, tmp_path: Path) -> None:
+    """A folder of exported records (no progress.json, no grid plan) still shows its env steps
+    from the record and the arm's label, as shipped results and copied primitives are."""
+    from dmfbench.rundir import RunFolder
+
+    source = next(p.parent for p in sorted(local_results.glob("*/checkpoints.csv"))
+                  if "dmf2-mgr" in p.parent.name)
+    RunFolder(source).export_records(tmp_path / source.name)
+    (row,) = status_rows(tmp_path)
+    record = RunFolder(source).read_record()
+    assert row["state"] == "done" and row["label"].startswith("dmf2-mgr")
+    assert row["env_steps"] == max(record["checkpoint_env_steps"].values()) > 0
