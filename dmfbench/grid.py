@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job, is_locked, read_progress
@@ -34,6 +34,9 @@ from .primitives import needed_primitives, primitive_dir, primitive_spec
 from .results import ablation_label
 from .rundir import FAILED_MARK, MANIFEST, RunFolder
 from .runs import make_spec
+
+if TYPE_CHECKING:
+    from .config import RunSpec
 
 PLAN = "grid.json"
 LOCKED_EXIT = int(ExitCode.LOCKED)
@@ -83,32 +86,35 @@ def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str
     return jobs
 
 
+def plan_run(spec: RunSpec, results: Path) -> list[Job]:
+    """The jobs one run needs: a job per primitive it fuses or transfers from (into the library
+    under ``results``), then the run's own job, which depends on them."""
+    names = needed_primitives(parse_method(spec.method), spec.task, spec.config, spec.primitives)
+    prims = [primitive_job(results, spec.task, name, spec.profile, spec.seed, spec.config)
+             for name in names]
+    deps = [str(job.folder) for job in prims]
+    return [*prims, Job("run", spec, results / spec.run_id, [j.folder for j in prims], deps)]
+
+
 def plan(grid: GridSpec, results: Path) -> list[Job]:
-    """Every job of the grid, primitives first, each run depending on its primitives."""
-    jobs: dict[str, Job] = {}
+    """Every job of the grid, primitives first (each once), each run depending on its own."""
+    primitives: dict[str, Job] = {}
     runs: list[Job] = []
-    for task in grid.tasks:
-        for env in grid.envs:
-            algos: Sequence[str | None] = list(grid.algos) or [None]
-            for arm, algo in itertools.product(grid.methods, algos):
-                method, options = parse_arm(arm)
-                algo_option = [f"algo={algo}"] if algo else []
-                for seed in grid.seeds:
-                    spec = make_spec(method, task, env, seed, grid.profile,
-                                     [*grid.overrides, *algo_option, *options], grid.primitives)
-                    names = needed_primitives(parse_method(method), task, spec.config,
-                                              spec.primitives)
-                    deps = []
-                    for name in names:
-                        job = primitive_job(results, task, name, grid.profile, seed,
-                                            spec.config)
-                        jobs.setdefault(job.key, job)
-                        deps.append(job.folder)
-                    runs.append(Job("run", spec, results / spec.run_id, deps,
-                                    [str(d) for d in deps]))
-    for job in [*jobs.values(), *runs]:
+    algos: Sequence[str | None] = list(grid.algos) or [None]
+    for task, env, (arm, algo), seed in itertools.product(
+            grid.tasks, grid.envs, itertools.product(grid.methods, algos), grid.seeds):
+        method, options = parse_arm(arm)
+        algo_option = [f"algo={algo}"] if algo else []
+        spec = make_spec(method, task, env, seed, grid.profile,
+                         [*grid.overrides, *algo_option, *options], grid.primitives)
+        *needed, run = plan_run(spec, results)
+        for job in needed:
+            primitives.setdefault(job.key, job)
+        runs.append(run)
+    jobs = [*primitives.values(), *runs]
+    for job in jobs:
         job.variants_files = list(grid.variants_files)
-    return [*jobs.values(), *runs]
+    return jobs
 
 
 # Env steps per second of one run on one core (torch at 1 thread), measured on the reference
@@ -366,80 +372,148 @@ class RayBackend:
             self.ray.shutdown()
 
 
+class InProcessBackend:
+    """Jobs run one at a time in this process (``dmfbench run``): progress reaches the caller's
+    bar, and a failure keeps its exception (``raise_failure``), so a one-job grid reports a bad
+    input or a bug exactly as training in place would."""
+
+    workers = 1
+
+    def __init__(self, on_progress: Callable[[Job, int, int], None] | None = None,
+                 log: Callable[[str], None] = print) -> None:
+        self.on_progress = on_progress
+        self.log = log
+        self.failures: dict[str, BaseException] = {}
+
+    def start(self, job: Job, resume: bool) -> tuple[int, str]:
+        """Train ``job`` now; the handle is its (exit status, error text)."""
+        from .jobs import execute_job
+
+        report = self.on_progress
+        hook = None if report is None else (lambda steps, total: report(job, steps, total))
+        try:
+            execute_job(job, resume=resume, on_progress=hook, log=self.log)
+        except Exception as exc:
+            code = exit_code(exc)
+            if code in (ExitCode.LOCKED, ExitCode.COMPLETE):
+                return int(code), str(exc)
+            self.failures[job.key] = exc
+            return int(ExitCode.FAILED), f"{type(exc).__name__}: {exc}"
+        return int(ExitCode.OK), ""
+
+    def poll(self, handle: tuple[int, str]) -> tuple[int, str]:
+        """The job has ended by the time ``start`` returns."""
+        return handle
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def raise_failure(self, outcomes: Sequence[Outcome]) -> None:
+        """Re-raise the exception of the first failed job (a run whose primitive failed raises
+        the primitive's)."""
+        for outcome in outcomes:
+            if outcome.state != "failed":
+                continue
+            for key in (outcome.job.key, *outcome.job.depends_on):
+                if key in self.failures:
+                    raise self.failures[key]
+            raise RuntimeError(f"{outcome.job.folder}: {outcome.reason}")
+
+
+class _Schedule:
+    """The state of one :func:`run_grid` call: jobs waiting, running and ended."""
+
+    def __init__(self, jobs: Sequence[Job], backend: Backend, retries: int, resume: bool,
+                 on_event: Callable[[str, Job, str], None]) -> None:
+        self.backend, self.retries, self.resume, self.on_event = backend, retries, resume, on_event
+        self.pending = list(jobs)
+        self.running: dict[str, tuple[Job, Any]] = {}
+        self.outcomes: dict[str, Outcome] = {}
+        self.attempts: dict[str, int] = {}
+        self.waiting: set[str] = set()  # jobs another process holds, announced once
+        self.totals = {j.key: j.spec.config.checkpoint_steps()[-1] for j in jobs}
+
+    def end(self, job: Job, state: str, reason: str = "", detail: str = "") -> None:
+        self.outcomes[job.key] = Outcome(job, state, self.attempts.get(job.key, 0), reason)
+        self.on_event(state, job, detail or reason)
+
+    def launch_ready(self) -> None:
+        """Start the jobs whose dependencies are complete, while workers are free."""
+        for job in list(self.pending):
+            if len(self.running) >= self.backend.workers:
+                return
+            if job.is_complete():
+                self.pending.remove(job)
+                self.end(job, "skipped" if self.attempts.get(job.key, 0) == 0 else "done")
+            elif any(self.outcomes[d].state == "failed" for d in job.depends_on
+                     if d in self.outcomes):
+                self.pending.remove(job)
+                self.end(job, "failed", "a primitive it needs failed")
+            elif any(d not in self.outcomes for d in job.depends_on):
+                continue
+            elif is_locked(job.folder):  # another process is training it; look again later
+                if job.key not in self.waiting:
+                    self.waiting.add(job.key)
+                    self.on_event("waiting", job, "another process is training it")
+            else:
+                self.pending.remove(job)
+                self.attempts[job.key] = self.attempts.get(job.key, 0) + 1
+                again = self.resume or self.attempts[job.key] > 1
+                self.on_event("started", job, f"attempt {self.attempts[job.key]}")
+                self.running[job.key] = (job, self.backend.start(job, again))
+
+    def collect_ended(self) -> None:
+        """Record how each job that ended since the last look ended; retry or re-queue it."""
+        for key, (job, handle) in list(self.running.items()):
+            status = self.backend.poll(handle)
+            if status is None:
+                continue
+            del self.running[key]
+            code, message = status
+            if code == COMPLETE_EXIT:
+                self.attempts[key] -= 1
+                self.end(job, "skipped", detail="completed by another process")
+            elif code == 0 and job.is_complete():
+                self.end(job, "done")
+            elif code == LOCKED_EXIT:
+                self.attempts[key] -= 1
+                self.pending.append(job)  # someone else has it: wait for them
+            elif self.attempts[key] <= self.retries:
+                self.on_event("retry", job, message or _last_error(job.folder))
+                self.pending.insert(0, job)
+            else:
+                self.end(job, "failed", message or _last_error(job.folder) or f"exit code {code}")
+
+    def env_steps_done(self) -> int:
+        """Env steps of the jobs that ended well plus those of the running ones so far."""
+        done = sum(self.totals[k] for k, o in self.outcomes.items() if o.state != "failed")
+        for key, (job, _) in self.running.items():
+            progress = read_progress(job.folder) or {}
+            done += min(int(progress.get("env_steps", 0)), self.totals[key])
+        return done
+
+
 def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bool = False,
              on_event: Callable[[str, Job, str], None] = lambda *_: None,
              on_progress: Callable[[int, int], None] = lambda *_: None,
              poll_s: float = 0.2) -> list[Outcome]:
-    """Run every job once its dependencies are complete; return how each ended."""
-    outcomes: dict[str, Outcome] = {}
-    pending = list(jobs)
-    running: dict[str, tuple[Job, Any]] = {}
-    attempts: dict[str, int] = {}
-    totals = {j.key: j.spec.config.checkpoint_steps()[-1] for j in jobs}
-    grand_total = sum(totals.values())
+    """Run every job once its dependencies are complete; return how each ended. Events:
+    started, waiting (another process holds the folder), retry, done, skipped, failed."""
+    schedule = _Schedule(jobs, backend, retries, resume, on_event)
+    grand_total = sum(schedule.totals.values())
     try:
-        while pending or running:
-            for job in list(pending):
-                if len(running) >= backend.workers:
-                    break
-                if job.is_complete():
-                    pending.remove(job)
-                    state = "skipped" if attempts.get(job.key, 0) == 0 else "done"
-                    outcomes[job.key] = Outcome(job, state, attempts.get(job.key, 0))
-                    on_event(state, job, "")
-                    continue
-                failed_deps = [d for d in job.depends_on
-                               if d in outcomes and outcomes[d].state == "failed"]
-                if failed_deps:
-                    pending.remove(job)
-                    outcomes[job.key] = Outcome(job, "failed", 0, "a primitive it needs failed")
-                    on_event("failed", job, outcomes[job.key].reason)
-                    continue
-                if any(d not in outcomes for d in job.depends_on):
-                    continue
-                if is_locked(job.folder):
-                    continue  # another grid is training it; look again later
-                pending.remove(job)
-                attempts[job.key] = attempts.get(job.key, 0) + 1
-                again = resume or attempts[job.key] > 1
-                running[job.key] = (job, backend.start(job, again))
-                on_event("started", job, f"attempt {attempts[job.key]}")
-            for key, (job, handle) in list(running.items()):
-                status = backend.poll(handle)
-                if status is None:
-                    continue
-                del running[key]
-                code, message = status
-                if code == COMPLETE_EXIT:
-                    attempts[key] -= 1
-                    outcomes[key] = Outcome(job, "skipped", attempts[key])
-                    on_event("skipped", job, "completed by another process")
-                elif code == 0 and job.is_complete():
-                    outcomes[key] = Outcome(job, "done", attempts[key])
-                    on_event("done", job, "")
-                elif code == LOCKED_EXIT:
-                    attempts[key] -= 1
-                    pending.append(job)  # someone else has it: wait for them
-                elif attempts[key] <= retries:
-                    on_event("retry", job, message or _last_error(job.folder))
-                    pending.insert(0, job)
-                else:
-                    reason = message or _last_error(job.folder) or f"exit code {code}"
-                    outcomes[key] = Outcome(job, "failed", attempts[key], reason)
-                    on_event("failed", job, reason)
-            done_steps = sum(totals[k] for k, o in outcomes.items() if o.state != "failed")
-            for key, (job, _) in running.items():
-                progress = read_progress(job.folder) or {}
-                done_steps += min(int(progress.get("env_steps", 0)), totals[key])
-            on_progress(done_steps, grand_total)
-            if pending or running:
+        while schedule.pending or schedule.running:
+            schedule.launch_ready()
+            schedule.collect_ended()
+            on_progress(schedule.env_steps_done(), grand_total)
+            if schedule.pending or schedule.running:
                 time.sleep(poll_s)
     finally:
-        for _, handle in running.values():
+        for _, handle in schedule.running.values():
             if isinstance(handle, subprocess.Popen):
                 handle.kill()
         backend.close()
-    return [outcomes[j.key] for j in jobs]
+    return [schedule.outcomes[j.key] for j in jobs]
 
 
 def _recorded_status(folder: Path) -> str:
@@ -537,5 +611,5 @@ def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
     return max((int(v) for v in steps.values()), default=0) if isinstance(steps, dict) else 0
 
 
-__all__ = ["GridSpec", "LocalBackend", "Outcome", "RayBackend", "plan", "run_grid",
-           "status_rows", "write_plan"]
+__all__ = ["GridSpec", "InProcessBackend", "LocalBackend", "Outcome", "RayBackend", "plan",
+           "plan_run", "run_grid", "status_rows", "write_plan"]

@@ -157,7 +157,9 @@ def execute_job(job: Job, resume: bool = False,
     from .rundir import RunFolder
     from .training import train_run
 
-    RunFolder(job.folder).set_aside_if_corrupt()
+    aside = RunFolder(job.folder).set_aside_if_corrupt()
+    if aside is not None:
+        log(f"{job.folder.name}: its files fail their manifest; moved to {aside}, training again")
     with folder_lock(job.folder):
         if job.is_complete():
             raise AlreadyComplete(f"{job.folder} is already complete")

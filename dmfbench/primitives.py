@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -129,22 +129,3 @@ def list_library(results: Path) -> list[dict[str, Any]]:
                      "env_steps": steps, "path": str(meta.parent)})
     return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 
-
-def ensure_primitives(task: str, names: Sequence[str], profile: str, seed: int,
-                      config: TrainConfig, results: Path,
-                      train: Callable[[RunSpec, Path], Any],
-                      log: Callable[[str], None] = print) -> list[Path]:
-    """Folders of the named primitives, training (with ``train``) those that are missing."""
-    folders = []
-    for name in names:
-        folder = primitive_dir(results, task, name, profile, seed, config)
-        if is_complete(folder):
-            log(f"primitive {task}/{name} (seed {seed}, {profile}): found {folder}")
-        else:
-            aside = RunFolder(folder).set_aside_if_corrupt()
-            log(f"primitive {task}/{name} (seed {seed}, {profile}): "
-                + (f"its files fail their manifest (moved to {aside}); training it again"
-                   if aside else "not in the library, training it first"))
-            train(primitive_spec(task, name, profile, seed, config), folder)
-        folders.append(folder)
-    return folders

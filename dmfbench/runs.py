@@ -8,12 +8,10 @@ from typing import Any
 
 from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
-from .exits import AlreadyComplete
-from .jobs import Job, execute_job
+from .jobs import Job
 from .methods import parse_method
 from .models import ensure_writable
-from .primitives import ensure_primitives, needed_primitives
-from .rundir import RunFolder
+from .primitives import needed_primitives
 from .training import CheckpointResult, read_rows
 
 ProgressHook = Callable[[str, int, int], None]
@@ -45,33 +43,40 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
             log: Callable[[str], None] = print,
             resume: bool = False) -> tuple[Path, list[CheckpointResult]]:
     """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete.
-    With ``resume``, a partial run continues from its last snapshot."""
+    With ``resume``, a partial run continues from its last snapshot. This is a one-job grid
+    (:func:`grid.plan_run`) on the in-process backend, so ``run`` and ``grid`` share one
+    scheduler: dependencies, locks, skips, corrupt folders set aside. A failure re-raises its
+    own exception."""
+    from .grid import InProcessBackend, plan_run, run_grid  # grid plans with make_spec above
+
     ensure_writable(results)
-    folder = results / spec.run_id
-    if RunFolder(folder).is_complete():
-        log(f"{spec.run_id}: already complete, reusing {folder}")
-        return folder, read_rows(folder)
-    aside = RunFolder(folder).set_aside_if_corrupt()
-    if aside is not None:
-        log(f"{spec.run_id}: its files fail their manifest; moved to {aside}, training again")
+    jobs = plan_run(spec, results)
 
-    def train(run: RunSpec, out: Path) -> list[CheckpointResult]:
-        hook = None if progress is None else (
-            lambda steps, total: progress(f"{run.task}/{run.env} {run.method}", steps, total))
-        job = Job("run" if run is spec else "primitive", run, out, train_primitives(run))
-        try:
-            return execute_job(job, resume=resume, on_progress=hook, log=log)
-        except AlreadyComplete:  # another process finished it while this one waited
-            return read_rows(out)
+    def on_progress(job: Job, steps: int, total: int) -> None:
+        if progress is not None:
+            progress(f"{job.spec.task}/{job.spec.env} {job.spec.method}", steps, total)
 
-    def train_primitives(run: RunSpec) -> list[Path]:
-        run_method = parse_method(run.method)
-        names = needed_primitives(run_method, run.task, run.config,
-                                  run.primitives if run is spec else None)
-        return ensure_primitives(run.task, names, run.profile, run.seed, run.config, results,
-                                 train, log)
+    def on_event(state: str, job: Job, detail: str) -> None:
+        name = _describe(job)
+        if state == "skipped":
+            log(f"{name}: found {job.folder}" if job.kind == "primitive"
+                else f"{spec.run_id}: already complete, reusing {job.folder}")
+        elif state == "started" and job.kind == "primitive":
+            log(f"{name}: not in the library, training it first")
+        elif state == "waiting":
+            log(f"{name}: {job.folder} is being trained by another process; waiting for it")
 
-    return folder, train(spec, folder)
+    backend = InProcessBackend(on_progress, log)
+    outcomes = run_grid(jobs, backend, retries=0, resume=resume, on_event=on_event, poll_s=1.0)
+    backend.raise_failure(outcomes)
+    return jobs[-1].folder, read_rows(jobs[-1].folder)
+
+
+def _describe(job: Job) -> str:
+    spec = job.spec
+    if job.kind == "primitive":
+        return f"primitive {spec.task}/{spec.env} (seed {spec.seed}, {spec.profile})"
+    return spec.run_id
 
 
 def parse_seeds(value: str | int) -> list[int]:

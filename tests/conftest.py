@@ -21,13 +21,12 @@ TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_sta
 @pytest.fixture(scope="session")
 def library(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A results folder whose primitive library holds the push primitives p1-p3 (seed 0)."""
-    from dmfbench.jobs import Job, execute_job
-    from dmfbench.primitives import ensure_primitives
+    from dmfbench.grid import InProcessBackend, plan_primitives, run_grid
     from dmfbench.runs import make_spec
 
     results = tmp_path_factory.mktemp("results")
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
-    ensure_primitives("push", ["p1", "p2", "p3"], "smoke", 0, spec.config, results,
-                      lambda run, folder: execute_job(Job("primitive", run, folder)),
-                      log=lambda _: None)
+    jobs = plan_primitives(results, "push", ["p1", "p2", "p3"], "smoke", [0], spec.config)
+    backend = InProcessBackend(log=lambda _: None)
+    backend.raise_failure(run_grid(jobs, backend, retries=0, poll_s=0.0))
     return results

@@ -118,3 +118,32 @@ def test_cli_run_prints_table(library: Path) -> None:
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "checkpoint" in result.output and "results in" in result.output
+
+
+def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
+    """``run`` is a one-job grid: a folder locked by someone else is waited for (and then
+    trained or reused), never trained twice at once."""
+    import threading
+    import time
+
+    from dmfbench.jobs import folder_lock
+
+    spec = make_spec("ddpg-her", "push", "env-3", 0, "smoke", TINY)
+    held, release = threading.Event(), threading.Event()
+
+    def holder() -> None:
+        with folder_lock(library / spec.run_id):
+            held.set()
+            release.wait(30)
+
+    thread = threading.Thread(target=holder)
+    thread.start()
+    held.wait(10)
+    messages: list[str] = []
+    threading.Timer(2.0, release.set).start()
+    started = time.monotonic()
+    folder, rows = execute(spec, library, log=messages.append)
+    thread.join()
+    assert time.monotonic() - started >= 2.0
+    assert any("being trained by another process; waiting" in m for m in messages)
+    assert len(rows) == len(spec.config.checkpoints) and (folder / "manifest.json").exists()
