@@ -194,17 +194,22 @@ def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
                 for column, reference in (("scratch", _scratch_for(arm)),
                                           ("method", _base_method(arm))):
                     other = _by_seed(at, reference)["cell"]
-                    if reference == arm or not other:
-                        row.update({f"vs_{column}": "", f"vs_{column}_diff": float("nan"),
-                                    f"vs_{column}_low": float("nan"),
-                                    f"vs_{column}_high": float("nan"),
-                                    f"vs_{column}_p": float("nan")})
+                    # Pair the seeds both arms have: an arm still missing seeds is compared on
+                    # the ones it has, never against an unpaired mix of the reference's.
+                    common = sorted(set(own) & set(other))
+                    nan = float("nan")
+                    if reference == arm or not common:
+                        row.update({f"vs_{column}": "", f"vs_{column}_seeds": 0,
+                                    f"vs_{column}_diff": nan, f"vs_{column}_low": nan,
+                                    f"vs_{column}_high": nan, f"vs_{column}_p": nan})
                         continue
-                    result = compare(_by_seed(at, arm), _by_seed(at, reference), episodes=episodes)
-                    row.update({f"vs_{column}": reference, f"vs_{column}_diff": result.difference,
-                                f"vs_{column}_low": result.ci_low,
-                                f"vs_{column}_high": result.ci_high,
-                                f"vs_{column}_p": result.p_value})
+                    result = compare({"cell": {s: own[s] for s in common}},
+                                     {"cell": {s: other[s] for s in common}}, episodes=episodes)
+                    # One pair has no seed-to-seed spread: no interval (the p is then 0.5 or 1).
+                    low, high = (result.ci_low, result.ci_high) if len(common) > 1 else (nan, nan)
+                    row.update({f"vs_{column}": reference, f"vs_{column}_seeds": len(common),
+                                f"vs_{column}_diff": result.difference, f"vs_{column}_low": low,
+                                f"vs_{column}_high": high, f"vs_{column}_p": result.p_value})
                 rows.append(row)
     return pd.DataFrame(rows)
 
@@ -217,11 +222,13 @@ def arms_markdown(arms: pd.DataFrame) -> str:
     def versus(row: Any, column: str) -> str:
         if not getattr(row, f"vs_{column}"):
             return ""
-        if not np.isfinite(getattr(row, f"vs_{column}_low")) or row.seeds < 2:
-            return (f"{getattr(row, f'vs_{column}_diff'):+.2f} (one seed: no interval), "
-                    f"p={getattr(row, f'vs_{column}_p'):.3f}")
-        return (f"{getattr(row, f'vs_{column}_diff'):+.2f} [{getattr(row, f'vs_{column}_low'):+.2f}, "
-                f"{getattr(row, f'vs_{column}_high'):+.2f}], p={getattr(row, f'vs_{column}_p'):.3f}")
+        diff, p = getattr(row, f"vs_{column}_diff"), getattr(row, f"vs_{column}_p")
+        seeds = getattr(row, f"vs_{column}_seeds")
+        paired = f"{seeds} paired seeds" if seeds > 1 else "one paired seed: no interval"
+        if not np.isfinite(getattr(row, f"vs_{column}_low")):
+            return f"{diff:+.2f} ({paired}), p={p:.3f}"
+        return (f"{diff:+.2f} [{getattr(row, f'vs_{column}_low'):+.2f}, "
+                f"{getattr(row, f'vs_{column}_high'):+.2f}] ({paired}), p={p:.3f}")
 
     out = []
     for (task, env), cell in arms.groupby(["task", "env"], sort=False):

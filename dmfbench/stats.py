@@ -169,6 +169,8 @@ def compare(a: Cells, b: Cells, confidence: float = CONFIDENCE,
     exact = paired and pairs <= EXACT_PAIRS
     p_value = exceed / null.size if exact else (exceed + 1) / (null.size + 1)
     low, high = _t_interval(means, se2, dofs, confidence)
+    if episodes:  # a difference of two success rates lies in [-1, 1]; so does its interval
+        low, high = max(low, -1.0), min(high, 1.0)
     return Comparison(observed, low, high, float(p_value), float(min_p), len(common), pairs,
                       paired)
 

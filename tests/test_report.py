@@ -244,3 +244,25 @@ def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -
     assert "| Push | test-extra |" in report.table_markdown
     mgr = next(v for v in report.verdicts if v.claim.startswith("(2)") and v.task == "push")
     assert mgr.status == SUPPORTED and mgr.cells == ["push/env-1", "push/env-2", "push/env-3"]
+
+
+def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) -> None:
+    """While a screen is under way an arm may have fewer seeds than scratch: it is paired on
+    the seeds both have (one pair: no interval), and intervals stay within [-1, 1]."""
+    for seed in range(3):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.0, 0.1, 0.1, 0.05 * seed])
+    make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", 1, [0.9, 0.9, 0.9, 0.95],
+             digest="def67890", config={"action_l2": 1.0})
+    for seed in range(2):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.9, 0.9, 0.9, 1.0 - 0.1 * seed],
+                 digest="abc00000", config={"gamma": 0.9})
+    write_report(tmp_path, tmp_path / "out")
+    arms = pd.read_csv(tmp_path / "out" / "arms.csv").set_index(["arm", "checkpoint"])
+    one = arms.loc[("ddpg-her-mgr [action_l2=1]", 200)]
+    assert one.vs_scratch_seeds == 1 and one.vs_scratch_diff == pytest.approx(0.95 - 0.05)
+    assert np.isnan(one.vs_scratch_low) and one.vs_scratch_p == pytest.approx(0.5)
+    two = arms.loc[("ddpg-her-mgr [gamma=0.9]", 200)]
+    assert two.vs_scratch_seeds == 2 and two.vs_scratch_diff == pytest.approx(0.925)
+    assert -1.0 <= two.vs_scratch_low <= two.vs_scratch_high <= 1.0
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "one paired seed: no interval" in text and "(2 paired seeds)" in text
