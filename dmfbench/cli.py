@@ -6,7 +6,7 @@ import functools
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import click
 import typer
@@ -19,6 +19,12 @@ from .config import ALGOS, PROFILES
 from .envs import TASK_SPECS
 from .envs.tasks import paper_tasks
 from .exits import ExitCode, exit_code
+
+if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
+    from .grid import GridSpec, Outcome
+    from .jobs import Job
+    from .report import Report
+    from .training import CheckpointResult
 
 # Plain click help (rich_markup_mode=None): typer's rich help shows a <bool> metavar on every
 # flag and reads brackets in help text ([[variant]]) as markup.
@@ -374,7 +380,7 @@ def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> 
         return func(hook)
 
 
-def _print_checkpoints(title: str, rows: list[Any]) -> None:
+def _print_checkpoints(title: str, rows: list[CheckpointResult]) -> None:
     table = Table(title=escape(title))
     for col in ("checkpoint", "env steps", "success", "return (sparse)", "return (MGR)",
                 "env steps/s"):
@@ -490,7 +496,7 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None,
-               algos: str | None = None, primitives: str | None = None) -> Any:
+               algos: str | None = None, primitives: str | None = None) -> GridSpec:
     from .grid import GridSpec
     from .methods import TABLE_METHODS, split_arms
 
@@ -504,9 +510,9 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
                     variants_files=[str(variants.resolve())] if variants else [])
 
 
-def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, address: str | None,
+def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, address: str | None,
                   gpus_per_run: float, storage: str, retries: int, resume: bool,
-                  dry_run: bool = False) -> list[Any]:
+                  dry_run: bool = False) -> list[Outcome]:
     import os
 
     from .grid import BACKENDS, estimate, plan
@@ -530,9 +536,9 @@ def _run_grid_cli(grid: Any, out: Path, workers: int | None, backend: str, addre
                          resume)
 
 
-def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
+def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
                   address: str | None, gpus_per_run: float, storage: str, retries: int,
-                  resume: bool) -> list[Any]:
+                  resume: bool) -> list[Outcome]:
 
     from rich.progress import (
         BarColumn,
@@ -559,7 +565,7 @@ def _run_jobs_cli(jobs: list[Any], out: Path, workers: int | None, backend: str,
                                                   for j in jobs), finished=0, jobs=len(jobs))
         finished = {"n": 0}
 
-        def event(state: str, job: Any, detail: str) -> None:
+        def event(state: str, job: Job, detail: str) -> None:
             name = f"{job.spec.task}/{job.spec.env} {job.label} s{job.spec.seed}"
             if job.kind == "primitive":
                 name = f"primitive {job.spec.task}/{job.spec.env} s{job.spec.seed}"
@@ -636,7 +642,7 @@ def status_command(out: ResultsOpt = Path("results"),
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 
 
-def _print_report(report: Any) -> None:
+def _print_report(report: Report) -> None:
     console.print(f"[bold]Table I, measured (profile {report.profile})[/]")
     typer.echo(report.table_markdown)
     for verdict in report.verdicts:
@@ -657,7 +663,7 @@ def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None
 
     from .demo import run_demo, table
 
-    def event(state: str, job: Any, detail: str) -> None:
+    def event(state: str, job: Job, detail: str) -> None:
         if job.kind == "run":
             err_console.print(f"{state:>8} {job.spec.method} {job.folder.name}", highlight=False)
 

@@ -36,7 +36,7 @@ from .rundir import FAILED_MARK, MANIFEST, RunFolder
 from .runs import make_spec
 
 if TYPE_CHECKING:
-    from .config import RunSpec
+    from .config import RunSpec, TrainConfig
 
 PLAN = "grid.json"
 LOCKED_EXIT = int(ExitCode.LOCKED)
@@ -69,14 +69,14 @@ class Outcome:
 
 
 def primitive_job(results: Path, task: str, name: str, profile: str, seed: int,
-                  config: Any) -> Job:
+                  config: TrainConfig) -> Job:
     """The job that trains one primitive into the library."""
     return Job("primitive", primitive_spec(task, name, profile, seed, config),
                primitive_dir(results, task, name, profile, seed, config))
 
 
 def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str,
-                    seeds: Sequence[int], config: Any,
+                    seeds: Sequence[int], config: TrainConfig,
                     variants_files: Sequence[str] = ()) -> list[Job]:
     """Jobs that train the named primitives of a task for each seed (the library alone)."""
     jobs = [primitive_job(results, task, name, profile, seed, config)

@@ -17,11 +17,14 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .config import RunSpec, config_from_dict
 from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
 from .models import atomic_write_text
+
+if TYPE_CHECKING:  # training imports torch and SB3: a worker loads them only to train
+    from .training import CheckpointResult
 
 LOCK = ".lock"
 PROGRESS = "progress.json"
@@ -147,7 +150,7 @@ def read_progress(folder: Path) -> dict[str, Any] | None:
 
 def execute_job(job: Job, resume: bool = False,
                 on_progress: Callable[[int, int], None] | None = None,
-                log: Callable[[str], None] = lambda _: None) -> list[Any]:
+                log: Callable[[str], None] = lambda _: None) -> list[CheckpointResult]:
     """Train a job's folder under its lock, the one way every command trains a folder: a
     corrupt folder is set aside first, progress goes to ``progress.json`` (and
     ``on_progress``), a failure's traceback to ``errors.log`` before it is re-raised. Returns
