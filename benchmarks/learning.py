@@ -29,10 +29,10 @@ def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
                  f"eval_episodes={args.eval_episodes}", *args.set]
     spec = make_spec(args.method, args.task, args.env, seed, args.profile, overrides)
     if args.no_train:
-        from dmfbench.training import read_rows
+        from dmfbench.rundir import RunFolder
 
         folder = Path(args.results) / spec.run_id
-        rows = read_rows(folder) if (folder / "checkpoints.csv").exists() else []
+        rows = RunFolder(folder).rows() if (folder / "checkpoints.csv").exists() else []
         if not rows:  # a curve file rebuilt now would silently lose this seed's earlier rows
             print(f"[seed {seed}] no checkpoints in {folder}; this seed is left out",
                   file=sys.stderr, flush=True)

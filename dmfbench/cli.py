@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
     from .grid import GridSpec, Outcome
     from .jobs import Job
     from .report import Report
-    from .training import CheckpointResult
+    from .rundir import CheckpointResult
 
 # Plain click help (rich_markup_mode=None): typer's rich help shows a <bool> metavar on every
 # flag and reads brackets in help text ([[variant]]) as markup.

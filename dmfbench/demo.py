@@ -22,7 +22,6 @@ from .methods import parse_method
 from .primitives import needed_primitives
 from .rundir import RunFolder
 from .runs import make_spec
-from .training import read_rows
 
 PROFILE = "quick"
 TASK, ENV, SEED = "push", "env-1", 0
@@ -104,7 +103,7 @@ def table(arms: list[Arm]) -> str:
         if arm.outcome == "failed":
             lines.append(f"| {arm.label} | failed (see {arm.folder / 'errors.log'}) |")
             continue
-        rows = read_rows(arm.folder)
+        rows = RunFolder(arm.folder).rows()
         steps = steps or [r.env_steps for r in rows]
         lines.append(f"| {arm.label} | " + " | ".join(f"{r.success_rate:.2f}" for r in rows)
                      + " |")

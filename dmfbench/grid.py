@@ -32,7 +32,7 @@ from .methods import parse_arm, parse_method
 from .models import atomic_write_text
 from .primitives import needed_primitives, primitive_dir, primitive_spec
 from .results import ablation_label
-from .rundir import FAILED_MARK, MANIFEST, RunFolder
+from .rundir import CONFIG, FAILED_MARK, MANIFEST, MODEL_FILES, TIMING, RunFolder
 from .runs import make_spec
 
 if TYPE_CHECKING:
@@ -154,9 +154,9 @@ def measured_rates(results: Path, profile: str) -> dict[str, float]:
     import statistics
 
     samples: dict[str, list[float]] = {}
-    for timing in results.glob("*/timing.csv"):
+    for timing in results.glob(f"*/{TIMING}"):
         try:
-            record = json.loads((timing.parent / "config.json").read_text())
+            record = json.loads((timing.parent / CONFIG).read_text())
             if record.get("profile") != profile:
                 continue
             init = parse_method(str(record["method"])).init
@@ -300,7 +300,7 @@ def _ray_task(job_json: str, resume: bool, shared: bool,
             # its primitives as it would on the driver.
             local = root / Path(*folder.parts[-4:])
             local.mkdir(parents=True)
-            for name in ("model.safetensors", "model.json", "config.json"):
+            for name in (*MODEL_FILES, CONFIG):
                 (local / name).write_bytes(inputs[f"{folder}/{name}"])
             deps.append(local)
         job.folder, job.primitive_dirs = root / "run", deps
@@ -335,7 +335,7 @@ class RayBackend:
         inputs: dict[str, bytes] = {}
         if not self.shared:
             for folder in job.primitive_dirs:
-                for name in ("model.safetensors", "model.json", "config.json"):
+                for name in (*MODEL_FILES, CONFIG):
                     inputs[f"{folder}/{name}"] = (folder / name).read_bytes()
         return job, self.remote.remote(job.to_json(), resume, self.shared, inputs)
 
@@ -519,7 +519,7 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
 def _recorded_status(folder: Path) -> str:
     """The status ``config.json`` records, or '' when it cannot be read."""
     try:
-        record = json.loads((folder / "config.json").read_text())
+        record = json.loads((folder / CONFIG).read_text())
     except (OSError, ValueError):
         return ""
     return str(record.get("status", "")) if isinstance(record, dict) else ""
@@ -539,7 +539,7 @@ def folder_state(folder: Path) -> str:
         return "failed"
     if (folder / "state.json").exists():
         return "interrupted"
-    return "missing" if not (folder / "config.json").exists() else "interrupted"
+    return "missing" if not (folder / CONFIG).exists() else "interrupted"
 
 
 PLAN_FIELDS = {"kind": str, "folder": str, "task": str, "env": str, "method": str, "seed": int,
@@ -574,7 +574,7 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     if planned is None:
         planned = [{"kind": "run", "folder": str(p), "task": "?", "env": "?", "method": "?",
                     "seed": "?", "total_env_steps": 0}
-                   for p in sorted(results.iterdir()) if (p / "config.json").exists()] \
+                   for p in sorted(results.iterdir()) if (p / CONFIG).exists()] \
             if results.is_dir() else []
     rows = []
     for entry in planned:

@@ -23,8 +23,8 @@ from .config import RunSpec, config_from_dict
 from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
 from .models import atomic_write_text
 
-if TYPE_CHECKING:  # training imports torch and SB3: a worker loads them only to train
-    from .training import CheckpointResult
+if TYPE_CHECKING:
+    from .rundir import CheckpointResult
 
 LOCK = ".lock"
 PROGRESS = "progress.json"

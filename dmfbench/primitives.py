@@ -115,9 +115,7 @@ def list_library(results: Path) -> list[dict[str, Any]]:
         state = folder.state() or str(record.get("status", "incomplete"))
         success = None
         if state == "done":
-            from .training import read_rows
-
-            success = read_rows(meta.parent)[-1].success_rate
+            success = folder.rows()[-1].success_rate
         steps = final[-1] if final else 0
         if state != "done":
             from .jobs import read_progress

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .rundir import RunFolder
+from .rundir import CHECKPOINTS, CONFIG, MANIFEST, MODEL_FILES, RECORD_FILES, RunFolder
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -132,8 +132,7 @@ def load_results(root: Path) -> Results:
     frames, skipped, records = [], [], {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "primitives"):
         if ".corrupt-" in folder.name or not any(
-                (folder / name).exists() for name in ("config.json", "checkpoints.csv",
-                                                      "manifest.json")):
+                (folder / name).exists() for name in (CONFIG, CHECKPOINTS, MANIFEST)):
             continue
         table, record, reason = _read_run(folder)
         if table is None:
@@ -231,7 +230,6 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     Returns the folders written."""
     import shutil
 
-    from .rundir import MODEL_FILES, RECORD_FILES
 
     if not source.is_dir():
         raise ResultsError(f"results folder {source} does not exist")
@@ -251,7 +249,7 @@ def export_results(source: Path, target: Path, profile: str | None = None,
             continue
         destination = target / meta.parent.relative_to(source)
         destination.mkdir(parents=True, exist_ok=True)
-        for name in (*RECORD_FILES, *MODEL_FILES, "manifest.json"):
+        for name in (*RECORD_FILES, *MODEL_FILES, MANIFEST):
             if primitive.file(name).is_file():
                 shutil.copy2(primitive.file(name), destination / name)
         written.append(destination)

@@ -13,23 +13,45 @@ git without weights (the model files are then listed as not shipped, with their 
 
 from __future__ import annotations
 
+import csv
+import dataclasses
 import hashlib
+import io
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .models import atomic_write_text
+from .models import META as WEIGHTS_META
+from .models import WEIGHTS, atomic_write_text
 
 CONFIG, CHECKPOINTS, TIMING = "config.json", "checkpoints.csv", "timing.csv"
-WEIGHTS, WEIGHTS_META = "model.safetensors", "model.json"
 MANIFEST = "manifest.json"
 # Written in place of the failed record when even that cannot be written (a full disk).
 FAILED_MARK = "FAILED"
 RECORD_FILES = (CONFIG, CHECKPOINTS, TIMING)
 MODEL_FILES = (WEIGHTS, WEIGHTS_META)
 MANIFEST_VERSION = 1
+
+
+@dataclass
+class CheckpointResult:
+    """The evaluation of one checkpoint."""
+
+    label: int
+    env_steps: int
+    success_rate: float
+    sparse_return: float
+    mgr_return: float
+    eval_episodes: int
+    wall_s: float
+    steps_per_s: float
+
+
+CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
+                     "eval_episodes")
 
 
 def sha256(path: Path) -> str:
@@ -77,6 +99,45 @@ class RunFolder:
         if not isinstance(record, dict) or "status" not in record:
             raise ValueError(f"{self.config_path}: not a dmfbench run record")
         return record
+
+    # ------------------------------------------------------------------ rows
+
+    def rows(self) -> list[CheckpointResult]:
+        """The checkpoint rows, timing included when recorded; a ``ValueError`` naming the file
+        when one cannot be read."""
+        path = self.checkpoints_path
+        try:
+            with path.open() as handle:
+                rows = list(csv.DictReader(handle))
+            timing: dict[str, dict[str, str]] = {}
+            if self.file(TIMING).is_file():
+                path = self.file(TIMING)
+                with path.open() as handle:
+                    timing = {r["label"]: r for r in csv.DictReader(handle)}
+            path = self.checkpoints_path
+            return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
+                                     float(r["sparse_return"]), float(r["mgr_return"]),
+                                     int(r["eval_episodes"]),
+                                     float(timing.get(r["label"], {}).get("wall_s", "nan")),
+                                     float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
+                    for r in rows]
+        except (KeyError, TypeError, ValueError, UnicodeDecodeError, csv.Error) as exc:
+            raise ValueError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
+
+    def write_rows(self, rows: Sequence[CheckpointResult]) -> None:
+        """Rewrite ``checkpoints.csv`` (deterministic: the same seed and config give the same
+        bytes) and ``timing.csv`` (wall time and throughput, kept apart), each atomically."""
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            values = dataclasses.asdict(row)
+            writer.writerow({k: (round(values[k], 6) if isinstance(values[k], float) else values[k])
+                             for k in CHECKPOINT_FIELDS})
+        atomic_write_text(self.checkpoints_path, buffer.getvalue())
+        lines = ["label,env_steps,wall_s,steps_per_s"] + [
+            f"{r.label},{r.env_steps},{r.wall_s:.3f},{r.steps_per_s:.2f}" for r in rows]
+        atomic_write_text(self.file(TIMING), "\n".join(lines) + "\n")
 
     # -------------------------------------------------------------- manifest
 

@@ -12,7 +12,7 @@ from .jobs import Job
 from .methods import parse_method
 from .models import ensure_writable
 from .primitives import needed_primitives
-from .training import CheckpointResult, read_rows
+from .rundir import CheckpointResult, RunFolder
 
 ProgressHook = Callable[[str, int, int], None]
 
@@ -69,7 +69,7 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     backend = InProcessBackend(on_progress, log)
     outcomes = run_grid(jobs, backend, retries=0, resume=resume, on_event=on_event, poll_s=1.0)
     backend.raise_failure(outcomes)
-    return jobs[-1].folder, read_rows(jobs[-1].folder)
+    return jobs[-1].folder, RunFolder(jobs[-1].folder).rows()
 
 
 def _describe(job: Job) -> str:

@@ -8,10 +8,7 @@ checkpoint, wall time), ``checkpoints.csv`` (one row per checkpoint), the final 
 from __future__ import annotations
 
 import contextlib
-import csv
-import dataclasses
 import functools
-import io
 import json
 import platform
 import shutil
@@ -49,27 +46,20 @@ from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
 from .models import atomic_write_text, load_state, save_policy
 from .normalize import flatten_goal_obs
-from .rundir import FAILED_MARK, MANIFEST, RunFolder
+from .rundir import (
+    CHECKPOINTS,
+    CONFIG,
+    FAILED_MARK,
+    MANIFEST,
+    MODEL_FILES,
+    TIMING,
+    CheckpointResult,
+    RunFolder,
+)
 
-CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
-                     "eval_episodes")
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
 EVAL_SEED_BASE = 10_000
-
-
-@dataclass
-class CheckpointResult:
-    """The evaluation of one checkpoint."""
-
-    label: int
-    env_steps: int
-    success_rate: float
-    sparse_return: float
-    mgr_return: float
-    eval_episodes: int
-    wall_s: float
-    steps_per_s: float
 
 
 def resolve_device(name: str) -> str:
@@ -267,18 +257,6 @@ def evaluate(model: BaseAlgorithm, env: MGRWrapper, episodes: int) -> tuple[floa
             float(np.mean([e.mgr_return for e in results])))
 
 
-def write_checkpoints(path: Path, rows: Sequence[CheckpointResult]) -> None:
-    """Rewrite ``checkpoints.csv`` atomically."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        values = dataclasses.asdict(row)
-        writer.writerow({k: (round(values[k], 6) if isinstance(values[k], float) else values[k])
-                         for k in CHECKPOINT_FIELDS})
-    atomic_write_text(path, buffer.getvalue())
-
-
 def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], device: str,
                status: str, rows: Sequence[CheckpointResult], wall_s: float) -> dict[str, Any]:
     """The content of ``config.json``."""
@@ -317,43 +295,12 @@ def _check_finite(model: BaseAlgorithm) -> None:
                                    f"{model.num_timesteps}")
 
 
-def write_timing(path: Path, rows: Sequence[CheckpointResult]) -> None:
-    """Wall time and throughput per checkpoint (kept apart so checkpoints.csv is deterministic)."""
-    lines = ["label,env_steps,wall_s,steps_per_s"] + [
-        f"{r.label},{r.env_steps},{r.wall_s:.3f},{r.steps_per_s:.2f}" for r in rows]
-    atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def read_rows(folder: Path) -> list[CheckpointResult]:
-    """The checkpoint rows of a run folder, timing included when recorded; a ``ValueError``
-    naming the file when one cannot be read."""
-    path = folder / "checkpoints.csv"
-    try:
-        with path.open() as handle:
-            rows = list(csv.DictReader(handle))
-        timing: dict[str, dict[str, str]] = {}
-        if (folder / "timing.csv").is_file():
-            path = folder / "timing.csv"
-            with path.open() as handle:
-                timing = {r["label"]: r for r in csv.DictReader(handle)}
-        path = folder / "checkpoints.csv"
-        return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
-                                 float(r["sparse_return"]), float(r["mgr_return"]),
-                                 int(r["eval_episodes"]),
-                                 float(timing.get(r["label"], {}).get("wall_s", "nan")),
-                                 float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
-                for r in rows]
-    except (KeyError, TypeError, ValueError, UnicodeDecodeError, csv.Error) as exc:
-        raise ValueError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
-
-
 def _clear_partial(out: Path) -> None:
     from .snapshot import POINTER
 
     for path in out.glob("state-*"):
         shutil.rmtree(path, ignore_errors=True)
-    for name in ("checkpoints.csv", "timing.csv", POINTER, "model.safetensors", "model.json",
-                 MANIFEST, FAILED_MARK):
+    for name in (CHECKPOINTS, TIMING, POINTER, *MODEL_FILES, MANIFEST, FAILED_MARK):
         (out / name).unlink(missing_ok=True)
 
 
@@ -382,8 +329,7 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         model.logger.record("eval/sparse_return", sparse_ret)
         model.logger.record("eval/mgr_return", mgr_ret)
         model.logger.dump(model.num_timesteps)
-        write_checkpoints(out / "checkpoints.csv", rows)
-        write_timing(out / "timing.csv", rows)
+        RunFolder(out).write_rows(rows)
         if label != config.checkpoints[-1]:
             save_snapshot(model, out, label)
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
@@ -469,7 +415,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     pointer = read_pointer(out)
     if resume and pointer is not None:
         done_label = load_snapshot(model, out)
-        rows = [r for r in read_rows(out) if r.label <= done_label]
+        rows = [r for r in RunFolder(out).rows() if r.label <= done_label]
         log(f"resuming {run.run_id} after checkpoint {done_label} ({model.num_timesteps} env steps)")
     else:
         if pointer is not None:
@@ -481,7 +427,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
                       if rows and np.isfinite(rows[-1].steps_per_s) else 0.0)
     start = time.perf_counter() - previous_wall
     train_s = previous_train
-    atomic_write_text(out / "config.json", json.dumps(
+    atomic_write_text(out / CONFIG, json.dumps(
         run_record(run, method, primitive_dirs, device, "running", rows, previous_wall), indent=2))
     try:
         _train_checkpoints(model, run, out, eval_env, callbacks, rows, done_label, start,
@@ -493,7 +439,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         record["error"] = f"{type(exc).__name__}: {exc}"
         record["failed_at_env_step"] = int(model.num_timesteps)
         try:
-            atomic_write_text(out / "config.json", json.dumps(record, indent=2))
+            atomic_write_text(out / CONFIG, json.dumps(record, indent=2))
         except OSError:
             # The disk is full: a status written in place (a few bytes, no temporary file)
             # still tells `status` and the report that this run failed, not that it runs.
@@ -510,7 +456,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         "profile": run.profile, "algo": config.algo, "net_arch": list(config.net_arch),
         "obs_clip": config.obs_clip, "first_layer": first_layer if method.init != "dmf" else None,
         "env_steps": int(model.num_timesteps), "code_version": code_version()})
-    atomic_write_text(out / "config.json", json.dumps(
+    atomic_write_text(out / CONFIG, json.dumps(
         run_record(run, method, primitive_dirs, device, "done", rows,
                    time.perf_counter() - start), indent=2))
     RunFolder(out).write_manifest()  # last: the run is complete once this verifies

@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 
 from dmfbench.cli import app
 from dmfbench.evaluate import evaluate_run
+from dmfbench.rundir import RunFolder
 from dmfbench.runs import execute, make_spec
-from dmfbench.training import read_rows
 
 from .conftest import TINY
 
@@ -57,4 +57,4 @@ def test_evaluate_cli_other_variant_csv_and_errors(library: Path, tmp_path: Path
     assert bad.exit_code == 2 and "cannot evaluate" in bad.output
     assert runner.invoke(app, ["evaluate", "--run", str(folder), "--video", "x.avi"]
                          ).exit_code == 2
-    assert read_rows(folder)  # untouched
+    assert RunFolder(folder).rows()  # untouched
