@@ -167,9 +167,12 @@ def execute_job(job: Job, resume: bool = False,
         if job.is_complete():
             raise AlreadyComplete(f"{job.folder} is already complete")
         start = time.perf_counter()
+        first: list[int] = []  # env steps at this process's first report (a resumed run's start)
 
         def progress(steps: int, total: int) -> None:
-            write_progress(job.folder, steps, total, steps / max(time.perf_counter() - start, 1e-9))
+            first[:] = first or [steps]
+            rate = (steps - first[0]) / max(time.perf_counter() - start, 1e-9)
+            write_progress(job.folder, steps, total, rate)
             if on_progress is not None:
                 on_progress(steps, total)
 
