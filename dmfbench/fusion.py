@@ -206,6 +206,17 @@ class _DMFMixin:
     _dmf_terms: tuple[str, ...]
     _dmf_fuse_critic: bool
 
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, primitives: Sequence[PrimitiveWeights] = (),
+                 freeze_branches: bool = False, branch_norm: str = "own",
+                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
+                 **kwargs: Any) -> None:
+        # The DMF options are set before the Goal*Policy's constructor, which builds the actor
+        # and critic through make_actor/make_critic below.
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
+        super().__init__(observation_space, action_space, lr_schedule, *args,  # type: ignore[call-arg]
+                         **kwargs)
+
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
                  branch_norm: str, terms: Sequence[str] = FUSION_TERMS,
                  fuse_critic: bool = False) -> None:
@@ -267,27 +278,11 @@ class DMFPolicy(_DMFMixin, GoalTD3Policy):
 
     _fused_mlp = "mu"
 
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
-                 *args: Any, primitives: Sequence[PrimitiveWeights] = (),
-                 freeze_branches: bool = False, branch_norm: str = "own",
-                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
-                 **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-
 
 class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
     """DMF actor for SB3's SAC: the first layer of ``latent_pi`` becomes the fusion layer."""
 
     _fused_mlp = "latent_pi"
-
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
-                 *args: Any, primitives: Sequence[PrimitiveWeights] = (),
-                 freeze_branches: bool = False, branch_norm: str = "own",
-                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
-                 **kwargs: Any) -> None:
-        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
 
 
 def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, torch.Tensor],
