@@ -483,7 +483,13 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
 
     records = [r for r in results.records.values() if r.get("profile") == profile]
     seeds = sorted({int(s) for s in frame.seed.unique()})
-    versions = sorted({str(r.get("code_version")) for r in records})
+    counts: dict[str, int] = {}
+    for record in records:
+        counts[str(record.get("code_version"))] = counts.get(str(record.get("code_version")), 0) + 1
+    # One version is the protocol (a table from one training code); several are named with
+    # their run counts, so a mix is seen at once.
+    versions = sorted(counts) if len(counts) <= 1 else [
+        f"{v} ({n} run{'s' if n != 1 else ''})" for v, n in sorted(counts.items())]
     dated = max((str(r.get("updated_at", "")) for r in records), default="")
     distinct = sorted({str(b) for b in budgets.values()})
     header = [
@@ -491,7 +497,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"- runs: {frame.run_id.nunique()} ({len(methods)} methods); seeds: {seeds}",
         *(f"- budget of every method: {distinct[0]}" if len(distinct) == 1 else
           "- budgets: " + "; ".join(f"{t} {m}: {b}" for (t, m), b in sorted(budgets.items())),),
-        f"- code version: {', '.join(versions)}; latest result: {dated}",
+        f"- code version{'s' if len(versions) > 1 else ''}: {', '.join(versions)}; "
+        f"latest result: {dated}",
     ]
     if profile != "paper":
         header.append(f"- **These numbers come from the `{profile}` profile, a far smaller budget "

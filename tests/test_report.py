@@ -266,3 +266,16 @@ def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) ->
     assert -1.0 <= two.vs_scratch_low <= two.vs_scratch_high <= 1.0
     text = (tmp_path / "out" / "report.md").read_text()
     assert "one paired seed: no interval" in text and "(2 paired seeds)" in text
+
+
+def test_report_names_each_code_version_with_its_runs(tmp_path: Path) -> None:
+    """A table should come from one training code: a mix is shown with each version's count."""
+    for seed in range(2):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.1, 0.2, 0.3, 0.4])
+    folder = make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", 2, [0.1, 0.2, 0.3, 0.4])
+    record = json.loads((folder / "config.json").read_text())
+    (folder / "config.json").write_text(json.dumps({**record, "code_version": "other"}))
+    RunFolder(folder).write_manifest()
+    write_report(tmp_path, tmp_path / "out")
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "- code versions: other (1 run), test (2 runs);" in text
