@@ -45,7 +45,8 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
 
     import dmfbench  # noqa: F401
     from dmfbench.methods import parse_method
-    from dmfbench.training import NormalizerCallback, build_model, make_env
+    from dmfbench.normalize import NormalizerCallback
+    from dmfbench.training import build_model, make_env
 
     torch.set_num_threads(1)
     config = _settings(profile)
@@ -119,7 +120,8 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     from dmfbench.config import apply_overrides
     from dmfbench.methods import parse_method
     from dmfbench.models import save_policy
-    from dmfbench.training import NormalizerCallback, build_model, make_env
+    from dmfbench.normalize import NormalizerCallback
+    from dmfbench.training import build_model, make_env
 
     torch.set_num_threads(1)
     config = apply_overrides(_settings(profile), overrides or {})

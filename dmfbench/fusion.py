@@ -110,6 +110,27 @@ class PrimitiveWeights:
     # The first layer (weight, bias) of each of the primitive's Q-networks, for a fused critic.
     critic: tuple[tuple[torch.Tensor, torch.Tensor], ...] = ()
 
+    @classmethod
+    def from_state_dict(cls, state: dict[str, torch.Tensor], name: str,
+                        first_layer: str = "actor.mu.0", obs_clip: float = 5.0) -> PrimitiveWeights:
+        """From a Goal*Policy's state dict (a saved primitive's ``model.safetensors``):
+        ``first_layer`` names the actor's first layer (``actor.latent_pi.0`` for SAC)."""
+        critic: list[tuple[torch.Tensor, torch.Tensor]] = []
+        while f"critic.qf{len(critic)}.0.weight" in state:
+            q = len(critic)
+            critic.append((state[f"critic.qf{q}.0.weight"], state[f"critic.qf{q}.0.bias"]))
+        return cls(name=name, weight=state[f"{first_layer}.weight"],
+                   bias=state[f"{first_layer}.bias"], obs_mean=state["obs_normalizer.mean"],
+                   obs_std=state["obs_normalizer.std"], obs_clip=obs_clip, critic=tuple(critic))
+
+    @classmethod
+    def from_policy(cls, policy: GoalTD3Policy | GoalSACPolicy, name: str) -> PrimitiveWeights:
+        """From a trained policy, e.g. one a user trained with plain SB3 on their own task
+        (``DDPG(GoalTD3Policy, env, ...)`` learning with ``normalize.NormalizerCallback``)."""
+        first = "actor.latent_pi.0" if isinstance(policy, SACPolicy) else "actor.mu.0"
+        state = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+        return cls.from_state_dict(state, name, first, policy.obs_normalizer.clip)
+
     def first_layer(self) -> nn.Linear:
         """A fresh ``nn.Linear`` holding a copy of the primitive's first layer."""
         return _linear(self.weight, self.bias)
@@ -283,6 +304,15 @@ class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
     """DMF actor for SB3's SAC: the first layer of ``latent_pi`` becomes the fusion layer."""
 
     _fused_mlp = "latent_pi"
+
+
+def critic_from_primitive(policy: nn.Module, primitive_state: dict[str, torch.Tensor]) -> None:
+    """Start a DMF policy's critic (and its target) as one primitive's (``dmf_critic_init=
+    primitive``). The critic's input normaliser is the policy's shared one, so it takes the
+    primitive's statistics too: that critic reads inputs as the primitive saw them."""
+    critic = {k: v for k, v in primitive_state.items()
+              if k.startswith(("critic.", "critic_target."))}
+    policy.load_state_dict(critic, strict=False)
 
 
 def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, torch.Tensor],

@@ -81,8 +81,10 @@ def distances(achieved_goal: np.ndarray, desired_goal: np.ndarray, gripper_pos: 
 class MGRWrapper(gym.Wrapper):
     """Replace a Fetch variant's sparse reward by MGR (Eq. 4); ``compute_reward`` follows suit.
 
-    The wrapped env's ``info`` must hold ``gripper_pos`` and ``object_pos`` (dmfbench variants do),
-    and the env must expose ``obstacle_positions`` (k, 3) or put ``obstacle_pos`` in ``info``.
+    The gripper's position comes from ``info["gripper_pos"]`` (dmfbench variants put it there), else
+    from the first three entries of ``obs["observation"]``, where every gymnasium-robotics Fetch
+    task keeps it, so the stock ``FetchPush-v4`` works as it is. Obstacles: the env exposes
+    ``obstacle_positions`` (k, 3); without them the d_es term is absent.
     ``noise_std`` adds seeded Gaussian noise to d_og, d_oe and d_es (training only; use 0 to
     evaluate). Each step's ``info`` gains ``mgr_goal_free`` (the goal-free part, noise included),
     ``sparse_reward`` and the three distances.
@@ -135,6 +137,8 @@ class MGRWrapper(gym.Wrapper):
 
     def _augment(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> float:
         achieved, desired = obs["achieved_goal"], obs["desired_goal"]
+        if "gripper_pos" not in info:  # a stock Fetch env: the observation starts with it
+            info["gripper_pos"] = np.asarray(obs["observation"][:3], dtype=np.float64).copy()
         goal_free = float(self._goal_free(achieved, info["gripper_pos"]))
         info["mgr_goal_free"] = goal_free
         fetch: Any = self.env.unwrapped  # a GoalEnv: it has compute_reward

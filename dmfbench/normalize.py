@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
@@ -99,3 +100,15 @@ class GoalObsExtractor(BaseFeaturesExtractor):
         """Concatenate and (optionally) normalise."""
         x = torch.cat([observations[k].float().flatten(1) for k in GOAL_OBS_KEYS], dim=1)
         return x if self.normalizer is None else self.normalizer(x)
+
+
+class NormalizerCallback(BaseCallback):
+    """Feed every collected observation and goal to the policy's running normaliser: pass it to
+    ``learn`` (``model.learn(n, callback=NormalizerCallback())``), as dmfbench's runs do; without
+    it the normaliser keeps its initial statistics."""
+
+    def _on_step(self) -> bool:
+        normalizer = getattr(self.model.policy, "obs_normalizer", None)
+        if normalizer is not None:
+            normalizer.update(flatten_goal_obs(self.locals["new_obs"]))
+        return True

@@ -40,12 +40,13 @@ from .fusion import (
     GoalSACPolicy,
     GoalTD3Policy,
     PrimitiveWeights,
+    critic_from_primitive,
     head_from_primitive,
 )
 from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
 from .models import atomic_write_text, load_state, save_policy
-from .normalize import flatten_goal_obs
+from .normalize import NormalizerCallback
 from .rundir import (
     CHECKPOINTS,
     CONFIG,
@@ -113,16 +114,9 @@ def make_env(task: str, env_name: str, config: TrainConfig, *, mgr: bool,
 def primitive_weights(folder: Path) -> PrimitiveWeights:
     """Read the first actor layer and input statistics of a saved primitive."""
     state, meta = load_state(folder)
-    first = meta.get("first_layer", "actor.mu.0")
-    critic: list[tuple[Any, Any]] = []  # (weight, bias) tensors
-    while f"critic.qf{len(critic)}.0.weight" in state:
-        q = len(critic)
-        critic.append((state[f"critic.qf{q}.0.weight"], state[f"critic.qf{q}.0.bias"]))
-    return PrimitiveWeights(
-        name=str(meta.get("variant", folder.name)),
-        weight=state[f"{first}.weight"], bias=state[f"{first}.bias"],
-        obs_mean=state["obs_normalizer.mean"], obs_std=state["obs_normalizer.std"],
-        obs_clip=float(meta.get("obs_clip", 5.0)), critic=tuple(critic))
+    return PrimitiveWeights.from_state_dict(state, str(meta.get("variant", folder.name)),
+                                            meta.get("first_layer", "actor.mu.0"),
+                                            float(meta.get("obs_clip", 5.0)))
 
 
 def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
@@ -179,9 +173,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     elif method.init == "dmf":
         state, _ = load_state(primitive_dirs[0])
         if config.dmf_critic_init == "primitive":
-            critic = {k: v for k, v in state.items()
-                      if k.startswith(("critic.", "critic_target."))}
-            model.policy.load_state_dict(critic, strict=False)
+            critic_from_primitive(model.policy, state)
         if config.dmf_head == "primitive":
             if sac:
                 raise ValueError("dmf_head=primitive is built for ddpg and td3 actors")
@@ -189,16 +181,6 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
             head_from_primitive(policy.actor.mu, state, "actor.mu.", method.n_primitives)
             policy.actor_target.load_state_dict(policy.actor.state_dict())
     return model
-
-
-class NormalizerCallback(BaseCallback):
-    """Feed every collected observation and goal to the policy's running normaliser."""
-
-    def _on_step(self) -> bool:
-        normalizer = getattr(self.model.policy, "obs_normalizer", None)
-        if normalizer is not None:
-            normalizer.update(flatten_goal_obs(self.locals["new_obs"]))
-        return True
 
 
 class ProgressCallback(BaseCallback):
