@@ -164,6 +164,15 @@ def _scratch_for(label: str) -> str:
     return "ddpg-her-mgr" if _base_method(label).endswith("-mgr") else "ddpg-her"
 
 
+def _transfer_for(label: str) -> str:
+    """For a DMF arm, transfer learning with the same reward (the paper's other baseline, Fig. 5);
+    '' for any other arm."""
+    base = _base_method(label)
+    if not base.startswith("dmf"):
+        return ""
+    return "tl-mgr" if base.endswith("-mgr") else "tl"
+
+
 def _by_seed(rows: pd.DataFrame, label: str) -> dict[Any, dict[int, float]]:
     """One cell's success per seed for ``label``, in the form ``stats.compare`` takes."""
     chosen = rows[rows.method == label]
@@ -172,9 +181,9 @@ def _by_seed(rows: pd.DataFrame, label: str) -> dict[Any, dict[int, float]]:
 
 def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
     """Every arm (method or ablation label) of every cell at its first and last checkpoints,
-    against the from-scratch arm of its reward and, for an ablation, against the method it
-    varies: the difference of seed means, its 95% interval and the one-sided permutation p
-    (arm > reference), seeds paired when both have the same ones."""
+    against the from-scratch arm of its reward, a DMF arm also against TL of its reward, and an
+    ablation against the method it varies: the difference of seed means, its 95% interval and
+    the one-sided permutation p (arm > reference) on the seeds both have."""
     from .stats import compare
 
     rows = []
@@ -192,6 +201,7 @@ def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
                                        "checkpoint": checkpoint, "seeds": len(own),
                                        "success": mean, "ci_low": low, "ci_high": high}
                 for column, reference in (("scratch", _scratch_for(arm)),
+                                          ("transfer", _transfer_for(arm)),
                                           ("method", _base_method(arm))):
                     other = _by_seed(at, reference)["cell"]
                     # Pair the seeds both arms have: an arm still missing seeds is compared on
@@ -234,11 +244,13 @@ def arms_markdown(arms: pd.DataFrame) -> str:
     for (task, env), cell in arms.groupby(["task", "env"], sort=False):
         out += [f"**{task_title(task)} {env}**", "",
                 "| arm | checkpoint | seeds | success [95% CI] | vs scratch: difference "
-                "[95% CI], p | vs the method it varies |", "|---|---|---|---|---|---|"]
+                "[95% CI], p | vs TL (DMF arms) | vs the method it varies |",
+                "|---|---|---|---|---|---|---|"]
         for row in cell.itertuples(index=False):
             out.append(f"| {row.arm} | {row.checkpoint} | {row.seeds} | {_fmt(row.success, 2)} "
                        f"[{_fmt(row.ci_low, 2)}, {_fmt(row.ci_high, 2)}] | "
-                       f"{versus(row, 'scratch')} | {versus(row, 'method')} |")
+                       f"{versus(row, 'scratch')} | {versus(row, 'transfer')} | "
+                       f"{versus(row, 'method')} |")
         out.append("")
     return "\n".join(out)
 
@@ -522,7 +534,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "![aggregate](aggregate_iqm.png)", "",
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
-        "## Every arm against scratch and against the method it varies", "",
+        "## Every arm against scratch, TL and the method it varies", "",
         "Success at the first and last checkpoints; differences of seed means with 95% "
         "intervals and one-sided permutation p-values (arm above the reference), as in "
         "`arms.csv`. One arm's p-value is one test: read many side by side as a screen, not as "

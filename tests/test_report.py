@@ -279,3 +279,19 @@ def test_report_names_each_code_version_with_its_runs(tmp_path: Path) -> None:
     write_report(tmp_path, tmp_path / "out")
     text = (tmp_path / "out" / "report.md").read_text()
     assert "- code versions: other (1 run), test (2 runs);" in text
+
+
+def test_dmf_arms_are_compared_with_transfer_learning(tmp_path: Path) -> None:
+    """Item 6's question per cell: DMF against scratch and against TL of the same reward."""
+    for seed in range(3):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.0, 0.1, 0.2, 0.3])
+        make_run(tmp_path, "push", "env-1", "tl-mgr", seed, [0.8, 0.8, 0.9, 0.9])
+        make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.1, 0.2, 0.3, 0.4 + 0.1 * seed])
+    write_report(tmp_path, tmp_path / "out")
+    arms = pd.read_csv(tmp_path / "out" / "arms.csv").set_index(["arm", "checkpoint"])
+    dmf = arms.loc[("dmf3-mgr", 200)]
+    assert dmf.vs_transfer == "tl-mgr" and dmf.vs_transfer_seeds == 3
+    assert dmf.vs_transfer_diff == pytest.approx(0.5 - 0.9) and dmf.vs_transfer_p == 1.0
+    assert dmf.vs_scratch_diff == pytest.approx(0.5 - 0.3)
+    assert arms.loc[("tl-mgr", 200)].vs_transfer != arms.loc[("tl-mgr", 200)].vs_transfer  # NaN
+    assert "vs TL (DMF arms)" in (tmp_path / "out" / "report.md").read_text()
