@@ -144,6 +144,10 @@ def user_errors(func: F) -> F:
             return func(*args, **kwargs)
         except (typer.Exit, typer.Abort, click.exceptions.ClickException):
             raise  # typer.Exit is a RuntimeError: it must keep its own exit code
+        except KeyboardInterrupt:
+            err_console.print("interrupted: finished runs are kept, a partial run keeps its last "
+                              "checkpoint; the same command continues from there", highlight=False)
+            raise typer.Exit(130) from None  # 128 + SIGINT, as a shell reports Ctrl-C
         except Exception as exc:
             code = exit_code(exc)
             if code is None:

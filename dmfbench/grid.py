@@ -571,11 +571,9 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     if results.exists() and not results.is_dir():
         raise ValueError(f"--results {results}: is a file, not a results folder")
     planned = _read_plan(results)
-    if planned is None:
-        planned = [{"kind": "run", "folder": str(p), "task": "?", "env": "?", "method": "?",
-                    "seed": "?", "total_env_steps": 0}
-                   for p in sorted(results.iterdir()) if (p / CONFIG).exists()] \
-            if results.is_dir() else []
+    if planned is None:  # no grid ran here: every run folder, described by its own record
+        planned = [_entry_from_record(p) for p in sorted(results.iterdir())
+                   if (p / CONFIG).exists()] if results.is_dir() else []
     rows = []
     for entry in planned:
         folder = Path(entry["folder"])
@@ -585,6 +583,15 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
                      "state": state, "env_steps": _env_steps(folder, record),
                      "error": _last_error(folder) if state == "failed" else ""})
     return rows
+
+
+def _entry_from_record(folder: Path) -> dict[str, Any]:
+    record = _read_record_or_none(folder) or {}
+    planned = record.get("planned_env_steps") or {}
+    total = max((int(v) for v in planned.values()), default=0) if isinstance(planned, dict) else 0
+    return {"kind": "run", "folder": str(folder), "task": record.get("task", "?"),
+            "env": record.get("env", "?"), "method": record.get("method", "?"),
+            "seed": record.get("seed", "?"), "total_env_steps": total}
 
 
 def _read_record_or_none(folder: Path) -> dict[str, Any] | None:

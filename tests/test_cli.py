@@ -133,3 +133,34 @@ def test_every_option_has_help_and_choices_are_listed() -> None:
     assert "<bool>" not in text
     run_help = runner.invoke(app, ["run", "--help"], terminal_width=200).output
     assert f"[{'|'.join(TASK_SPECS)}]" in run_help and "[[variant]]" in run_help
+
+
+def test_ctrl_c_says_how_to_continue(capsys) -> None:
+    """Ctrl-C (KeyboardInterrupt) ends a command with 130 and one line saying what is kept."""
+    import pytest
+    import typer
+
+    from dmfbench.cli import user_errors
+
+    @user_errors
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(typer.Exit) as stop:
+        interrupted()
+    assert stop.value.exit_code == 130
+    assert "the same command continues" in capsys.readouterr().err
+
+
+def test_status_without_a_plan_reads_each_record(tmp_path) -> None:
+    """Run folders made by ``run`` (no grid plan): status names task, env, seed and budget."""
+    from tests.conftest import TINY
+
+    args = ["run", "--method", "ddpg-her", "--env", "env-3", "--out", str(tmp_path)]
+    for item in TINY:
+        args += ["--set", item]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    result = CliRunner().invoke(app, ["status", "--results", str(tmp_path), "--json"])
+    (row,) = json.loads(result.output)
+    assert (row["task"], row["env"], row["seed"], row["state"]) == ("push", "env-3", 0, "done")
+    assert row["env_steps"] == row["total_env_steps"] > 0
