@@ -93,7 +93,16 @@ def plan_run(spec: RunSpec, results: Path) -> list[Job]:
     prims = [primitive_job(results, spec.task, name, spec.profile, spec.seed, spec.config)
              for name in names]
     deps = [str(job.folder) for job in prims]
-    return [*prims, Job("run", spec, results / spec.run_id, [j.folder for j in prims], deps)]
+    return _without_idle_primitives(
+        [*prims, Job("run", spec, results / spec.run_id, [j.folder for j in prims], deps)])
+
+
+def _without_idle_primitives(jobs: list[Job]) -> list[Job]:
+    """Drop the primitive jobs that only complete runs depend on: a finished run whose
+    primitives are not in this library (exported results, say) needs nothing trained."""
+    runs = [j for j in jobs if j.kind == "run"]
+    wanted = {d for run in runs if not run.is_complete() for d in run.depends_on}
+    return [j for j in jobs if j.kind == "run" or j.key in wanted]
 
 
 def plan(grid: GridSpec, results: Path) -> list[Job]:
@@ -111,7 +120,7 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         for job in needed:
             primitives.setdefault(job.key, job)
         runs.append(run)
-    jobs = [*primitives.values(), *runs]
+    jobs = _without_idle_primitives([*primitives.values(), *runs])
     for job in jobs:
         job.variants_files = list(grid.variants_files)
     return jobs

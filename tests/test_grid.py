@@ -39,12 +39,13 @@ def local_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_local_grid_completes_then_skips(local_results: Path) -> None:
     results = local_results
-    jobs = plan(GRID, results)
-    assert [j.kind for j in jobs] == ["primitive", "primitive", "run", "run", "run", "run"]
     assert len(_checkpoints(results)) == 4
     assert {r["state"] for r in status_rows(results)} == {"done"}
-    again = run_grid(plan(GRID, results), LocalBackend(2))
-    assert [o.state for o in again] == ["skipped"] * 6
+    # Every run is complete: the plan holds them alone (no primitive is needed any more).
+    jobs = plan(GRID, results)
+    assert [j.kind for j in jobs] == ["run", "run", "run", "run"]
+    again = run_grid(jobs, LocalBackend(2))
+    assert [o.state for o in again] == ["skipped"] * 4
 
 
 def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> None:
@@ -98,7 +99,8 @@ def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) 
     assert _checkpoints(on_ray) == _checkpoints(local_results)
     record = json.loads(next(on_ray.glob("push_env-1_dmf2-mgr*/config.json")).read_text())
     assert record["status"] == "done"
-    assert [o.state for o in run_grid(plan(GRID, on_ray), RayBackend(None))] == ["skipped"] * 6
+    # All four runs complete: nothing needs the primitives, so the rerun plans the runs alone.
+    assert [o.state for o in run_grid(plan(GRID, on_ray), RayBackend(None))] == ["skipped"] * 4
 
 
 def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> None:

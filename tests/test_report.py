@@ -185,7 +185,8 @@ def test_reproduce_end_to_end(tmp_path: Path) -> None:
     assert "NOT comparable" in result.output
     assert (tmp_path / "report" / "smoke" / "report.md").is_file()
     again = CliRunner().invoke(app, args)
-    assert "0 done, 4 skipped" in again.output
+    # Both runs are complete, so their primitives are not even planned: two runs skipped.
+    assert "0 done, 2 skipped" in again.output
 
 
 def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> None:

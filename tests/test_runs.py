@@ -147,3 +147,23 @@ def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
     assert time.monotonic() - started >= 2.0
     assert any("being trained by another process; waiting" in m for m in messages)
     assert len(rows) == len(spec.config.checkpoints) and (folder / "manifest.json").exists()
+
+
+def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
+    """A finished DMF run whose primitives are not in the library (exported results) is reused
+    as it is: neither ``run`` nor a grid trains primitives nothing needs."""
+    import shutil
+
+    from dmfbench.grid import GridSpec, plan
+
+    spec = make_spec("dmf2-mgr", "push", "env-1", 0, "smoke", TINY)
+    folder, rows = execute(spec, tmp_path, log=lambda _: None)
+    shutil.rmtree(tmp_path / "primitives")
+    messages: list[str] = []
+    again, same = execute(spec, tmp_path, log=messages.append)
+    assert (again, same) == (folder, rows) and any("already complete" in m for m in messages)
+    assert not (tmp_path / "primitives").exists()
+    grid = GridSpec(methods=["dmf2-mgr"], tasks=["push"], envs=["env-1"], seeds=[0, 1],
+                    profile="smoke", overrides=TINY)
+    kinds = [(j.kind, j.spec.seed) for j in plan(grid, tmp_path)]
+    assert kinds == [("primitive", 1), ("primitive", 1), ("run", 0), ("run", 1)]
