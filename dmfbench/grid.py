@@ -120,7 +120,7 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         for job in needed:
             primitives.setdefault(job.key, job)
         runs.append(run)
-    jobs = _without_idle_primitives([*primitives.values(), *runs])
+    jobs = [*primitives.values(), *runs]  # plan_run has left out primitives nothing needs
     for job in jobs:
         job.variants_files = list(grid.variants_files)
     return jobs
