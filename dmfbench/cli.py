@@ -477,12 +477,13 @@ def primitives_list(out: ResultsOpt = Path("results"),
         return
     table = Table(title=escape(f"primitives in {out / 'primitives'}"))
     for col in ("task", "variant", "seed", "profile", "status", "env steps", "final success",
-                "key"):
+                "trained until", "key"):
         table.add_column(col)
     for r in rows:
         success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
+        until = "budget" if r["until_success"] is None else f"success {r['until_success']:.2f}"
         _add_row(table, r["task"], r["variant"], r["seed"], r["profile"], r["status"],
-                 r["env_steps"], success, r["key"])
+                 r["env_steps"], success, until, r["key"])
     console.print(table)
 
 

@@ -34,9 +34,12 @@ SECTIONS = ("budget", "learner", "exploration", "ddpg", "her", "mgr", "primitive
 ALGO_SECTIONS = {"ddpg": ("exploration", "ddpg"), "td3": ("exploration",), "sac": ()}
 
 
-def _in(section: str, default: Any) -> Any:
+def _in(section: str, default: Any, *, added_later: bool = False) -> Any:
+    """A config field of ``section``. ``added_later`` marks a field added after results were
+    shipped: it is left out of run and primitive identities while it holds its default, so
+    adding an option never re-keys (and so never retrains) what exists."""
     assert section in SECTIONS, section
-    return field(default=default, metadata={"section": section})
+    return field(default=default, metadata={"section": section, "added_later": added_later})
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,12 @@ class TrainConfig:
     epoch_steps: int = _in("budget", 5000)
     checkpoints: tuple[int, ...] = _in("budget", PAPER_CHECKPOINTS)
     eval_episodes: int = _in("budget", 100)
+    # A stopping rule: training ends at the first checkpoint, from label ``stop_from`` on, whose
+    # evaluation reaches ``stop_success`` (0: every checkpoint is trained). The run is complete
+    # with fewer rows than checkpoints. Primitives use it to train until competent (below); the
+    # table's runs never do, so that every method is compared at the same budgets.
+    stop_success: float = _in("budget", 0.0, added_later=True)
+    stop_from: int = _in("budget", 0, added_later=True)
     # Learner (SB3 DDPG by default; td3 and sac use the same networks and buffer).
     algo: str = _in("learner", "ddpg")
     net_arch: tuple[int, ...] = _in("learner", (256, 256, 256))
@@ -84,6 +93,11 @@ class TrainConfig:
     primitive_steps: int = _in("primitives", 1_000_000)
     primitive_reward: str = _in("primitives", "sparse")
     primitive_set: tuple[str, ...] = _in("primitives", ())
+    # Train a primitive until competent: past ``primitive_steps``, training goes on (in steps of
+    # a quarter of it) until its evaluation reaches ``primitive_min_success``, up to
+    # ``primitive_max_steps`` (whole quarters; 0 or 0.0: ``primitive_steps`` exactly).
+    primitive_min_success: float = _in("primitives", 0.0, added_later=True)
+    primitive_max_steps: int = _in("primitives", 0, added_later=True)
     # Transfer learning's source primitive.
     tl_source: str = _in("tl", "p1")
     # DMF choices the paper leaves open.
@@ -112,9 +126,18 @@ class TrainConfig:
         """JSON-ready dict (tuples as lists)."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
+    def identity_dict(self) -> dict[str, Any]:
+        """``to_dict`` less the fields added later that hold their defaults: what names a run."""
+        data = self.to_dict()
+        for f in dataclasses.fields(self):
+            if f.metadata["added_later"] and getattr(self, f.name) == f.default:
+                del data[f.name]
+        return data
+
     def digest(self) -> str:
         """Short hash of the full config; runs with different configs never share a folder."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+        text = json.dumps(self.identity_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def fields_in(*sections: str) -> tuple[str, ...]:
@@ -144,10 +167,13 @@ PROFILES: dict[str, TrainConfig] = {
     # MGR: sparse ones have not learned to push by 100k steps, so fusing them would test nothing.
     # Primitives get their own budget and recipe: 150k env steps of MGR (docs/LEARNING.md: 0.9
     # success on push env-1 by 50-80k in 2 of 3 seeds without the action penalty), so that DMF
-    # fuses competent models, not half-trained ones.
+    # fuses competent models, not half-trained ones; one below 0.9 then trains on, up to 300k
+    # (docs/TABLE.md: at 150k, 7 of the 9 push primitives reach 0.9; p2, the light block on
+    # the slipperier surface, is unstable on two seeds).
     "quick": dataclasses.replace(
         _PAPER, epoch_steps=500, eval_episodes=50, primitive_steps=150_000, net_arch=(256, 256),
-        buffer_size=200_000, primitive_reward="mgr"),
+        buffer_size=200_000, primitive_reward="mgr", primitive_min_success=0.9,
+        primitive_max_steps=300_000),
     "paper": _PAPER,
 }
 
@@ -252,6 +278,17 @@ def validate(config: TrainConfig) -> TrainConfig:
         raise ValueError("gamma must be in (0, 1) and tau in (0, 1]")
     if config.primitive_steps < 4:
         raise ValueError(f"primitive_steps={config.primitive_steps}: at least 4 (four checkpoints)")
+    for name in ("stop_success", "primitive_min_success"):
+        if not 0.0 <= getattr(config, name) <= 1.0:
+            raise ValueError(f"{name}={getattr(config, name)}: must be in [0, 1] (0: no rule)")
+    if config.stop_from < 0:
+        raise ValueError(f"stop_from={config.stop_from}: must be >= 0 (a checkpoint label)")
+    if config.primitive_max_steps < 0:
+        raise ValueError(f"primitive_max_steps={config.primitive_max_steps}: must be >= 0 "
+                         "(0: primitive_steps exactly)")
+    if config.primitive_max_steps > MAX_ENV_STEPS:
+        raise ValueError(f"primitive_max_steps = {config.primitive_max_steps} env steps: at "
+                         f"most {MAX_ENV_STEPS:.0e}")
     for item in config.primitive_set:
         key, _, value = item.partition("=")
         if not value or key.startswith("primitive_") or key not in _FIELD_NAMES:
@@ -373,7 +410,7 @@ class RunSpec:
         relevant = dataclasses.replace(self.config, **{
             name: getattr(defaults, name) for name in unread_fields(method.name, self.config.algo)})
         names = needed_primitives(method, self.task, self.config, self.primitives)
-        return {"config": relevant.to_dict(),
+        return {"config": relevant.identity_dict(),
                 "variant": get_variant(self.task, self.env).to_dict(),
                 "primitives": list(self.primitives) if self.primitives is not None else None,
                 "primitive_variants": [get_variant(self.task, n).to_dict() for n in names]}

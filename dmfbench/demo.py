@@ -19,7 +19,7 @@ from .config import get_profile
 from .grid import Outcome, primitive_job, run_grid
 from .jobs import Job
 from .methods import parse_method
-from .primitives import needed_primitives
+from .primitives import needed_primitives, primitive_recipe
 from .rundir import RunFolder
 from .runs import make_spec
 
@@ -49,8 +49,9 @@ class Arm:
     outcome: str
 
 
-def plan(out: Path, profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES) -> list[Job]:
-    """The primitive jobs (already complete once copied) and the four runs."""
+def plan(out: Path, source: Path, profile: str = PROFILE,
+         overrides: Sequence[str] = OVERRIDES) -> list[Job]:
+    """The primitive jobs (already complete once copied from ``source``) and the four runs."""
     get_profile(profile)
     primitive_jobs: dict[str, Job] = {}
     runs = []
@@ -58,7 +59,10 @@ def plan(out: Path, profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES
         spec = make_spec(method, TASK, ENV, SEED, profile, [*overrides, *extra])
         deps = []
         for name in needed_primitives(parse_method(method), TASK, spec.config, None):
-            job = primitive_job(out, TASK, name, profile, SEED, spec.config)
+            # The recipe as the shipped library resolves it (a primitive trained before the
+            # competence rule that reached it serves as it is).
+            recipe = primitive_recipe(source, TASK, name, profile, SEED, spec.config)
+            job = primitive_job(out, TASK, name, profile, SEED, recipe)
             primitive_jobs.setdefault(job.key, job)
             deps.append(job.folder)
         runs.append(Job("run", spec, out / spec.run_id, deps, [str(d) for d in deps]))
@@ -84,8 +88,9 @@ def run_demo(out: Path, workers: int, source: Path | None = None,
              profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES) -> list[Arm]:
     """Train the four arms into ``out`` (complete ones are reused) and return them; another
     ``profile`` and ``overrides`` (with primitives trained for them in ``source``) for tests."""
-    jobs = plan(out, profile, overrides)
-    copy_primitives(jobs, source or shipped_results())
+    source = source or shipped_results()
+    jobs = plan(out, source, profile, overrides)
+    copy_primitives(jobs, source)
     from .grid import LocalBackend
 
     outcomes: list[Outcome] = run_grid(jobs, LocalBackend(workers), on_event=on_event)

@@ -30,7 +30,7 @@ from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_arm, parse_method
 from .models import atomic_write_text
-from .primitives import needed_primitives, primitive_dir, primitive_spec
+from .primitives import needed_primitives, primitive_dir, primitive_recipe, primitive_spec
 from .results import ablation_label
 from .rundir import CONFIG, FAILED_MARK, MANIFEST, MODEL_FILES, TIMING, RunFolder
 from .runs import make_spec
@@ -71,8 +71,9 @@ class Outcome:
 def primitive_job(results: Path, task: str, name: str, profile: str, seed: int,
                   config: TrainConfig) -> Job:
     """The job that trains one primitive into the library."""
-    return Job("primitive", primitive_spec(task, name, profile, seed, config),
-               primitive_dir(results, task, name, profile, seed, config))
+    recipe = primitive_recipe(results, task, name, profile, seed, config)
+    return Job("primitive", primitive_spec(task, name, profile, seed, recipe),
+               primitive_dir(results, task, name, profile, seed, recipe))
 
 
 def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str,
@@ -144,11 +145,14 @@ class Estimate:
     workers: int
     rates: dict[str, float]
     measured: bool  # rates from this folder's timing.csv files, else the defaults
+    stoppable: int = 0  # jobs whose stopping rule may end them early: the steps are at most
 
     def __str__(self) -> str:
         source = "this results folder's timing.csv" if self.measured else "the reference machine"
         rates = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.rates.items()))
-        return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env steps: "
+        most = f" (at most: {self.stoppable} stop once competent)" if self.stoppable else ""
+        return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env "
+                f"steps{most}: "
                 f"~{self.core_hours:.1f} core-hours, ~{self.wall_hours:.1f} h on {self.workers} "
                 f"workers (env steps/s a core, from {source}: {rates})")
 
@@ -192,7 +196,8 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
     wall = max(core / max(workers, 1), chain)
     return Estimate(len(todo), sum(j.kind == "primitive" for j in todo),
                     sum(j.spec.config.checkpoint_steps()[-1] for j in todo), core / 3600,
-                    wall / 3600, workers, rates, bool(measured))
+                    wall / 3600, workers, rates, bool(measured),
+                    sum(j.spec.config.stop_success > 0 for j in todo))
 
 
 def write_plan(jobs: Sequence[Job], results: Path) -> None:

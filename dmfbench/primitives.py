@@ -24,19 +24,28 @@ from .rundir import RunFolder
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, and the primitives' own budget and recipe (applied by
 # primitive_config). primitive_reward stays: it is the primitive's own method.
-_USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set")
-# A primitive is evaluated at this many evenly spaced checkpoints (its learning curve).
+_USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set",
+                     "primitive_min_success", "primitive_max_steps")
+# A primitive is evaluated at this many evenly spaced checkpoints up to ``primitive_steps`` (its
+# learning curve), and at as many more of the same spacing as the competence rule allows.
 PRIMITIVE_CHECKPOINTS = 4
 
 
 def primitive_config(config: TrainConfig) -> TrainConfig:
     """The config a primitive is trained with: the run's, with the primitives' own recipe
-    (``primitive_set``) and budget (``primitive_steps`` env steps, at 4 checkpoints), whatever
-    the run's own ``epoch_steps`` and ``checkpoints``."""
+    (``primitive_set``) and budget (``primitive_steps`` env steps, at 4 checkpoints, then on to
+    ``primitive_max_steps`` until ``primitive_min_success`` is reached), whatever the run's own
+    ``epoch_steps`` and ``checkpoints``."""
     defaults = TrainConfig()
     reset: dict[str, Any] = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
-    reset["checkpoints"] = tuple(range(1, PRIMITIVE_CHECKPOINTS + 1))
-    reset["epoch_steps"] = config.primitive_steps // PRIMITIVE_CHECKPOINTS
+    epoch = config.primitive_steps // PRIMITIVE_CHECKPOINTS
+    last = PRIMITIVE_CHECKPOINTS
+    if config.primitive_min_success > 0:
+        last = max(last, config.primitive_max_steps // epoch)
+        reset["stop_success"] = config.primitive_min_success
+        reset["stop_from"] = PRIMITIVE_CHECKPOINTS
+    reset["checkpoints"] = tuple(range(1, last + 1))
+    reset["epoch_steps"] = epoch
     reset["eval_episodes"] = config.eval_episodes
     base = dataclasses.replace(config, **reset)
     return apply_overrides(base, list(config.primitive_set)) if config.primitive_set else base
@@ -46,7 +55,7 @@ def primitive_key(task: str, variant: str, profile: str, seed: int, config: Trai
     """Content address of a primitive: task, variant (its full spec), profile, seed, recipe."""
     payload = json.dumps({"task": task, "variant": variant, "profile": profile, "seed": seed,
                           "variant_spec": get_variant(task, variant).to_dict(),
-                          "config": primitive_config(config).to_dict()}, sort_keys=True)
+                          "config": primitive_config(config).identity_dict()}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
 
@@ -57,11 +66,35 @@ def primitive_spec(task: str, variant: str, profile: str, seed: int,
     return RunSpec(method, task, variant, seed, profile, primitive_config(config)).frozen()
 
 
+def _folder(results: Path, task: str, variant: str, profile: str, seed: int,
+            recipe: TrainConfig) -> Path:
+    key = primitive_key(task, variant, profile, seed, recipe)
+    return results / "primitives" / task / variant / key
+
+
+def primitive_recipe(results: Path, task: str, variant: str, profile: str, seed: int,
+                     config: TrainConfig) -> TrainConfig:
+    """The config whose primitive a run uses: ``config`` itself, or, under the competence rule,
+    ``config`` without it when the library holds a primitive trained without it that reached
+    ``primitive_min_success`` at ``primitive_steps``: the rule would train the same run and stop
+    at the same checkpoint, so that one is used as it is rather than trained again."""
+    if config.primitive_min_success <= 0 or is_complete(
+            _folder(results, task, variant, profile, seed, config)):
+        return config
+    plain = dataclasses.replace(config, primitive_min_success=0.0, primitive_max_steps=0)
+    folder = _folder(results, task, variant, profile, seed, plain)
+    rows = RunFolder(folder).rows() if is_complete(folder) else []
+    if rows and rows[-1].label == PRIMITIVE_CHECKPOINTS and \
+            rows[-1].success_rate >= config.primitive_min_success:
+        return plain
+    return config
+
+
 def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: int,
                   config: TrainConfig) -> Path:
-    """Where a primitive is (or will be) stored."""
-    key = primitive_key(task, variant, profile, seed, config)
-    return results / "primitives" / task / variant / key
+    """Where the primitive a run with ``config`` uses is (or will be) stored."""
+    recipe = primitive_recipe(results, task, variant, profile, seed, config)
+    return _folder(results, task, variant, profile, seed, recipe)
 
 
 def is_complete(folder: Path) -> bool:
@@ -121,9 +154,12 @@ def list_library(results: Path) -> list[dict[str, Any]]:
             from .jobs import read_progress
 
             steps = max(steps, int((read_progress(meta.parent) or {}).get("env_steps", 0)))
+        config = record.get("config") if isinstance(record.get("config"), dict) else {}
         rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
                      "seed": record.get("seed"), "profile": record.get("profile"),
                      "status": state, "final_success": success,
+                     # The competence rule it was trained under (None: a fixed budget).
+                     "until_success": config.get("stop_success") or None,
                      "env_steps": steps, "path": str(meta.parent)})
     return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 

@@ -245,7 +245,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
     import mujoco
     import stable_baselines3
 
-    return {
+    record: dict[str, Any] = {
         "run_id": run.run_id, "status": status, "method": run.method, "task": run.task,
         "env": run.env, "seed": run.seed, "profile": run.profile,
         "config": run.config.to_dict(), "config_digest": run.digest(),
@@ -268,6 +268,9 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "node": platform.node()},
     }
+    if reached_stop(run.config, rows) and rows[-1].label != run.config.checkpoints[-1]:
+        record["stopped_at"] = rows[-1].label  # the stopping rule ended training here
+    return record
 
 
 def _check_finite(model: BaseAlgorithm) -> None:
@@ -286,11 +289,20 @@ def _clear_partial(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+def reached_stop(config: TrainConfig, rows: Sequence[CheckpointResult]) -> bool:
+    """Whether the stopping rule ends training after the last of ``rows``: its checkpoint is
+    ``stop_from`` or later and its success reached ``stop_success``."""
+    return config.stop_success > 0 and bool(rows) and rows[-1].label >= config.stop_from \
+        and rows[-1].success_rate >= config.stop_success
+
+
 def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: MGRWrapper,
                        callbacks: list[BaseCallback], rows: list[CheckpointResult],
                        done_label: int, start: float, train_s: float,
                        log: Callable[[str], None]) -> None:
-    """Train to each remaining checkpoint, evaluate, record and snapshot."""
+    """Train to each remaining checkpoint, evaluate, record and snapshot, until the last
+    checkpoint or the one the stopping rule ends at (no snapshot there: a run interrupted
+    before its final save trains that checkpoint again and stops at it again)."""
     from .snapshot import save_snapshot
 
     config = run.config
@@ -312,11 +324,14 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         model.logger.record("eval/mgr_return", mgr_ret)
         model.logger.dump(model.num_timesteps)
         RunFolder(out).write_rows(rows)
-        if label != config.checkpoints[-1]:
+        if label != config.checkpoints[-1] and not reached_stop(config, rows):
             save_snapshot(model, out, label)
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
+        if reached_stop(config, rows):
+            log(f"stopping: success {success:.3f} reached stop_success={config.stop_success}")
+            break
 
 
 TENSORBOARD = "tb"

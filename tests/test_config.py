@@ -111,12 +111,15 @@ def test_options_an_algorithm_does_not_read_do_not_change_its_run() -> None:
 
 def test_run_identity_is_stable_across_code_versions() -> None:
     """The identity scheme names shipped and running results: it must not drift when the code
-    is reorganised (these hashes are those of the seventh session's ablation runs)."""
+    is reorganised or options are added (these hashes are those of the seventh session's
+    ablation runs, trained before ``quick`` had the primitives' competence rule, which their
+    records therefore lack)."""
     from dmfbench.runs import make_spec
 
     def digest(method: str, *options: str) -> str:
         return make_spec(method, "push", "env-1", 0, "quick",
-                         ["checkpoints=10,25,50", *options]).run_id.rsplit("_", 1)[1]
+                         ["checkpoints=10,25,50", "primitive_min_success=0",
+                          "primitive_max_steps=0", *options]).run_id.rsplit("_", 1)[1]
 
     assert digest("ddpg-her-mgr") == "6a64917f"
     assert digest("tl-mgr") == "6058722d"

@@ -138,8 +138,10 @@ def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None
                                       "-o", str(tmp_path), "--dry-run", "--workers", "2"])
     assert result.exit_code == 0, result.output
     first = result.output.splitlines()[0]
-    # 2 seeds x (ddpg-her + dmf2-mgr) runs and 2 seeds x 2 primitives.
-    assert first.startswith("plan: 8 jobs (4 primitives), 1,000,000 env steps: ~")
+    # 2 seeds x (ddpg-her + dmf2-mgr) runs of 100k and 2 seeds x 2 primitives of 150k to 300k
+    # (quick's competence rule).
+    assert first.startswith("plan: 8 jobs (4 primitives), 1,600,000 env steps (at most: 4 "
+                            "stop once competent): ~")
     assert "core-hours" in first and "on 2 workers" in first
     assert " s2: " in result.output and " s1: " not in result.output
     assert not any(tmp_path.iterdir())

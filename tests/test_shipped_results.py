@@ -60,7 +60,10 @@ def test_committed_primitives_verify_and_load(folder: str) -> None:
 @pytest.mark.parametrize("folder", PRIMITIVES)
 def test_committed_primitives_are_where_the_code_looks_for_them(folder: str) -> None:
     """The library's content addresses do not drift: the current code finds each shipped
-    primitive under the key it was trained under."""
+    primitive under the key it was trained under. One trained before the profile's competence
+    rule is found under the recipe without it, and serves the rule exactly when it reached the
+    rule's success (the rule would have stopped where it ended)."""
+    import dataclasses
     import json
 
     from dmfbench.config import get_profile
@@ -70,5 +73,14 @@ def test_committed_primitives_are_where_the_code_looks_for_them(folder: str) -> 
     record = json.loads((path / "config.json").read_text())
     profile = get_profile(record["profile"])
     root = ROOT / record["profile"]
-    assert primitive_dir(root, record["task"], record["env"], record["profile"], record["seed"],
-                         profile) == path
+
+    def found(config) -> bool:
+        return primitive_dir(root, record["task"], record["env"], record["profile"],
+                             record["seed"], config) == path
+
+    if record["config"].get("stop_success", 0.0) > 0:  # trained under the competence rule
+        assert found(profile)
+        return
+    assert found(dataclasses.replace(profile, primitive_min_success=0.0, primitive_max_steps=0))
+    final = RunFolder(path).rows()[-1].success_rate
+    assert found(profile) == (final >= profile.primitive_min_success)
