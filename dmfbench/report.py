@@ -101,12 +101,34 @@ def _cell_text(cells: pd.DataFrame, task: str, env: str, method: str, label: int
     return _fmt(float(row["mean"].iloc[0])) if len(row) else "–"
 
 
+def checkpoint_titles(frame: pd.DataFrame, labels: list[int]) -> dict[int, str]:
+    """Each checkpoint's column title: its label and, when every run has the same number behind
+    it, the env steps, e.g. ``50 (25k steps)``."""
+    titles = {}
+    for label in labels:
+        steps = {int(s) for s in frame.loc[frame.label == label, "env_steps"]}
+        titles[label] = (f"{label} ({_steps_text(steps.pop())} steps)" if len(steps) == 1
+                         else str(label))
+    return titles
+
+
+def _steps_text(steps: int) -> str:
+    """25000 -> 25k, 1000000 -> 1M, 12500 -> 12.5k."""
+    for unit, size in (("M", 1_000_000), ("k", 1_000)):
+        if steps >= size:
+            return f"{steps / size:g}{unit}"
+    return str(steps)
+
+
 def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int],
-                   rows: dict[str, list[str]] | None = None) -> str:
-    """Table I's layout in Markdown: rows task x env, columns method x checkpoint."""
+                   rows: dict[str, list[str]] | None = None,
+                   titles: dict[int, str] | None = None) -> str:
+    """Table I's layout in Markdown: rows task x env, columns method x checkpoint (``titles``:
+    each checkpoint's column title, its label by default)."""
     rows = rows or table_envs(cells)
+    titles = titles or {label: str(label) for label in labels}
     header = "| task | env | " + " | ".join(
-        f"{METHOD_TITLES.get(m, m)} {label}" for m in methods for label in labels) + " |"
+        f"{METHOD_TITLES.get(m, m)} {titles[label]}" for m in methods for label in labels) + " |"
     lines = [header, "|" + "---|" * (2 + len(methods) * len(labels))]
     for task, envs in rows.items():
         for env in envs:
@@ -294,9 +316,11 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
 
 
 def _save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Path]:
-    """PNG and SVG of a figure; SVG without a date, so the same results give the same files."""
+    """PNG and SVG of a figure; SVG without a date and with fixed element ids (matplotlib draws
+    them at random otherwise), so the same results give the same files."""
     import os
 
+    import matplotlib
     import matplotlib.pyplot as plt
 
     if layout:
@@ -306,7 +330,8 @@ def _save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Pa
         path = out / f"{stem}.{suffix}"
         tmp = out / f".{stem}.{os.getpid()}.tmp.{suffix}"  # then renamed: never half a picture
         try:
-            fig.savefig(tmp, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
+            with matplotlib.rc_context({"svg.hashsalt": stem}):
+                fig.savefig(tmp, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
             os.replace(tmp, path)
         except OSError as exc:
             tmp.unlink(missing_ok=True)
@@ -467,7 +492,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         atomic_write_text(path, text)
         files.append(path)
 
-    md_table = table_markdown(cells, table_methods, labels, rows)
+    md_table = table_markdown(cells, table_methods, labels, rows, checkpoint_titles(frame, labels))
     write("table.md", md_table)
     write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format=_float_text))

@@ -100,3 +100,25 @@ def test_every_readme_command_runs(workspace: Path) -> None:
                                         f"{result.stdout[-2000:]}{result.stderr[-2000:]}")
         ran.append(command)
     assert len(ran) >= 15, ran
+
+
+def test_the_readmes_figures_are_the_shipped_records() -> None:
+    """Every per-seed success the README's answer table shows is what the shipped records say
+    (seeds in order, checkpoints in column order), so the README cannot go stale or round a
+    number its own way."""
+    from dmfbench.results import load_results
+
+    section = README.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    assert rows, "the answer section has no table of arms"
+    frame = load_results(README.parent / "results" / "ablations").frame
+    labels = sorted(int(c) for c in frame.label.unique())
+    for line in rows:
+        cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
+        arm = re.match(r"`([^`]+)`", cells[0]).group(1)  # type: ignore[union-attr]
+        runs = frame[frame.method == arm].sort_values("seed")
+        assert not runs.empty, f"README arm {arm!r} has no shipped records"
+        assert len(cells) == 1 + len(labels), f"{arm}: one column per checkpoint {labels}"
+        for label, shown in zip(labels, cells[1:]):
+            measured = " / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
+            assert shown.replace("*", "") == measured, (arm, label)

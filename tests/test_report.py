@@ -296,3 +296,15 @@ def test_dmf_arms_are_compared_with_transfer_learning(tmp_path: Path) -> None:
     assert dmf.vs_scratch_diff == pytest.approx(0.5 - 0.3)
     assert arms.loc[("tl-mgr", 200)].vs_transfer != arms.loc[("tl-mgr", 200)].vs_transfer  # NaN
     assert "vs TL (DMF arms)" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
+    import pandas as pd
+
+    from dmfbench.report import checkpoint_titles
+
+    frame = pd.DataFrame({"label": [50, 50, 100, 100, 150],
+                          "env_steps": [25_000, 25_000, 50_000, 50_100, 1_000_000]})
+    # One budget behind a checkpoint: named; two (runs of another epoch_steps): the label alone.
+    assert checkpoint_titles(frame, [50, 100, 150]) == {50: "50 (25k steps)", 100: "100",
+                                                         150: "150 (1M steps)"}
