@@ -630,6 +630,7 @@ def status_command(out: ResultsOpt = Path("results"),
     Example: dmfbench status --results results
     """
     from .grid import status_rows
+    from .report import steps_text
 
     rows = status_rows(out)
     if as_json:
@@ -637,12 +638,15 @@ def status_command(out: ResultsOpt = Path("results"),
         return
     counts: dict[str, int] = {}
     table = Table(title=escape(f"grid status in {out}"))
-    for col in ("state", "kind", "task", "env", "method", "seed", "env steps", "error"):
+    errors = any(r["error"] for r in rows)
+    for col in ("state", "kind", "task", "env", "method", "seed", "env steps",
+                *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
+        steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
         _add_row(table, r["state"], r["kind"], r["task"], r["env"], r.get("label") or r["method"],
-                 r["seed"], f"{r['env_steps']}/{r['total_env_steps']}", r["error"])
+                 r["seed"], steps, *((r["error"],) if errors else ()))
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 

@@ -107,16 +107,20 @@ def checkpoint_titles(frame: pd.DataFrame, labels: list[int]) -> dict[int, str]:
     titles = {}
     for label in labels:
         steps = {int(s) for s in frame.loc[frame.label == label, "env_steps"]}
-        titles[label] = (f"{label} ({_steps_text(steps.pop())} steps)" if len(steps) == 1
+        titles[label] = (f"{label} ({steps_text(steps.pop())} steps)" if len(steps) == 1
                          else str(label))
     return titles
 
 
-def _steps_text(steps: int) -> str:
-    """25000 -> 25k, 1000000 -> 1M, 12500 -> 12.5k."""
-    for unit, size in (("M", 1_000_000), ("k", 1_000)):
-        if steps >= size:
-            return f"{steps / size:g}{unit}"
+def steps_text(steps: int) -> str:
+    """Env steps in short, to 3 digits: 25000 -> 25k, 1000000 -> 1M, 12345 -> 12.3k."""
+    units = ("", "k", "M", "G")
+    for power in range(len(units) - 1, 0, -1):
+        if steps >= 1000 ** power:
+            text = f"{steps / 1000 ** power:.3g}"
+            if "e" in text and power + 1 < len(units):  # 999,999 rounds to 1000k: 1M
+                return f"{steps / 1000 ** (power + 1):.3g}{units[power + 1]}"
+            return text + units[power]
     return str(steps)
 
 
