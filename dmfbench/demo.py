@@ -1,10 +1,11 @@
 """The main job of the quick start: DMF's effect in minutes, from shipped pretrained primitives.
 
 The three push primitives of seed 0 (MGR, ``quick`` profile: 150k env steps each, p2 trained on
-to 187.5k by the competence rule) ship in ``results/quick/primitives/``. The demo trains four arms on push env-1 for 15k env steps each
-(checkpoints at 5k, 10k and 15k, 50 evaluation episodes): training from scratch with MGR, the
-paper's DMF-3 + MGR, DMF-3 + MGR with the critic from p1 (``dmf_critic_init=primitive``) and
-transfer learning from p1, and prints their success side by side.
+to 187.5k by the competence rule) ship in ``results/quick/primitives/``. The demo trains four
+arms on push env-1 for 15k env steps each (checkpoints at 5k, 10k and 15k, 50 evaluation
+episodes): training from scratch with MGR, the paper's DMF-3 + MGR, DMF-3 + MGR with the critic
+from p1 (``dmf_critic_init=primitive``) and transfer learning from p1, and prints their success
+side by side.
 Everything it writes is an ordinary results folder (``dmfbench report`` reads it).
 """
 

@@ -345,7 +345,9 @@ def _save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Pa
     return paths
 
 
-STYLE_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+# Eleven markers against ten colours: a colour comes back with another marker (the 11th method
+# is blue like the 1st, but hexagons), so no two of 110 methods look alike.
+STYLE_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h")
 STYLE_LINES = ("-", "--", "-.", ":")
 
 
@@ -353,7 +355,8 @@ def _style(index: int) -> dict[str, Any]:
     """A colour, marker and line style per method, so overlapping lines stay visible."""
     import matplotlib
 
-    return {"color": matplotlib.colormaps["tab10"](index % 10), "marker": STYLE_MARKERS[index % 10],
+    return {"color": matplotlib.colormaps["tab10"](index % 10),
+            "marker": STYLE_MARKERS[index % len(STYLE_MARKERS)],
             "linestyle": STYLE_LINES[index % len(STYLE_LINES)], "markersize": 5,
             "markerfacecolor": "none", "linewidth": 1.4}
 
