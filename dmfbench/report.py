@@ -538,7 +538,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     distinct = sorted({str(b) for b in budgets.values()})
     header = [
         f"# dmfbench report: profile `{profile}`", "",
-        f"- runs: {frame.run_id.nunique()} ({len(methods)} methods); seeds: {seeds}",
+        f"- runs: {frame.run_id.nunique()} ({len(methods)} method{'s' if len(methods) != 1 else ''}); "
+        f"seeds: {seeds}",
         *(f"- budget of every method: {distinct[0]}" if len(distinct) == 1 else
           "- budgets: " + "; ".join(f"{t} {m}: {b}" for (t, m), b in sorted(budgets.items())),),
         f"- code version{'s' if len(versions) > 1 else ''}: {', '.join(versions)}; "
