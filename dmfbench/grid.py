@@ -30,7 +30,7 @@ from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job, is_locked, read_progress
 from .methods import parse_arm, parse_method
 from .models import atomic_write_text
-from .primitives import needed_primitives, primitive_dir, primitive_recipe, primitive_spec
+from .primitives import library_folder, needed_primitives, primitive_recipe, primitive_spec
 from .results import ablation_label
 from .rundir import CONFIG, FAILED_MARK, MANIFEST, MODEL_FILES, TIMING, RunFolder
 from .runs import make_spec
@@ -73,7 +73,7 @@ def primitive_job(results: Path, task: str, name: str, profile: str, seed: int,
     """The job that trains one primitive into the library."""
     recipe = primitive_recipe(results, task, name, profile, seed, config)
     return Job("primitive", primitive_spec(task, name, profile, seed, recipe),
-               primitive_dir(results, task, name, profile, seed, recipe))
+               library_folder(results, task, name, profile, seed, recipe))
 
 
 def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str,

@@ -66,8 +66,9 @@ def primitive_spec(task: str, variant: str, profile: str, seed: int,
     return RunSpec(method, task, variant, seed, profile, primitive_config(config)).frozen()
 
 
-def _folder(results: Path, task: str, variant: str, profile: str, seed: int,
-            recipe: TrainConfig) -> Path:
+def library_folder(results: Path, task: str, variant: str, profile: str, seed: int,
+                   recipe: TrainConfig) -> Path:
+    """The folder of the primitive of exactly ``recipe`` (no competence-rule reuse)."""
     key = primitive_key(task, variant, profile, seed, recipe)
     return results / "primitives" / task / variant / key
 
@@ -79,10 +80,10 @@ def primitive_recipe(results: Path, task: str, variant: str, profile: str, seed:
     ``primitive_min_success`` at ``primitive_steps``: the rule would train the same run and stop
     at the same checkpoint, so that one is used as it is rather than trained again."""
     if config.primitive_min_success <= 0 or is_complete(
-            _folder(results, task, variant, profile, seed, config)):
+            library_folder(results, task, variant, profile, seed, config)):
         return config
     plain = dataclasses.replace(config, primitive_min_success=0.0, primitive_max_steps=0)
-    folder = _folder(results, task, variant, profile, seed, plain)
+    folder = library_folder(results, task, variant, profile, seed, plain)
     rows = RunFolder(folder).rows() if is_complete(folder) else []
     if rows and rows[-1].label == PRIMITIVE_CHECKPOINTS and \
             rows[-1].success_rate >= config.primitive_min_success:
@@ -94,7 +95,7 @@ def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: in
                   config: TrainConfig) -> Path:
     """Where the primitive a run with ``config`` uses is (or will be) stored."""
     recipe = primitive_recipe(results, task, variant, profile, seed, config)
-    return _folder(results, task, variant, profile, seed, recipe)
+    return library_folder(results, task, variant, profile, seed, recipe)
 
 
 def is_complete(folder: Path) -> bool:

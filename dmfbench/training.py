@@ -324,12 +324,13 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         model.logger.record("eval/mgr_return", mgr_ret)
         model.logger.dump(model.num_timesteps)
         RunFolder(out).write_rows(rows)
-        if label != config.checkpoints[-1] and not reached_stop(config, rows):
+        stop = reached_stop(config, rows)
+        if label != config.checkpoints[-1] and not stop:
             save_snapshot(model, out, label)
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
-        if reached_stop(config, rows):
+        if stop:
             log(f"stopping: success {success:.3f} reached stop_success={config.stop_success}")
             break
 
