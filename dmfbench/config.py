@@ -98,8 +98,13 @@ class TrainConfig:
     # ``primitive_max_steps`` (whole quarters; 0 or 0.0: ``primitive_steps`` exactly).
     primitive_min_success: float = _in("primitives", 0.0, added_later=True)
     primitive_max_steps: int = _in("primitives", 0, added_later=True)
-    # Transfer learning's source primitive.
+    # Transfer learning's source primitive, and what it transfers: the whole policy (``all``,
+    # the TL arm of Figs. 5-6) or one part, the other starting from scratch (``actor`` or
+    # ``critic``: controls that say which part carries a transfer, e.g. whether DMF with the
+    # primitive's critic owes its jump-start to the critic alone). The shared input normaliser
+    # always starts from the primitive's statistics, which its weights read inputs by.
     tl_source: str = _in("tl", "p1")
+    tl_transfer: str = _in("tl", "all", added_later=True)
     # DMF choices the paper leaves open.
     dmf_freeze_branches: bool = _in("dmf", False)
     dmf_branch_norm: str = _in("dmf", "own")
@@ -212,6 +217,7 @@ _CHOICES = {
     "dmf_branch_norm": ("own", "target"),
     "dmf_critic_init": ("scratch", "primitive", "fused"),
     "dmf_head": ("scratch", "primitive"),
+    "tl_transfer": ("all", "actor", "critic"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
 }

@@ -306,13 +306,24 @@ class DMFSACPolicy(_DMFMixin, GoalSACPolicy):
     _fused_mlp = "latent_pi"
 
 
+def transfer_parts(policy: nn.Module, primitive_state: dict[str, torch.Tensor],
+                   parts: Sequence[str]) -> None:
+    """Start the named parts of a policy (``actor``, ``critic``), each with its target network,
+    as one primitive's; the others keep their fresh weights. The input normaliser is shared by
+    actor and critic, so it takes the primitive's statistics with either part: those weights
+    read inputs as the primitive saw them."""
+    unknown = set(parts) - {"actor", "critic"}
+    if unknown or not parts:
+        raise ValueError(f"parts {tuple(parts)}: a subset of actor, critic")
+    prefixes = tuple(f"{part}{suffix}." for part in parts for suffix in ("", "_target"))
+    policy.load_state_dict({k: v for k, v in primitive_state.items() if k.startswith(prefixes)},
+                           strict=False)
+
+
 def critic_from_primitive(policy: nn.Module, primitive_state: dict[str, torch.Tensor]) -> None:
     """Start a DMF policy's critic (and its target) as one primitive's (``dmf_critic_init=
-    primitive``). The critic's input normaliser is the policy's shared one, so it takes the
-    primitive's statistics too: that critic reads inputs as the primitive saw them."""
-    critic = {k: v for k, v in primitive_state.items()
-              if k.startswith(("critic.", "critic_target."))}
-    policy.load_state_dict(critic, strict=False)
+    primitive``), with the primitive's input statistics (:func:`transfer_parts`)."""
+    transfer_parts(policy, primitive_state, ("critic",))
 
 
 def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, torch.Tensor],

@@ -42,6 +42,7 @@ from .fusion import (
     PrimitiveWeights,
     critic_from_primitive,
     head_from_primitive,
+    transfer_parts,
 )
 from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
@@ -169,7 +170,10 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         return model  # the caller loads the run's own weights
     if method.init == "tl":
         state, _ = load_state(primitive_dirs[0])
-        model.policy.load_state_dict(state, strict=True)
+        if config.tl_transfer == "all":
+            model.policy.load_state_dict(state, strict=True)
+        else:
+            transfer_parts(model.policy, state, (config.tl_transfer,))
     elif method.init == "dmf":
         state, _ = load_state(primitive_dirs[0])
         if config.dmf_critic_init == "primitive":

@@ -52,6 +52,30 @@ def test_tl_starts_from_the_primitive(library: Path) -> None:
         torch.testing.assert_close(value, state[key])
 
 
+@pytest.mark.parametrize(("part", "fresh"), [("critic", "actor"), ("actor", "critic")])
+def test_tl_of_one_part_leaves_the_other_fresh(library: Path, part: str, fresh: str) -> None:
+    """``tl_transfer=critic`` (or ``actor``): that part and its target are the primitive's, the
+    other part is what a scratch run of the same seed starts with, the normaliser is the
+    primitive's."""
+    spec = make_spec("tl", "push", "env-1", 0, "smoke", [*TINY, f"tl_transfer={part}"])
+    source = Path(next(r["path"] for r in list_library(library) if r["variant"] == "p1"))
+    state, _ = load_state(source)
+    env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0)
+    model = build_model(parse_method("tl"), spec.config, env, 0, [source]).policy.state_dict()
+    scratch = build_model(parse_method("ddpg-her"), spec.config, env, 0).policy.state_dict()
+    moved = [k for k in model if k.startswith((f"{part}.", f"{part}_target."))
+             and ".normalizer." not in k]
+    kept = [k for k in model if k.startswith((f"{fresh}.", f"{fresh}_target."))
+            and ".normalizer." not in k]
+    assert moved and kept
+    for key in moved:
+        torch.testing.assert_close(model[key], state[key])
+    for key in kept:
+        torch.testing.assert_close(model[key], scratch[key])
+    assert not any(torch.equal(model[k], state[k]) for k in kept if k.endswith(".weight"))
+    torch.testing.assert_close(model["obs_normalizer.mean"], state["obs_normalizer.mean"])
+
+
 def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
     spec = make_spec("dmf2-mgr", "push", "env-1", 1, "smoke", TINY, ["p1", "p3"])
     # Seed 1 has no primitives yet: they are trained first.
