@@ -725,6 +725,44 @@ def report_command(results: ResultsOpt = Path("results"),
     typer.echo(f"report in {report.files[-1].parent}")
 
 
+@app.command("compare")
+@user_errors
+def compare_command(arm: Annotated[str, typer.Argument(
+                        help="an arm as in grid --methods, e.g. 'dmf3-mgr[dmf_critic_init=primitive]'")],
+                    reference: Annotated[str, typer.Argument(help="the arm to compare it with")],
+                    results: ResultsOpt = Path("results"), profile: OnlyProfileOpt = None,
+                    as_json: JsonOpt = False) -> None:
+    """ARM against REFERENCE in every cell and checkpoint both have: paired difference of
+    success over their common seeds, 95% interval, one-sided permutation p (ARM above).
+
+    Example: dmfbench compare "dmf3-mgr[dmf_critic_init=primitive]" tl-mgr --results results/ablations
+    """
+    import numpy as np
+    from rich import box
+
+    from .report import compare_results, steps_text
+
+    found = compare_results(results, arm, reference, profile)
+    rows = found.rows
+    if as_json:
+        typer.echo(json.dumps({"profile": found.profile, "arm": found.arm,
+                               "reference": found.reference,
+                               "rows": json.loads(rows.to_json(orient="records"))}, indent=2))
+        return
+    table = Table(title=escape(f"arm: {found.arm}; ref: {found.reference} (profile "
+                               f"{found.profile}; success over paired seeds, one-sided p: arm "
+                               "above ref)"), box=box.SIMPLE_HEAD)
+    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
+        table.add_column(col, no_wrap=True)
+    for r in rows.itertuples(index=False):
+        interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
+                    " (one seed: no interval)")
+        _add_row(table, f"{r.task} {r.env}", f"{r.checkpoint} ({steps_text(r.env_steps)})",
+                 r.seed_list,
+                 f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}", f"{r.p:.3f}")
+    console.print(table)
+
+
 @app.command("reproduce")
 @user_errors
 def reproduce_command(profile: ProfileOpt = "smoke",

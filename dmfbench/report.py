@@ -16,7 +16,7 @@ import pandas as pd
 from .envs import TASK_SPECS, list_variants
 from .methods import TABLE_METHODS
 from .models import atomic_write_text
-from .results import ResultsError, load_results, method_budgets, select
+from .results import ResultsError, arm_label, load_results, method_budgets, select
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
 from .verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, Verdict, judge
 
@@ -205,13 +205,80 @@ def _by_seed(rows: pd.DataFrame, label: str) -> dict[Any, dict[int, float]]:
     return {"cell": dict(zip(chosen.seed.astype(int), chosen.success_rate))}
 
 
+def _paired_difference(own: dict[int, float], other: dict[int, float],
+                       episodes: int | None) -> dict[str, Any]:
+    """``own`` minus ``other`` on the seeds both have: seeds, diff, its 95% interval (low, high)
+    and the one-sided permutation p (own > other). Pairing the common seeds means an arm still
+    missing seeds is compared on the ones it has, never against an unpaired mix."""
+    from .stats import compare
+
+    common = sorted(set(own) & set(other))
+    nan = float("nan")
+    if not common:
+        return {"seeds": 0, "diff": nan, "low": nan, "high": nan, "p": nan}
+    result = compare({"cell": {s: own[s] for s in common}},
+                     {"cell": {s: other[s] for s in common}}, episodes=episodes)
+    # One pair has no seed-to-seed spread: no interval (the p is then 0.5 or 1).
+    low, high = (result.ci_low, result.ci_high) if len(common) > 1 else (nan, nan)
+    return {"seeds": len(common), "diff": result.difference, "low": low, "high": high,
+            "p": result.p_value}
+
+
+def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
+    """``arm`` against ``reference`` (two labels of ``frame``) in every cell both have, at every
+    checkpoint: their seed means, the paired difference, its 95% interval and the one-sided
+    permutation p (arm > reference) on the seeds both have."""
+    episodes = int(frame["eval_episodes"].max()) if len(frame) else None
+    rows = []
+    for (task, env, label), at in frame.groupby(["task", "env", "label"]):
+        own, other = _by_seed(at, arm)["cell"], _by_seed(at, reference)["cell"]
+        pair = _paired_difference(own, other, episodes)
+        if not pair["seeds"]:
+            continue
+        common = sorted(set(own) & set(other))
+        rows.append({"task": task, "env": env, "checkpoint": int(label),
+                     "env_steps": int(at.env_steps.max()), "seeds": pair["seeds"],
+                     "seed_list": ",".join(map(str, common)),
+                     "arm": float(np.mean([own[s] for s in common])),
+                     "reference": float(np.mean([other[s] for s in common])),
+                     **{k: v for k, v in pair.items() if k != "seeds"}})
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class ArmComparison:
+    """Two arms of one results folder, compared (:func:`compare_arms`'s rows)."""
+
+    profile: str
+    arm: str
+    reference: str
+    rows: pd.DataFrame
+
+
+def compare_results(results: Path, arm: str, reference: str,
+                    profile: str | None = None) -> ArmComparison:
+    """Read ``results`` and compare two arms written as on the command line (``grid
+    --methods``); a one-line error names an arm with no complete runs and lists those present."""
+    frame, profile = select(load_results(results), profile)
+    present = sorted(frame.method.unique())
+    labels = []
+    for text in (arm, reference):
+        label = arm_label(text, profile)
+        if label not in present:
+            raise ResultsError(f"no complete runs of {label!r} in {results} (profile {profile}); "
+                               f"present: {'; '.join(present)}")
+        labels.append(label)
+    rows = compare_arms(frame, labels[0], labels[1])
+    if rows.empty:
+        raise ResultsError(f"{labels[0]!r} and {labels[1]!r} share no cell and seed in {results}")
+    return ArmComparison(profile, labels[0], labels[1], rows)
+
+
 def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
     """Every arm (method or ablation label) of every cell at its first and last checkpoints,
     against the from-scratch arm of its reward, a DMF arm also against TL of its reward, and an
     ablation against the method it varies: the difference of seed means, its 95% interval and
     the one-sided permutation p (arm > reference) on the seeds both have."""
-    from .stats import compare
-
     rows = []
     episodes = int(frame["eval_episodes"].max()) if len(frame) else None
     for (task, env), cell in frame.groupby(["task", "env"]):
@@ -229,23 +296,10 @@ def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
                 for column, reference in (("scratch", _scratch_for(arm)),
                                           ("transfer", _transfer_for(arm)),
                                           ("method", _base_method(arm))):
-                    other = _by_seed(at, reference)["cell"]
-                    # Pair the seeds both arms have: an arm still missing seeds is compared on
-                    # the ones it has, never against an unpaired mix of the reference's.
-                    common = sorted(set(own) & set(other))
-                    nan = float("nan")
-                    if reference == arm or not common:
-                        row.update({f"vs_{column}": "", f"vs_{column}_seeds": 0,
-                                    f"vs_{column}_diff": nan, f"vs_{column}_low": nan,
-                                    f"vs_{column}_high": nan, f"vs_{column}_p": nan})
-                        continue
-                    result = compare({"cell": {s: own[s] for s in common}},
-                                     {"cell": {s: other[s] for s in common}}, episodes=episodes)
-                    # One pair has no seed-to-seed spread: no interval (the p is then 0.5 or 1).
-                    low, high = (result.ci_low, result.ci_high) if len(common) > 1 else (nan, nan)
-                    row.update({f"vs_{column}": reference, f"vs_{column}_seeds": len(common),
-                                f"vs_{column}_diff": result.difference, f"vs_{column}_low": low,
-                                f"vs_{column}_high": high, f"vs_{column}_p": result.p_value})
+                    other = {} if reference == arm else _by_seed(at, reference)["cell"]
+                    pair = _paired_difference(own, other, episodes)
+                    row.update({f"vs_{column}": reference if pair["seeds"] else "",
+                                **{f"vs_{column}_{k}": v for k, v in pair.items()}})
                 rows.append(row)
     return pd.DataFrame(rows)
 

@@ -83,6 +83,19 @@ def ablation_label(record: dict) -> str:
     return f"{method} [{', '.join(changes)}]" if changes else method
 
 
+def arm_label(text: str, profile: str) -> str:
+    """The label a report gives the runs of an arm written as on the command line, e.g.
+    ``dmf3-mgr[dmf_critic_init=primitive]`` -> ``dmf3-mgr [dmf_critic_init=primitive]``: the
+    options are applied to the profile and named as :func:`ablation_label` names a run's."""
+    from .config import apply_overrides, get_profile
+    from .methods import parse_arm, parse_method
+
+    name, options = parse_arm(text)
+    parse_method(name)  # one-line error for an unknown method
+    config = apply_overrides(get_profile(profile), list(options))
+    return ablation_label({"method": name, "profile": profile, "config": config.to_dict()})
+
+
 def _show(value: object) -> str:
     if isinstance(value, list):
         return ",".join(map(str, value))

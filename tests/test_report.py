@@ -312,3 +312,30 @@ def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
 
     assert [steps_text(n) for n in (999, 12_345, 999_999, 2_500_000)] == ["999", "12.3k", "1M",
                                                                          "2.5M"]
+
+
+def test_compare_two_arms_written_as_on_the_command_line(tmp_path: Path) -> None:
+    """`dmfbench compare`: an ablation label found from grid-style text, paired on common seeds,
+    the JSON equal to the table's numbers; unknown arms are one-line errors listing those
+    present."""
+    for seed in range(3):
+        make_run(tmp_path, "push", "env-1", "tl-mgr", seed, [0.8, 0.8, 0.9, 0.9])
+        make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.1, 0.2, 0.3, 0.4 + 0.1 * seed],
+                 digest="b0000000", config={"dmf_critic_init": "primitive"})
+    make_run(tmp_path, "push", "env-1", "tl-mgr", 3, [0.0, 0.0, 0.0, 0.0])  # unpaired: left out
+    runner = CliRunner()
+    result = runner.invoke(app, ["compare", "dmf3-mgr[dmf_critic_init=primitive]", "tl-mgr",
+                                 "--results", str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    found = json.loads(result.output)
+    assert found["arm"] == "dmf3-mgr [dmf_critic_init=primitive]"
+    last = found["rows"][-1]
+    assert (last["checkpoint"], last["seeds"], last["seed_list"]) == (200, 3, "0,1,2")
+    assert last["diff"] == pytest.approx(0.5 - 0.9) and last["p"] == 1.0
+    assert last["reference"] == pytest.approx(0.9) and last["low"] < last["diff"] < last["high"]
+    table = runner.invoke(app, ["compare", "dmf3-mgr [dmf_critic_init=primitive]", "tl-mgr",
+                                "--results", str(tmp_path)])
+    assert table.exit_code == 0 and "-0.40 [" in table.output
+    missing = runner.invoke(app, ["compare", "dmf3-mgr", "tl-mgr", "--results", str(tmp_path)])
+    assert missing.exit_code != 0
+    assert "no complete runs of 'dmf3-mgr'" in missing.output and "present: " in missing.output
