@@ -42,7 +42,7 @@ def readme_commands() -> list[str]:
 def test_the_readme_shows_the_main_commands() -> None:
     shown = " ".join(readme_commands())
     for command in ("run", "grid", "report", "status", "reproduce", "export", "envs list",
-                    "primitives train", "render", "methods list"):
+                    "primitives train", "render", "methods list", "compare"):
         assert f"dmfbench {command}" in shown, command
 
 
@@ -60,6 +60,8 @@ def _as_test(command: str, workspace: Path) -> list[str]:
             arg = "smoke"
         if arg == "results" and args[i - 1] in ("-o", "--results", "--out"):
             arg = results
+        if arg.startswith("results/") and args[0] == "compare":
+            arg = str(README.parent / arg)  # read-only: the shipped records themselves
         if arg.startswith("results/") and args[i - 1] == "--to":
             arg = str(workspace / arg)
         if args[i - 1] in ("-o", "--output") and arg.endswith((".png", ".gif")):
