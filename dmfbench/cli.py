@@ -663,8 +663,9 @@ def _print_report(report: Report) -> None:
 @app.command("demo")
 @user_errors
 def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None) -> None:
-    """DMF's effect in minutes: scratch, DMF-3 (paper), DMF-3 (critic from p1) and TL on push
-    env-1, 15k env steps each, from the shipped pretrained primitives (seed 0), side by side.
+    """DMF's effect in minutes: scratch, DMF-3 (paper), DMF-3 (critic from p1), p1's critic
+    alone and TL on push env-1, 15k env steps each, from the shipped pretrained primitives
+    (seed 0), side by side.
 
     Example: dmfbench demo
     """

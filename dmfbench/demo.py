@@ -1,11 +1,12 @@
 """The main job of the quick start: DMF's effect in minutes, from shipped pretrained primitives.
 
 The three push primitives of seed 0 (MGR, ``quick`` profile: 150k env steps each, p2 trained on
-to 187.5k by the competence rule) ship in ``results/quick/primitives/``. The demo trains four
+to 187.5k by the competence rule) ship in ``results/quick/primitives/``. The demo trains five
 arms on push env-1 for 15k env steps each (checkpoints at 5k, 10k and 15k, 50 evaluation
 episodes): training from scratch with MGR, the paper's DMF-3 + MGR, DMF-3 + MGR with the critic
-from p1 (``dmf_critic_init=primitive``) and transfer learning from p1, and prints their success
-side by side.
+from p1 (``dmf_critic_init=primitive``), p1's critic with an actor from scratch
+(``tl_transfer=critic``: the screen's finding that the critic carries the transfer) and transfer
+learning from p1, and prints their success side by side.
 Everything it writes is an ordinary results folder (``dmfbench report`` reads it).
 """
 
@@ -32,6 +33,7 @@ ARMS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("ddpg-her-mgr", ()),
     ("dmf3-mgr", ()),
     ("dmf3-mgr", ("dmf_critic_init=primitive",)),
+    ("tl-mgr", ("tl_transfer=critic",)),
     ("tl-mgr", ()),
 )
 
@@ -52,7 +54,7 @@ class Arm:
 
 def plan(out: Path, source: Path, profile: str = PROFILE,
          overrides: Sequence[str] = OVERRIDES) -> list[Job]:
-    """The primitive jobs (already complete once copied from ``source``) and the four runs."""
+    """The primitive jobs (already complete once copied from ``source``) and the arms' runs."""
     get_profile(profile)
     primitive_jobs: dict[str, Job] = {}
     runs = []
@@ -87,7 +89,7 @@ def copy_primitives(jobs: list[Job], source: Path) -> None:
 def run_demo(out: Path, workers: int, source: Path | None = None,
              on_event: Callable[[str, Job, str], None] = lambda *_: None,
              profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES) -> list[Arm]:
-    """Train the four arms into ``out`` (complete ones are reused) and return them; another
+    """Train the arms into ``out`` (complete ones are reused) and return them; another
     ``profile`` and ``overrides`` (with primitives trained for them in ``source``) for tests."""
     source = source or shipped_results()
     jobs = plan(out, source, profile, overrides)

@@ -1,4 +1,4 @@
-"""The demo trains its four arms from shipped primitives and prints them side by side (here on
+"""The demo trains its arms from shipped primitives and prints them side by side (here on
 the smoke budget, with the session's primitive library standing in for the shipped one)."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ def test_demo_from_shipped_primitives(library: Path, tmp_path: Path) -> None:
                     overrides=[*TINY, "checkpoints=1,2"])
     assert [a.outcome for a in arms] == ["done"] * len(ARMS)
     text = table(arms)
-    assert "dmf3-mgr [dmf_critic_init=primitive]" in text and "tl-mgr" in text
+    assert "dmf3-mgr [dmf_critic_init=primitive]" in text and "tl-mgr [tl_transfer=critic]" in text
     assert text.count("\n") == 2 + len(ARMS)
     # The primitives were copied, not retrained: the library's files, byte for byte.
     copied = sorted((tmp_path / "demo" / "primitives").glob("push/*/*/model.safetensors"))
