@@ -466,11 +466,12 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
     longest = max((len(label) for label in handles), default=1)
     columns = max(1, min(len(handles), int(width // (0.062 * longest + 0.55))))
     rows = -(-len(handles) // columns)
-    height += 0.2 * rows
+    height += 0.16 * rows  # a row of 8-point legend text
     fig.set_size_inches(width, height)
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=columns,
                fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, min(0.6, (0.15 + 0.2 * rows) / height), 1, 0.95))
+    # The top edge is the figure's: tight_layout leaves room for the suptitle itself.
+    fig.tight_layout(rect=(0, min(0.6, (0.15 + 0.16 * rows) / height), 1, 1))
     return _save_figure(fig, out, f"curves_{value}", layout=False)
 
 
