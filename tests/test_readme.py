@@ -104,23 +104,43 @@ def test_every_readme_command_runs(workspace: Path) -> None:
     assert len(ran) >= 15, ran
 
 
+def _answer_tables() -> list[list[str]]:
+    """The Markdown tables of the README's answer section, each a list of its lines."""
+    section = README.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
+    tables: list[list[str]] = [[]]
+    for line in section.splitlines():
+        if line.startswith("|"):
+            tables[-1].append(line)
+        elif tables[-1]:
+            tables.append([])
+    return [t for t in tables if t]
+
+
 def test_the_readmes_figures_are_the_shipped_records() -> None:
-    """Every per-seed success the README's answer table shows is what the shipped records say
-    (seeds in order, checkpoints in column order), so the README cannot go stale or round a
-    number its own way."""
+    """Every per-seed success the README's answer tables show is what the shipped records say
+    (seeds in order, checkpoints in column order): the screen's arms (a table headed "arm") in
+    `results/ablations/`, a Table I cell's (headed "push env-1") in `results/quick/`, so the README
+    cannot go stale or round a number its own way."""
     from dmfbench.results import load_results
 
-    section = README.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
-    rows = [line for line in section.splitlines() if line.startswith("| `")]
-    assert rows, "the answer section has no table of arms"
-    frame = load_results(README.parent / "results" / "ablations").frame
-    labels = sorted(int(c) for c in frame.label.unique())
-    for line in rows:
-        cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
-        arm = re.match(r"`([^`]+)`", cells[0]).group(1)  # type: ignore[union-attr]
-        runs = frame[frame.method == arm].sort_values("seed")
-        assert not runs.empty, f"README arm {arm!r} has no shipped records"
-        assert len(cells) == 1 + len(labels), f"{arm}: one column per checkpoint {labels}"
-        for label, shown in zip(labels, cells[1:]):
-            measured = " / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
-            assert shown.replace("*", "") == measured, (arm, label)
+    tables = _answer_tables()
+    heads = [t[0].strip("|").split("|")[0].strip() for t in tables]
+    assert "arm" in heads and "push env-1" in heads, heads
+    for head, lines in zip(heads, tables):
+        folder = "ablations" if head == "arm" else "quick"
+        frame = load_results(README.parent / "results" / folder).frame
+        if head != "arm":
+            task, env = head.split()
+            frame = frame[(frame.task == task) & (frame.env == env)]
+        labels = sorted(int(c) for c in frame.label.unique())
+        rows = [line for line in lines if line.startswith("| `")]
+        assert rows, f"the answer's table headed {head!r} has no arms"
+        for line in rows:
+            cells = [c.strip().strip("*") for c in line.strip("|").split("|")]
+            arm = re.match(r"`([^`]+)`", cells[0]).group(1)  # type: ignore[union-attr]
+            runs = frame[frame.method == arm].sort_values("seed")
+            assert not runs.empty, f"README arm {arm!r} has no shipped records in {folder}"
+            assert len(cells) == 1 + len(labels), f"{arm}: one column per checkpoint {labels}"
+            for label, shown in zip(labels, cells[1:]):
+                measured = " / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
+                assert shown.replace("*", "") == measured, (arm, label)
