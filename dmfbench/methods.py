@@ -40,9 +40,11 @@ class Method:
         """One line for ``dmfbench methods list``."""
         reward = "MGR reward (Eq. 4)" if self.uses_mgr else "sparse reward"
         if self.init == "scratch":
-            return f"DDPG + HER from scratch, {reward} (the paper's TFS arm when sparse)"
+            return f"DDPG + HER from scratch, {reward}" + (
+                "" if self.uses_mgr else " (the paper's TFS arm)")
         if self.init == "tl":
-            return f"transfer learning: actor and critic from one primitive, fine-tuned, {reward}"
+            return (f"transfer learning: actor and critic from one primitive (tl_source), "
+                    f"fine-tuned, {reward}; --set tl_transfer=critic or actor transfers one part")
         return (f"deep model fusion of the first layers of {self.n_primitives} primitives "
                 f"(Eq. 2), {reward}")
 
