@@ -87,6 +87,8 @@ def compare_with_paper(cells: pd.DataFrame) -> pd.DataFrame:
         ("yes" if lo <= p <= hi else "no") if np.isfinite(lo) and np.isfinite(hi) else "no interval"
         for p, lo, hi in zip(merged["paper"], merged["ci_low"], merged["ci_high"])]
     merged["seeds"] = merged["seeds"].fillna(0).astype(int)
+    # A cell with no runs has no budget: nullable integers, so the others stay whole numbers.
+    merged["env_steps"] = merged["env_steps"].astype("Int64")
     return merged[["task", "env", "method", "checkpoint", "paper", "mean", "ci_low", "ci_high",
                    "seeds", "difference", "paper_in_ci", "env_steps"]]
 
@@ -519,7 +521,8 @@ def _markdown_frame(frame: pd.DataFrame) -> str:
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in frame.itertuples(index=False):
         lines.append("| " + " | ".join(
-            _fmt(v) if isinstance(v, float) else ("–" if v is None else str(v)) for v in row)
+            _fmt(v) if isinstance(v, float) else ("–" if v is None or v is pd.NA else str(v))
+            for v in row)
             + " |")
     return "\n".join(lines) + "\n"
 

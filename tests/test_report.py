@@ -231,6 +231,10 @@ def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
     versus = pd.read_csv(tmp_path / "out" / "paper_vs_measured.csv")  # pandas' defaults
     assert set(versus.paper_in_ci) <= {"yes", "no", "no interval"}
     assert pd.api.types.is_string_dtype(versus.paper_in_ci)  # whether or not any CI exists
+    # Cells without runs have no budget; the others stay whole env steps (never "15000.0").
+    budgets = [line.rsplit(",", 1)[1] for line in
+               (tmp_path / "out" / "paper_vs_measured.csv").read_text().splitlines()[1:]]
+    assert "" in budgets and all(b == "" or b.isdigit() for b in budgets)
 
 
 def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -> None:
