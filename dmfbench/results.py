@@ -176,16 +176,18 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
     elif profile not in profiles:
         raise ResultsError(f"no runs of profile {profile!r}; present: {', '.join(profiles)}")
     frame = frame[frame["profile"] == profile]
-    # Runs of one label (a method, or a method with the config changes its label names) must
-    # share a config; ablations have their own labels and sit beside the method.
-    digests = frame.groupby(["task", "method"])["config_digest"].nunique()
+    # Runs of one label (a method, or a method with the config changes its label names) in one
+    # cell must share a config digest; ablations have their own labels and sit beside the
+    # method. The digest covers the variant's full spec, so it differs between cells by design,
+    # and within one it tells a redefined variant or changed checkpoints from the rest.
+    digests = frame.groupby(["task", "env", "method"])["config_digest"].nunique()
     mixed = digests[digests > 1]
     if not mixed.empty:
-        task, method = mixed.index[0]
-        rows = frame[(frame.task == task) & (frame.method == method)]
+        task, env, method = mixed.index[0]
+        rows = frame[(frame.task == task) & (frame.env == env) & (frame.method == method)]
         configs = ", ".join(sorted(rows["config_digest"].unique()))
-        raise ResultsError(f"{method} on {task} has runs with different configs ({configs}); "
-                           "report them from separate results folders")
+        raise ResultsError(f"{method} on {task} {env} has runs with different configs "
+                           f"({configs}); report them from separate results folders")
     check_budgets(frame)
     return frame.copy(), profile
 

@@ -273,6 +273,22 @@ def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) ->
     assert "one paired seed: no interval" in text and "(2 paired seeds)" in text
 
 
+def test_one_config_per_cell_not_per_task(tmp_path: Path) -> None:
+    """A run's config digest covers its variant, so one method's runs differ in digest from
+    cell to cell and report together; two configs under one label in one cell are an error."""
+    from dmfbench.results import ResultsError
+
+    for env, digest in (("env-1", "aaaa0001"), ("env-2", "aaaa0002")):
+        for seed in range(2):
+            make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.1, 0.2, 0.3, 0.4],
+                     digest=digest)
+    write_report(tmp_path, tmp_path / "out")
+    assert "| Push | env-2 | 0.100 |" in (tmp_path / "out" / "table.md").read_text()
+    make_run(tmp_path, "push", "env-2", "ddpg-her-mgr", 2, [0.1, 0.2, 0.3, 0.4], digest="bbbb0002")
+    with pytest.raises(ResultsError, match=r"ddpg-her-mgr on push env-2 .*aaaa0002, bbbb0002"):
+        write_report(tmp_path, tmp_path / "out2")
+
+
 def test_report_names_each_code_version_with_its_runs(tmp_path: Path) -> None:
     """A table should come from one training code: a mix is shown with each version's count."""
     for seed in range(2):
