@@ -227,14 +227,17 @@ class RunFolder:
 
     def export_records(self, target: Path) -> RunFolder:
         """Copy the record files into ``target`` with a manifest of their own; the model files
-        are listed under ``not_shipped`` with their sizes and hashes."""
+        are listed under ``not_shipped`` with their sizes and hashes (carried over when this
+        folder is itself an export, so a round trip through a results folder keeps them)."""
         if not self.is_complete():
             raise ValueError(f"{self.path}: not complete ({self.problems()})")
-        manifest = self.read_manifest()["files"]
+        manifest = self.read_manifest()
+        files, earlier = manifest["files"], manifest.get("not_shipped") or {}
         target.mkdir(parents=True, exist_ok=True)
         for name in RECORD_FILES:
             if self.file(name).is_file():
                 atomic_write_text(target / name, self.file(name).read_text())
         out = RunFolder(target)
-        out.write_manifest(RECORD_FILES, {n: manifest[n] for n in MODEL_FILES if n in manifest})
+        out.write_manifest(RECORD_FILES, {n: files.get(n, earlier.get(n)) for n in MODEL_FILES
+                                          if n in files or n in earlier})
         return out

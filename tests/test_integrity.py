@@ -292,6 +292,10 @@ def test_records_only_export_reports_and_verifies(finished: Path, tmp_path: Path
     assert not (exported.path / "model.safetensors").exists()
     manifest = exported.read_manifest()
     assert set(manifest["not_shipped"]) == {"model.safetensors", "model.json"}
+    # Exported again (a shipped record copied into a results folder and exported back): the
+    # weights' sizes and hashes are still on record, the manifest unchanged to the byte.
+    again = exported.export_records(tmp_path / "again" / finished.name)
+    assert again.file("manifest.json").read_bytes() == exported.file("manifest.json").read_bytes()
     _cut(exported.path / "checkpoints.csv", -3)
     assert not exported.is_complete()
 
