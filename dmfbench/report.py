@@ -16,7 +16,15 @@ import pandas as pd
 from .envs import TASK_SPECS, list_variants
 from .methods import TABLE_METHODS
 from .models import atomic_write_text
-from .results import ResultsError, arm_label, load_results, method_budgets, select
+from .results import (
+    ResultsError,
+    ablation_label,
+    arm_label,
+    load_results,
+    method_budgets,
+    primitive_records,
+    select,
+)
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
 from .verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, Verdict, judge
 
@@ -347,6 +355,45 @@ def _seed_scores(frame: pd.DataFrame, method: str, label: int | None = None,
     return {(t, e): g[value].to_numpy() for (t, e), g in scores.groupby(["task", "env"])}
 
 
+def compute_table(runs: list[dict], primitives: list[dict]) -> pd.DataFrame:
+    """What the results cost: per arm (and for the primitives), runs, env steps, hours of
+    training (each run's recorded wall time, summed: one process and one torch thread per run,
+    so about core-hours; time spent waiting for a shared core is included) and the median
+    env steps per second of a run, with the CPUs the records name."""
+    groups: dict[str, list[dict]] = {}
+    for record in runs:
+        groups.setdefault(ablation_label(record), []).append(record)
+    order = _method_order(sorted(groups))
+    if primitives:
+        groups["primitives"], order = primitives, [*order, "primitives"]
+    rows = []
+    for name in order:
+        steps = [max(map(int, r.get("checkpoint_env_steps", {}).values()), default=0)
+                 for r in groups[name]]
+        walls = [float(r.get("wall_s", 0.0)) for r in groups[name]]
+        rates = [n / w for n, w in zip(steps, walls) if w > 0]
+        cpus = sorted({str((r.get("host") or {}).get("cpu") or "not recorded")
+                       for r in groups[name]})
+        rows.append({"arm": name, "runs": len(steps), "env_steps": sum(steps),
+                     "hours": sum(walls) / 3600,
+                     "steps_per_s": float(np.median(rates)) if rates else float("nan"),
+                     "cpus": "; ".join(cpus)})
+    return pd.DataFrame(rows, columns=["arm", "runs", "env_steps", "hours", "steps_per_s", "cpus"])
+
+
+def compute_markdown(table: pd.DataFrame) -> str:
+    lines = ["| arm | runs | env steps | hours of training | env steps/s a run (median) | CPU |",
+             "|---|---|---|---|---|---|"]
+    for row in table.itertuples(index=False):
+        lines.append(f"| {row.arm} | {row.runs} | {row.env_steps:,} | {row.hours:.2f} | "
+                     f"{_fmt(row.steps_per_s, 0)} | {row.cpus} |")
+    total = table.hours.sum()
+    lines += ["", f"In all {table.runs.sum()} trainings, {table.env_steps.sum():,} env steps, "
+              f"{total:.1f} hours of training (about core-hours: each run is one process with "
+              "one torch thread; a run that shared its core counts its waiting too)."]
+    return "\n".join(lines) + "\n"
+
+
 def aggregate(frame: pd.DataFrame, label: int) -> pd.DataFrame:
     """Per method: IQM of success over cells and seeds at ``label``, stratified bootstrap CI."""
     rows = []
@@ -584,6 +631,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "verdicts": [v.to_dict() for v in judged]}, indent=2, default=str))
 
     records = [r for r in results.records.values() if r.get("profile") == profile]
+    compute = compute_table(records, primitive_records(results_dir, profile))
     seeds = sorted({int(s) for s in frame.seed.unique()})
     counts: dict[str, int] = {}
     for record in records:
@@ -633,6 +681,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "seeds, 0.031 at 5): there the interval says more.", "", arms_markdown(arms),
         "## Curves", "", "![success](curves_success_rate.png)", "",
         "![return](curves_sparse_return.png)", "", "![MGR return](curves_mgr_return.png)", "",
+        "## Compute", "", compute_markdown(compute),
     ]
     write("report.md", "\n".join(header + body))
     return Report(profile, md_table, judged, files, results.skipped)

@@ -235,6 +235,17 @@ def check_budgets(frame: pd.DataFrame) -> None:
                                "from its own results folder")
 
 
+def primitive_records(root: Path, profile: str) -> list[dict]:
+    """The records (``config.json``) of the complete primitives of ``profile`` in ``root``'s
+    library: what a report counts as the compute behind its DMF and TL runs."""
+    records = []
+    for meta in sorted((root / "primitives").glob("*/*/*/config.json")):
+        folder = RunFolder(meta.parent)
+        if folder.is_complete() and (record := folder.read_record()).get("profile") == profile:
+            records.append(record)
+    return records
+
+
 def export_results(source: Path, target: Path, profile: str | None = None,
                    primitives: bool = True) -> list[Path]:
     """Copy what a shipped results folder needs from ``source`` into ``target``: each complete

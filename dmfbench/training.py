@@ -82,6 +82,17 @@ def code_version() -> str:
     return source_version(Path(__file__).parent)
 
 
+@functools.cache
+def cpu_model() -> str:
+    """The CPU's model name (``platform.processor()`` is empty on Linux), so a run's wall time
+    can be read against the machine that spent it; '' when the system does not say."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return " ".join(line.split(":", 1)[1].split())
+    return platform.processor()
+
+
 def source_version(package_dir: Path) -> str:
     """``<version>+g<commit>`` for the git checkout holding ``package_dir``, ``.dirty`` appended
     when files under ``package_dir`` have uncommitted changes; the bare version outside git.
@@ -270,7 +281,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
                      "stable_baselines3": stable_baselines3.__version__,
                      "mujoco": mujoco.__version__},
         "host": {"machine": platform.machine(), "processor": platform.processor(),
-                 "node": platform.node()},
+                 "cpu": cpu_model(), "node": platform.node()},
     }
     if reached_stop(run.config, rows) and rows[-1].label != run.config.checkpoints[-1]:
         record["stopped_at"] = rows[-1].label  # the stopping rule ended training here

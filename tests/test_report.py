@@ -359,3 +359,27 @@ def test_compare_two_arms_written_as_on_the_command_line(tmp_path: Path) -> None
     missing = runner.invoke(app, ["compare", "dmf3-mgr", "tl-mgr", "--results", str(tmp_path)])
     assert missing.exit_code != 0
     assert "no complete runs of 'dmf3-mgr'" in missing.output and "present: " in missing.output
+
+
+def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
+    """The report's Compute section: per arm the runs, env steps, hours (wall times summed) and
+    a run's median rate, the primitives on a row of their own, CPUs as the records name them."""
+    from dmfbench.report import compute_markdown, compute_table
+
+    def record(method: str, steps: int, wall: float, cpu: str | None = None) -> dict:
+        return {"method": method, "profile": "quick", "config": {},
+                "checkpoint_env_steps": {"50": steps // 2, "200": steps}, "wall_s": wall,
+                **({"host": {"cpu": cpu}} if cpu else {})}
+
+    runs = [record("dmf3-mgr", 1000, 10.0, "CPU A"), record("dmf3-mgr", 2000, 40.0),
+            record("ddpg-her-mgr", 3000, 20.0, "CPU A")]
+    table = compute_table(runs, [record("ddpg-her-mgr", 9000, 3600.0, "CPU B")]).set_index("arm")
+    assert list(table.index) == ["ddpg-her-mgr", "dmf3-mgr", "primitives"]
+    assert table.loc["dmf3-mgr", "runs"] == 2 and table.loc["dmf3-mgr", "env_steps"] == 3000
+    assert table.loc["dmf3-mgr", "hours"] == pytest.approx(50 / 3600)
+    assert table.loc["dmf3-mgr", "steps_per_s"] == pytest.approx(75.0)  # median of 100 and 50
+    assert table.loc["dmf3-mgr", "cpus"] == "CPU A; not recorded"
+    assert table.loc["primitives", "hours"] == pytest.approx(1.0)
+    text = compute_markdown(table.reset_index())
+    assert "| primitives | 1 | 9,000 | 1.00 | 2 | CPU B |" in text
+    assert "In all 4 trainings, 15,000 env steps, 1.0 hours" in text

@@ -35,6 +35,7 @@ def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
     assert record["checkpoint_env_steps"] == {"50": 100, "100": 200, "150": 300, "200": 400}
     assert record["config"]["epoch_steps"] == 2 and record["code_version"]
     assert record["wall_s"] > 0 and record["versions"]["mujoco"]
+    assert record["host"]["cpu"]  # the machine behind the wall time (/proc/cpuinfo names it)
     n_prims = parse_method(method).n_primitives
     assert len(record["primitives"]) == n_prims
     with (folder / "checkpoints.csv").open() as handle:
