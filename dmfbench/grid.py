@@ -146,9 +146,12 @@ class Estimate:
     rates: dict[str, float]
     measured: bool  # rates from this folder's timing.csv files, else the defaults
     stoppable: int = 0  # jobs whose stopping rule may end them early: the steps are at most
+    same_cpu: bool = False  # the measured rates are those of runs on this machine's CPU
 
     def __str__(self) -> str:
-        source = "this results folder's timing.csv" if self.measured else "the reference machine"
+        source = ("the reference machine" if not self.measured else
+                  "this results folder's runs on this CPU" if self.same_cpu else
+                  "this results folder's timing.csv")
         rates = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.rates.items()))
         most = f" (at most: {self.stoppable} stop once competent)" if self.stoppable else ""
         return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env "
@@ -161,12 +164,18 @@ def _init_of(job: Job) -> str:
     return parse_method(job.spec.method).init
 
 
-def measured_rates(results: Path, profile: str) -> dict[str, float]:
+def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]:
     """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's timing.csv files
-    of ``profile`` (another profile's networks and batches run at another speed)."""
+    of ``profile`` (another profile's networks and batches run at another speed), and whether
+    they come from this machine's CPU: when some runs name it, only theirs count, because a
+    results folder carried between machines holds rates several times apart."""
     import statistics
 
+    from .training import cpu_model
+
+    here = cpu_model()
     samples: dict[str, list[float]] = {}
+    same_cpu: dict[str, list[float]] = {}
     for timing in results.glob(f"*/{TIMING}"):
         try:
             record = json.loads((timing.parent / CONFIG).read_text())
@@ -179,13 +188,16 @@ def measured_rates(results: Path, profile: str) -> dict[str, float]:
             continue
         if rate > 0:
             samples.setdefault(init, []).append(rate)
-    return {k: statistics.median(v) for k, v in samples.items()}
+            if here and (record.get("host") or {}).get("cpu") == here:
+                same_cpu.setdefault(init, []).append(rate)
+    chosen = same_cpu or samples
+    return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
 
 
 def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
     """Core-hours and wall time of the jobs not yet complete, from measured throughput."""
     profile = jobs[0].spec.profile if jobs else ""
-    measured = measured_rates(results, profile) if results.is_dir() else {}
+    measured, same_cpu = measured_rates(results, profile) if results.is_dir() else ({}, False)
     rates = {**DEFAULT_STEPS_PER_S, **measured}
     todo = [j for j in jobs if not j.is_complete()]
     seconds = {j.key: j.spec.config.checkpoint_steps()[-1] / rates[_init_of(j)] for j in todo}
@@ -197,7 +209,7 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
     return Estimate(len(todo), sum(j.kind == "primitive" for j in todo),
                     sum(j.spec.config.checkpoint_steps()[-1] for j in todo), core / 3600,
                     wall / 3600, workers, rates, bool(measured),
-                    sum(j.spec.config.stop_success > 0 for j in todo))
+                    sum(j.spec.config.stop_success > 0 for j in todo), same_cpu)
 
 
 def write_plan(jobs: Sequence[Job], results: Path) -> None:

@@ -147,6 +147,31 @@ def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None
     assert not any(tmp_path.iterdir())
 
 
+def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> None:
+    """A results folder carried to another machine holds rates several times apart: the plan
+    reads those recorded on this machine's CPU when there are any, else all of them."""
+    import json
+
+    from dmfbench.grid import measured_rates
+    from dmfbench.training import cpu_model
+
+    def timed(name: str, rate: float, cpu: str | None) -> None:
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(
+            {"method": "ddpg-her-mgr", "profile": "quick", **({"host": {"cpu": cpu}} if cpu
+                                                               else {})}))
+        (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
+                                           f"200,100000,1.0,{rate}\n")
+
+    timed("old-1", 50.0, None)
+    timed("old-2", 60.0, "another CPU")
+    assert measured_rates(tmp_path, "quick") == ({"scratch": 55.0}, False)
+    assert measured_rates(tmp_path, "paper") == ({}, False)
+    timed("here", 200.0, cpu_model())
+    assert measured_rates(tmp_path, "quick") == ({"scratch": 200.0}, True)
+
+
 def test_arms_parse_as_reports_label_them() -> None:
     from dmfbench.methods import parse_arm, split_arms
 
