@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import json
+import os
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
@@ -148,6 +150,11 @@ def user_errors(func: F) -> F:
             err_console.print("interrupted: finished runs are kept, a partial run keeps its last "
                               "checkpoint; the same command continues from there", highlight=False)
             raise typer.Exit(130) from None  # 128 + SIGINT, as a shell reports Ctrl-C
+        except BrokenPipeError:
+            # The reader stopped reading (``dmfbench status | head``): end quietly, as Unix
+            # tools do; stdout goes to /dev/null so that Python's own flush at exit is quiet too.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise typer.Exit(141) from None  # 128 + SIGPIPE
         except Exception as exc:
             code = exit_code(exc)
             if code is None:

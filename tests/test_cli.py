@@ -164,3 +164,17 @@ def test_status_without_a_plan_reads_each_record(tmp_path) -> None:
     (row,) = json.loads(result.output)
     assert (row["task"], row["env"], row["seed"], row["state"]) == ("push", "env-3", 0, "done")
     assert row["env_steps"] == row["total_env_steps"] > 0
+
+
+def test_a_closed_pipe_ends_quietly() -> None:
+    """``dmfbench envs list --json | head -0``: the reader is gone before the output comes; the
+    command ends with 128 + SIGPIPE and no error text, as Unix tools do."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "dmfbench.cli", "envs", "list", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # long before the child has imported anything
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and err == ""
