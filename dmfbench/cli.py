@@ -741,7 +741,8 @@ def compare_command(arm: Annotated[str, typer.Argument(
                     results: ResultsOpt = Path("results"), profile: OnlyProfileOpt = None,
                     as_json: JsonOpt = False) -> None:
     """ARM against REFERENCE in every cell and checkpoint both have: paired difference of
-    success over their common seeds, 95% interval, one-sided permutation p (ARM above).
+    success over their common seeds, 95% interval, one-sided permutation p (ARM above); with
+    two or more cells of a task, also the cells pooled (cells as strata, as the verdicts test).
 
     Example: dmfbench compare "dmf3-mgr[dmf_critic_init=primitive]" tl-mgr --results results/ablations
     """
@@ -759,13 +760,14 @@ def compare_command(arm: Annotated[str, typer.Argument(
         return
     table = Table(title=escape(f"arm: {found.arm}; ref: {found.reference} (profile "
                                f"{found.profile}; success over paired seeds, one-sided p: arm "
-                               "above ref)"), box=box.SIMPLE_HEAD)
+                               "above ref)"), box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
         interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
                     " (one seed: no interval)")
-        _add_row(table, f"{r.task} {r.env}", f"{r.checkpoint} ({steps_text(r.env_steps)})",
+        cell = f"{r.task} {r.env}" if r.cells == 1 else f"{r.task} pooled"
+        _add_row(table, cell, f"{r.checkpoint} ({steps_text(r.env_steps)})",
                  r.seed_list,
                  f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}", f"{r.p:.3f}")
     console.print(table)

@@ -237,21 +237,42 @@ def _paired_difference(own: dict[int, float], other: dict[int, float],
 def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
     """``arm`` against ``reference`` (two labels of ``frame``) in every cell both have, at every
     checkpoint: their seed means, the paired difference, its 95% interval and the one-sided
-    permutation p (arm > reference) on the seeds both have."""
+    permutation p (arm > reference) on the seeds both have. Where a task has two or more such
+    cells, a row ``env == "pooled"`` per checkpoint tests them together, cells as strata (the
+    verdicts' test: in one cell three seeds cannot reach p < 0.125, three cells of three can)."""
+    from .stats import compare
+
     episodes = int(frame["eval_episodes"].max()) if len(frame) else None
     rows = []
+    pooled: dict[tuple[str, int], dict[str, tuple[dict[int, float], dict[int, float]]]] = {}
     for (task, env, label), at in frame.groupby(["task", "env", "label"]):
         own, other = _by_seed(at, arm)["cell"], _by_seed(at, reference)["cell"]
         pair = _paired_difference(own, other, episodes)
         if not pair["seeds"]:
             continue
         common = sorted(set(own) & set(other))
-        rows.append({"task": task, "env": env, "checkpoint": int(label),
+        pooled.setdefault((task, int(label)), {})[env] = (
+            {s: own[s] for s in common}, {s: other[s] for s in common})
+        rows.append({"task": task, "env": env, "cells": 1, "checkpoint": int(label),
                      "env_steps": int(at.env_steps.max()), "seeds": pair["seeds"],
                      "seed_list": ",".join(map(str, common)),
                      "arm": float(np.mean([own[s] for s in common])),
                      "reference": float(np.mean([other[s] for s in common])),
                      **{k: v for k, v in pair.items() if k != "seeds"}})
+    for (task, label), cells in pooled.items():
+        if len(cells) < 2:
+            continue
+        result = compare({e: o for e, (o, _) in cells.items()},
+                         {e: r for e, (_, r) in cells.items()}, episodes=episodes)
+        at = frame[(frame.task == task) & (frame.label == label)]
+        rows.append({"task": task, "env": "pooled", "cells": len(cells), "checkpoint": label,
+                     "env_steps": int(at.env_steps.max()), "seeds": result.pairs,
+                     "seed_list": "+".join(str(len(o)) for o, _ in cells.values()),
+                     "arm": float(np.mean([np.mean(list(o.values())) for o, _ in cells.values()])),
+                     "reference": float(np.mean([np.mean(list(r.values()))
+                                                 for _, r in cells.values()])),
+                     "diff": result.difference, "low": result.ci_low, "high": result.ci_high,
+                     "p": result.p_value})
     return pd.DataFrame(rows)
 
 

@@ -361,6 +361,30 @@ def test_compare_two_arms_written_as_on_the_command_line(tmp_path: Path) -> None
     assert "no complete runs of 'dmf3-mgr'" in missing.output and "present: " in missing.output
 
 
+def test_compare_pools_cells_as_the_verdicts_do(tmp_path: Path) -> None:
+    """With two cells, `compare` adds a pooled row per checkpoint: the stratified test over both
+    cells' paired seeds (2^-6 at most for six positive pairs, below one cell's floor of 2^-3)."""
+    for env in ("env-1", "env-2"):
+        for seed in range(3):
+            make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.0, 0.1, 0.5, 0.9])
+            make_run(tmp_path, "push", env, "tl-mgr", seed, [0.8 + 0.05 * seed, 0.9, 0.9, 0.9])
+    result = CliRunner().invoke(app, ["compare", "tl-mgr", "ddpg-her-mgr", "--results",
+                                      str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    rows = pd.DataFrame(json.loads(result.output)["rows"])
+    pooled = rows[rows.env == "pooled"].set_index("checkpoint")
+    assert list(pooled.index) == [50, 100, 150, 200] and (pooled.cells == 2).all()
+    first = pooled.loc[50]
+    assert first.seeds == 6 and first["diff"] == pytest.approx(0.85)
+    assert first.p == pytest.approx(2.0 ** -6) and first.low < 0.85 < first.high
+    one_cell = rows[(rows.env == "env-1") & (rows.checkpoint == 50)].iloc[0]
+    assert one_cell.p == pytest.approx(2.0 ** -3)
+    assert pooled.loc[200]["diff"] == pytest.approx(0.0) and pooled.loc[200].p == 1.0
+    table = CliRunner().invoke(app, ["compare", "tl-mgr", "ddpg-her-mgr", "--results",
+                                     str(tmp_path)])
+    assert "push pooled" in table.output and "0.016" in table.output
+
+
 def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
     """The report's Compute section: per arm the runs, env steps, hours (wall times summed) and
     a run's median rate, the primitives on a row of their own, CPUs as the records name them."""
