@@ -545,29 +545,33 @@ def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
     return _save_figure(fig, out, f"curves_{value}", layout=False)
 
 
-def _plot_aggregate(table: pd.DataFrame, out: Path, label: int, caption: str) -> list[Path]:
+def _plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> list[Path]:
+    """One panel per checkpoint (the first, where a transfer shows, and the last), methods on a
+    shared y axis."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    methods = list(next(iter(tables.values())).method)
     # Wide enough for the longest method label on the y axis (ablation labels are long).
-    longest = max((len(METHOD_TITLES.get(m, m)) for m in table.method), default=10)
-    fig, ax = plt.subplots(figsize=(max(6.5, 3.5 + 0.075 * longest), 1.0 + 0.45 * len(table)))
-    y = np.arange(len(table))
-    for index, row in enumerate(table.itertuples()):
-        style = _style(index)
-        low = row.iqm - row.ci_low if np.isfinite(row.ci_low) else 0.0
-        high = row.ci_high - row.iqm if np.isfinite(row.ci_high) else 0.0
-        ax.errorbar([row.iqm], [index], xerr=[[low], [high]], fmt=style["marker"],
-                    color=style["color"], capsize=4, markersize=7)
-    ax.set_yticks(y, [METHOD_TITLES.get(m, m) for m in table.method])
-    ax.set_xlabel(f"IQM success at checkpoint {label}\n(95% stratified bootstrap CI)")
-    ax.set_xlim(-0.02, 1.02)
-    ax.grid(alpha=0.3, axis="x")
-    ax.invert_yaxis()
-    import textwrap
-
+    longest = max((len(METHOD_TITLES.get(m, m)) for m in methods), default=10)
+    fig, axes = plt.subplots(1, len(tables), sharey=True, squeeze=False, figsize=(
+        max(6.5, 1.5 + 0.075 * longest + 2.6 * len(tables)), 1.0 + 0.45 * len(methods)))
+    for ax, (label, table) in zip(axes[0], tables.items()):
+        for index, row in enumerate(table.itertuples()):
+            style = _style(index)
+            low = row.iqm - row.ci_low if np.isfinite(row.ci_low) else 0.0
+            high = row.ci_high - row.iqm if np.isfinite(row.ci_high) else 0.0
+            ax.errorbar([row.iqm], [index], xerr=[[low], [high]], fmt=style["marker"],
+                        color=style["color"], capsize=4, markersize=7)
+        ax.set_xlabel(f"IQM success at checkpoint {label}\n(95% stratified bootstrap CI)")
+        ax.set_xlim(-0.02, 1.02)
+        ax.grid(alpha=0.3, axis="x")
+    axes[0][0].set_yticks(np.arange(len(methods)), [METHOD_TITLES.get(m, m) for m in methods])
+    axes[0][0].invert_yaxis()
     # Over the whole figure, not the axes: long labels push the axes to the right.
     fig.suptitle("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
     return _save_figure(fig, out, "aggregate_iqm")
@@ -640,8 +644,12 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     files += _plot_curves(frame, out, "success_rate", "success rate", caption)
     files += _plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
     files += _plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
-    agg = aggregate(frame, labels[-1])
-    files += _plot_aggregate(agg, out, labels[-1], caption)
+    # The first checkpoint shows a jump-start, the last where training ends.
+    aggregates = {label: aggregate(frame, label) for label in dict.fromkeys((labels[0], labels[-1]))}
+    agg = pd.concat([t.assign(checkpoint=label) for label, t in aggregates.items()],
+                    ignore_index=True)[["checkpoint", "method", "cells", "seeds", "iqm", "ci_low",
+                                        "ci_high"]]
+    files += _plot_aggregate(aggregates, out, caption)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.json", json.dumps({
@@ -690,7 +698,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"{judged[0].alpha if judged else 0.05} (false-positive rate at most that); statuses: "
         f"{SUPPORTED}, {NOT_SUPPORTED}, {NO_DIFFERENCE}, {NO_DATA}.", "",
         *[_verdict_line(v) for v in judged], "",
-        f"## Aggregate (checkpoint {labels[-1]})", "", _markdown_frame(agg),
+        f"## Aggregate (checkpoint{'s' if len(aggregates) > 1 else ''} "
+        + " and ".join(map(str, aggregates)) + ")", "",
+        _markdown_frame(agg),
         "![aggregate](aggregate_iqm.png)", "",
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
