@@ -646,14 +646,18 @@ def status_command(out: ResultsOpt = Path("results"),
     counts: dict[str, int] = {}
     table = Table(title=escape(f"grid status in {out}"))
     errors = any(r["error"] for r in rows)
+    live = any(r.get("steps_per_s") for r in rows)
     for col in ("state", "kind", "task", "env", "method", "seed", "env steps",
-                *(("error",) if errors else ())):
+                *(("rate, time left",) if live else ()), *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
         steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
+        rate = r.get("steps_per_s")
+        left = (f"{rate:.0f}/s, {max(r['total_env_steps'] - r['env_steps'], 0) / rate / 60:.0f} min"
+                if rate else "")
         _add_row(table, r["state"], r["kind"], r["task"], r["env"], r.get("label") or r["method"],
-                 r["seed"], steps, *((r["error"],) if errors else ()))
+                 r["seed"], steps, *((left,) if live else ()), *((r["error"],) if errors else ()))
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 

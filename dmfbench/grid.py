@@ -213,13 +213,20 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
 
 
 def write_plan(jobs: Sequence[Job], results: Path) -> None:
-    """Record the grid's jobs so ``dmfbench status`` can tell what is missing."""
-    atomic_write_text(results / PLAN, json.dumps(
-        {"jobs": [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
-                   "env": j.spec.env, "method": j.spec.method, "label": j.label,
-                   "seed": j.spec.seed,
-                   "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]},
-        indent=1))
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
+    plan before that are running now (another grid on the same folder) stay listed after them,
+    so that status still shows both grids' live runs."""
+    entries = [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
+                "env": j.spec.env, "method": j.spec.method, "label": j.label,
+                "seed": j.spec.seed,
+                "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]
+    try:
+        earlier = _read_plan(results) or []
+    except ValueError:  # an unreadable plan is replaced, as before
+        earlier = []
+    ours = {e["folder"] for e in entries}
+    entries += [e for e in earlier if e["folder"] not in ours and is_locked(Path(e["folder"]))]
+    atomic_write_text(results / PLAN, json.dumps({"jobs": entries}, indent=1))
 
 
 def _last_error(folder: Path) -> str:
@@ -607,8 +614,15 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
         record = _read_record_or_none(folder)
         rows.append({**entry, "label": entry.get("label") or _label_of(entry, record),
                      "state": state, "env_steps": _env_steps(folder, record),
+                     "steps_per_s": _live_rate(folder) if state == "running" else None,
                      "error": _last_error(folder) if state == "failed" else ""})
     return rows
+
+
+def _live_rate(folder: Path) -> float | None:
+    """A running job's env steps per second since its process started, from ``progress.json``."""
+    rate = (read_progress(folder) or {}).get("steps_per_s")
+    return float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
 
 
 def _entry_from_record(folder: Path) -> dict[str, Any]:

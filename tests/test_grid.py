@@ -246,3 +246,33 @@ def test_status_reads_exported_records(local_results: Path, tmp_path: Path) -> N
     record = RunFolder(source).read_record()
     assert row["state"] == "done" and row["label"].startswith("dmf2-mgr")
     assert row["env_steps"] == max(record["checkpoint_env_steps"].values()) > 0
+
+
+def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
+    """Two grids on one results folder: the second plan keeps the first plan's job that is
+    running now (its lock held), drops its others, and status shows the live rate."""
+    import json
+
+    from dmfbench.jobs import PROGRESS, folder_lock
+
+    first = plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2"],
+                          seeds=[0], profile="smoke", overrides=TINY), tmp_path)
+    write_plan(first, tmp_path)
+    running, idle = first
+    with folder_lock(running.folder):
+        (running.folder / PROGRESS).write_text(json.dumps(
+            {"env_steps": 100, "total_env_steps": 400, "steps_per_s": 50.0}))
+        second = plan(GridSpec(methods=["ddpg-her-mgr"], tasks=["push"], envs=["env-1"],
+                               seeds=[0], profile="smoke", overrides=TINY), tmp_path)
+        write_plan(second, tmp_path)
+        rows = {r["folder"]: r for r in status_rows(tmp_path)}
+        assert set(rows) == {str(second[0].folder), str(running.folder)}
+        assert rows[str(running.folder)]["state"] == "running"
+        assert rows[str(running.folder)]["steps_per_s"] == 50.0
+        assert rows[str(second[0].folder)]["steps_per_s"] is None
+        shown = CliRunner().invoke(app, ["status", "--results", str(tmp_path)],
+                                   env={"COLUMNS": "150"})
+        assert shown.exit_code == 0 and "50/s, 0 min" in shown.output, shown.output
+    write_plan(second, tmp_path)  # nothing runs now: the plan is the last grid's alone
+    assert [r["folder"] for r in status_rows(tmp_path)] == [str(second[0].folder)]
+    assert str(idle.folder) not in json.dumps(status_rows(tmp_path))
