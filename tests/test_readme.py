@@ -144,3 +144,23 @@ def test_the_readmes_figures_are_the_shipped_records() -> None:
             for label, shown in zip(labels, cells[1:]):
                 measured = " / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
                 assert shown.replace("*", "") == measured, (arm, label)
+        if head != "arm":
+            _check_paper_rows(lines, task, env, labels)
+
+
+def _check_paper_rows(lines: list[str], task: str, env: str, labels: list[int]) -> None:
+    """A cell's "the paper's Table I: A, B" row shows the paper's values for methods A and B
+    (titles as the report writes them) at each checkpoint, as `dmfbench/data/` holds them."""
+    from dmfbench.report import METHOD_TITLES, paper_table
+
+    method_of = {title: method for method, title in METHOD_TITLES.items()}
+    paper = paper_table().set_index(["task", "env", "method", "checkpoint"]).success_rate
+    for line in lines:
+        if not line.startswith("| the paper's Table I: "):
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        methods = [method_of[t.strip()] for t in cells[0].split(":", 1)[1].split(",")]
+        assert len(cells) == 1 + len(labels), line
+        for label, shown in zip(labels, cells[1:]):
+            expected = ", ".join(f"{paper[(task, env, m, label)]:.3f}" for m in methods)
+            assert shown == expected, (task, env, label, shown, expected)
