@@ -474,6 +474,7 @@ def primitives_list(out: ResultsOpt = Path("results"),
     Example: dmfbench primitives list --results results
     """
     from .primitives import list_library
+    from .report import steps_text
 
     rows = list_library(out)
     if as_json:
@@ -489,6 +490,10 @@ def primitives_list(out: ResultsOpt = Path("results"),
     for r in rows:
         success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
         until = "budget" if r["until_success"] is None else f"success {r['until_success']:.2f}"
+        if r["until_success"] is not None and r["final_success"] is not None:
+            # Done under the competence rule: it got there, or its step cap ended it short.
+            reached = r["final_success"] >= r["until_success"]
+            until += " (reached)" if reached else f" (not reached by {steps_text(r['env_steps'])})"
         _add_row(table, r["task"], r["variant"], r["seed"], r["profile"], r["status"],
                  r["env_steps"], success, until, r["key"])
     console.print(table)

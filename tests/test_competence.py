@@ -120,3 +120,29 @@ def test_library_reuses_a_primitive_that_was_already_competent(
         assert primitive.spec.config.checkpoints == tuple(range(1, 9))
         assert json.loads(primitive.spec.identity_json)["config"]["stop_success"] == 0.9
     assert jobs[-1].primitive_dirs == [primitive.folder]
+
+
+def test_primitives_list_says_whether_the_rule_was_met(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """`primitives list`: a primitive trained under the competence rule says whether it got
+    there or its step cap ended it short (slide's primitives at `quick` do not reach 0.9)."""
+    from typer.testing import CliRunner
+
+    from dmfbench import training
+    from dmfbench.cli import app
+    from dmfbench.runs import make_spec
+
+    for variant, script in (("p1", [0.2, 0.95]), ("p2", [0.2, 0.3, 0.4])):
+        scores = iter(script)
+        monkeypatch.setattr(training, "evaluate", lambda *_, s=scores: (next(s), -1.0, -1.0))
+        spec = make_spec("ddpg-her", "push", variant, 0, "smoke",
+                         [*TINY, "checkpoints=1,2,3", "stop_success=0.9", "stop_from=1"])
+        training.train_run(spec, tmp_path / "primitives" / "push" / variant / "key",
+                           log=lambda _: None)
+    result = CliRunner().invoke(app, ["primitives", "list", "--results", str(tmp_path)],
+                                env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    lines = {line.split("│")[2].strip(): line for line in result.output.splitlines()
+             if line.count("│") > 3}
+    assert "success 0.90 (reached)" in lines["p1"] and "0.95" in lines["p1"]
+    assert "success 0.90 (not reached by " in lines["p2"] and "0.40" in lines["p2"]
