@@ -774,7 +774,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
         interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
-                    " (one seed: no interval)")
+                    " (1 seed)")
         cell = f"{r.task} {r.env}" if r.cells == 1 else f"{r.task} pooled"
         _add_row(table, cell, f"{r.checkpoint} ({steps_text(r.env_steps)})",
                  r.seed_list,
