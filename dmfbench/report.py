@@ -151,6 +151,39 @@ def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int],
     return "\n".join(lines) + "\n"
 
 
+def beside_paper_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
+                          titles: dict[int, str]) -> str:
+    """Table I the long way, one table per task: a row per env and arm (Table I's four methods
+    first, measured or not, then every other arm measured in that cell), its seeds, and at each
+    checkpoint the mean over seeds with the paper's value in brackets where the paper has one.
+    Narrow enough to read, so it is the one the README shows."""
+    paper = paper_table().set_index(["task", "env", "method", "checkpoint"]).success_rate
+    labels = sorted(titles)
+    out = []
+    for task, envs in rows.items():
+        in_task = cells[cells.task == task]
+        if in_task.empty:
+            continue
+        out += [f"| {task_title(task)} | arm | seeds | "
+                + " | ".join(titles[label] for label in labels) + " |",
+                "|" + "---|" * (3 + len(labels))]
+        for env in envs:
+            cell = in_task[in_task.env == env]
+            named = [m for m in TABLE_METHODS if (task, env, m, labels[0]) in paper.index]
+            for arm in _method_order(sorted(set(cell.method) | set(named))):
+                have = cell[cell.method == arm].set_index("checkpoint")
+                texts = []
+                for label in labels:
+                    measured = _fmt(float(have.loc[label, "mean"]), 2) if label in have.index \
+                        else "–"
+                    reference = paper.get((task, env, arm, label))
+                    texts.append(measured if reference is None else f"{measured} ({reference:.3f})")
+                seeds = int(have.seeds.min()) if len(have) else 0
+                out.append(f"| {env} | `{arm}` | {seeds} | " + " | ".join(texts) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def seeds_markdown(cells: pd.DataFrame, methods: list[str],
                    rows: dict[str, list[str]]) -> str:
     """Seeds behind each Table I cell (the fewest over its checkpoints)."""
@@ -629,8 +662,11 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         atomic_write_text(path, text)
         files.append(path)
 
-    md_table = table_markdown(cells, table_methods, labels, rows, checkpoint_titles(frame, labels))
+    titles = checkpoint_titles(frame, labels)
+    md_table = table_markdown(cells, table_methods, labels, rows, titles)
     write("table.md", md_table)
+    beside_paper = beside_paper_markdown(cells, rows, titles)
+    write("table_beside_paper.md", beside_paper)
     write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format=_float_text))
     comparison = compare_with_paper(cells)
@@ -692,6 +728,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "Seeds per cell:", "", seeds_markdown(cells, table_methods, rows),
         "95% Student-t intervals over seeds: `table.csv`; beside the paper's values: "
         "[paper_vs_measured.md](paper_vs_measured.md).", "",
+        "Every arm of each cell, the mean over seeds with the paper's value in brackets "
+        "(`table_beside_paper.md`):", "", beside_paper,
         "## Verdicts on the paper's claims", "",
         f"Each verdict is a one-sided permutation test per comparison (seed as the unit, cells "
         f"as strata), supported only when every comparison it needs is significant at "

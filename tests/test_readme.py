@@ -105,8 +105,10 @@ def test_every_readme_command_runs(workspace: Path) -> None:
 
 
 def _answer_tables() -> list[list[str]]:
-    """The Markdown tables of the README's answer section, each a list of its lines."""
+    """The Markdown tables of the README's answer section, each a list of its lines; those quoted
+    from report files (checked whole, below) left out."""
     section = README.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
+    section = re.sub(r"<!-- begin: (\S+) -->\n.*?<!-- end: \1 -->", "", section, flags=re.S)
     tables: list[list[str]] = [[]]
     for line in section.splitlines():
         if line.startswith("|"):
@@ -144,23 +146,24 @@ def test_the_readmes_figures_are_the_shipped_records() -> None:
             for label, shown in zip(labels, cells[1:]):
                 measured = " / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
                 assert shown.replace("*", "") == measured, (arm, label)
-        if head != "arm":
-            _check_paper_rows(lines, task, env, labels)
 
 
-def _check_paper_rows(lines: list[str], task: str, env: str, labels: list[int]) -> None:
-    """A cell's "the paper's Table I: A, B" row shows the paper's values for methods A and B
-    (titles as the report writes them) at each checkpoint, as `dmfbench/data/` holds them."""
-    from dmfbench.report import METHOD_TITLES, paper_table
+def test_the_readmes_quoted_report_files_are_current() -> None:
+    """The README's measured Table I is `results/report/quick/table_beside_paper.md` quoted
+    verbatim (between `<!-- begin: PATH -->` and `<!-- end: PATH -->`); a block that differs from
+    its file, which the shipped-results test regenerates from the records, fails here."""
+    text = README.read_text()
+    assert "<!-- begin: results/report/quick/table_beside_paper.md -->" in text
+    script = str(README.parent / "scripts" / "sync_readme.py")
+    check = subprocess.run([sys.executable, script, "--check"], capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
 
-    method_of = {title: method for method, title in METHOD_TITLES.items()}
-    paper = paper_table().set_index(["task", "env", "method", "checkpoint"]).success_rate
-    for line in lines:
-        if not line.startswith("| the paper's Table I: "):
-            continue
-        cells = [c.strip() for c in line.strip("|").split("|")]
-        methods = [method_of[t.strip()] for t in cells[0].split(":", 1)[1].split(",")]
-        assert len(cells) == 1 + len(labels), line
-        for label, shown in zip(labels, cells[1:]):
-            expected = ", ".join(f"{paper[(task, env, m, label)]:.3f}" for m in methods)
-            assert shown == expected, (task, env, label, shown, expected)
+
+def test_a_stale_quoted_block_is_named(tmp_path: Path) -> None:
+    stale = tmp_path / "README.md"
+    begin = "<!-- begin: results/report/quick/table_beside_paper.md -->\n"
+    stale.write_text(README.read_text().replace(begin, begin + "| a row the report lacks |\n"))
+    check = subprocess.run([sys.executable, str(README.parent / "scripts" / "sync_readme.py"),
+                            "--check", "--readme", str(stale)], capture_output=True, text=True)
+    assert check.returncode == 1
+    assert "results/report/quick/table_beside_paper.md differs" in check.stderr

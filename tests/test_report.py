@@ -251,6 +251,31 @@ def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -
     assert mgr.status == SUPPORTED and mgr.cells == ["push/env-1", "push/env-2", "push/env-3"]
 
 
+def test_the_long_table_shows_every_arm_beside_the_papers_value(tmp_path: Path) -> None:
+    """One row per env and arm: Table I's methods always (an unmeasured one with its paper value
+    and 0 seeds), any other arm measured there after them; mean over seeds, paper in brackets."""
+    for seed, success in enumerate((0.2, 0.4)):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [success] * 4)
+        make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.9] * 4, digest="def45678",
+                 config={"dmf_critic_init": "primitive"})
+    write_report(tmp_path, tmp_path / "out")
+    lines = (tmp_path / "out" / "table_beside_paper.md").read_text().splitlines()
+    assert lines[0] == ("| Push | arm | seeds | 50 (15k steps) | 100 (30k steps) | "
+                        "150 (45k steps) | 200 (60k steps) |")
+    rows = [line for line in lines if line.startswith("| env-1 |")]
+    assert rows[0] == ("| env-1 | `ddpg-her` | 0 | – (0.141) | – (0.458) | – (0.597) "
+                       "| – (0.667) |")
+    assert rows[1] == ("| env-1 | `ddpg-her-mgr` | 2 | 0.30 (0.608) | 0.30 (0.783) "
+                       "| 0.30 (0.844) | 0.30 (0.875) |")
+    assert rows[4] == ("| env-1 | `dmf3-mgr [dmf_critic_init=primitive]` | 2 | 0.90 | 0.90 "
+                       "| 0.90 | 0.90 |")
+    assert [r.split("|")[2].strip() for r in rows] == [
+        "`ddpg-her`", "`ddpg-her-mgr`", "`dmf2-mgr`", "`dmf3-mgr`",
+        "`dmf3-mgr [dmf_critic_init=primitive]`"]
+    assert any(line.startswith("| env-3 | `dmf3-mgr` | 0 | – (0.906)") for line in lines)
+    assert not any("Sliding" in line for line in lines)  # no slide runs: no slide table
+
+
 def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) -> None:
     """While a screen is under way an arm may have fewer seeds than scratch: it is paired on
     the seeds both have (one pair: no interval), and intervals stay within [-1, 1]."""

@@ -1,0 +1,53 @@
+"""Copy the report files the README quotes into it: every block between
+``<!-- begin: PATH -->`` and ``<!-- end: PATH -->`` becomes the text of PATH (relative to the
+repository root). ``tests/test_readme.py`` fails while a block differs from its file, so the
+README's measured table cannot go stale; run this after ``dmfbench report``.
+
+    python scripts/sync_readme.py          # rewrite README.md in place
+    python scripts/sync_readme.py --check  # exit 1 naming each stale block
+    python scripts/sync_readme.py --check --readme OTHER.md
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+BLOCK = re.compile(r"(<!-- begin: (?P<path>[^ ]+) -->\n)(?P<body>.*?)(<!-- end: (?P=path) -->)",
+                   flags=re.S)
+
+
+def quoted_blocks(text: str) -> list[tuple[str, str]]:
+    """(path, the README's copy) for each quoted block."""
+    return [(m["path"], m["body"]) for m in BLOCK.finditer(text)]
+
+
+def synced(text: str) -> str:
+    """``text`` with each block replaced by its file's current text."""
+    def fill(m: re.Match[str]) -> str:
+        source = (ROOT / m["path"]).read_text()
+        return m.group(1) + source + ("" if source.endswith("\n") else "\n") + m.group(4)
+
+    return BLOCK.sub(fill, text)
+
+
+def main(argv: list[str]) -> int:
+    readme = Path(argv[argv.index("--readme") + 1]) if "--readme" in argv else ROOT / "README.md"
+    text = readme.read_text()
+    new = synced(text)
+    if "--check" in argv:
+        stale = [path for (path, body), (_, fresh) in
+                 zip(quoted_blocks(text), quoted_blocks(new)) if body != fresh]
+        for path in stale:
+            print(f"{readme.name}: the block quoting {path} differs from the file; run "
+                  "python scripts/sync_readme.py", file=sys.stderr)
+        return 1 if stale else 0
+    if new != text:
+        readme.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
