@@ -583,10 +583,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
         finished = {"n": 0}
 
         def event(state: str, job: Job, detail: str) -> None:
-            name = f"{job.spec.task}/{job.spec.env} {job.label} s{job.spec.seed}"
-            if job.kind == "primitive":
-                name = f"primitive {job.spec.task}/{job.spec.env} s{job.spec.seed}"
-            name = escape(name)  # an arm's [options] are text, not rich markup
+            name = escape(job.name)  # an arm's [options] are text, not rich markup
             if state in ("done", "skipped", "failed"):
                 finished["n"] += 1
                 progress.update(bar, finished=finished["n"])
@@ -642,6 +639,7 @@ def status_command(out: ResultsOpt = Path("results"),
     Example: dmfbench status --results results
     """
     from .grid import status_rows
+    from .jobs import job_name
     from .report import steps_text
 
     rows = status_rows(out)
@@ -652,8 +650,9 @@ def status_command(out: ResultsOpt = Path("results"),
     table = Table(title=escape(f"grid status in {out}"))
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") for r in rows)
-    for col in ("state", "kind", "task", "env", "method", "seed", "env steps",
-                *(("rate, time left",) if live else ()), *(("error",) if errors else ())):
+    # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
+    for col in ("state", "job", "env steps", *(("rate, left",) if live else ()),
+                *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
@@ -661,8 +660,9 @@ def status_command(out: ResultsOpt = Path("results"),
         rate = r.get("steps_per_s")
         left = (f"{rate:.0f}/s, {max(r['total_env_steps'] - r['env_steps'], 0) / rate / 60:.0f} min"
                 if rate else "")
-        _add_row(table, r["state"], r["kind"], r["task"], r["env"], r.get("label") or r["method"],
-                 r["seed"], steps, *((left,) if live else ()), *((r["error"],) if errors else ()))
+        name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
+        _add_row(table, r["state"], name, steps, *((left,) if live else ()),
+                 *((r["error"],) if errors else ()))
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
 

@@ -31,6 +31,14 @@ PROGRESS = "progress.json"
 ERRORS = "errors.log"
 
 
+def job_name(kind: str, task: str, env: str, label: str, seed: object) -> str:
+    """``push/env-3 dmf3-mgr [dmf_critic_init=primitive] s2``; a primitive is named by its
+    variant alone (``primitive push/p1 s2``), its recipe being the profile's."""
+    if kind == "primitive":
+        return f"primitive {task}/{env} s{seed}"
+    return f"{task}/{env} {label} s{seed}"
+
+
 @dataclass
 class Job:
     """Train ``spec`` into ``folder``, using the primitives in ``primitive_dirs``."""
@@ -58,6 +66,11 @@ class Job:
         return ablation_label({"method": self.spec.method, "profile": self.spec.profile,
                                "config": self.spec.config.to_dict(),
                                "identity": self.spec.identity()})
+
+    @property
+    def name(self) -> str:
+        """What the grid's log and ``status`` call the job."""
+        return job_name(self.kind, self.spec.task, self.spec.env, self.label, self.spec.seed)
 
     @property
     def key(self) -> str:

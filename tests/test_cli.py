@@ -102,6 +102,24 @@ def test_user_text_is_never_rich_markup(tmp_path) -> None:
     assert "[dmf_head=" in result.output and "…" not in result.output
 
 
+def test_status_names_each_job_on_one_line_in_80_columns(tmp_path) -> None:
+    """``status`` writes a job as the grid's log does (``push/env-1 <arm> s0``), whole on one line
+    of an 80-column terminal."""
+    plan = {"jobs": [{"kind": "run", "folder": str(tmp_path / "x"), "task": "push",
+                      "env": "env-1", "method": "dmf3-mgr",
+                      "label": "dmf3-mgr [dmf_critic_init=primitive]", "seed": 2,
+                      "total_env_steps": 100000},
+                     {"kind": "primitive", "folder": str(tmp_path / "p"), "task": "push",
+                      "env": "p1", "method": "ddpg-her-mgr", "seed": 2,
+                      "total_env_steps": 300000}]}
+    (tmp_path / "grid.json").write_text(json.dumps(plan))
+    result = runner.invoke(app, ["status", "-o", str(tmp_path)], terminal_width=80)
+    assert result.exit_code == 0, result.output
+    assert "push/env-1 dmf3-mgr [dmf_critic_init=primitive] s2" in result.output, result.output
+    assert "primitive push/p1 s2" in result.output
+    assert max(len(line) for line in result.output.splitlines()) <= 80
+
+
 def _commands(group, path=()):
     import click
 
