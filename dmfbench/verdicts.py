@@ -121,8 +121,15 @@ def _missing(scores_of: SeedScores, task: str, envs: Sequence[str], methods: Seq
     return problems
 
 
-def _flat(frame: pd.DataFrame, task: str, envs: Sequence[str], methods: Sequence[str]) -> bool:
+def _flat(frame: pd.DataFrame, task: str, envs: Sequence[str], methods: Sequence[str],
+          labels: set[int | None]) -> bool:
+    """Every score the claim's comparisons read is at the floor, or all are equal. Only the
+    checkpoints compared count (all of them for the area under the curve): a claim about the
+    first checkpoint, where every method is still at the floor, cannot be told at this budget
+    however far the methods rise later."""
     rows = frame[(frame.task == task) & frame.env.isin(envs) & frame.method.isin(methods)]
+    if None not in labels:
+        rows = rows[rows.label.isin(labels)]
     values = rows["success_rate"].to_numpy()
     return bool(values.size and (values.max() <= FLOOR or np.all(values == values[0])))
 
@@ -172,10 +179,10 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
         verdict.evidence += f"; {point_text}"
     if won == len(verdict.tests) and point_ok:
         verdict.status = SUPPORTED
-    elif _flat(frame, task, envs, methods):
+    elif _flat(frame, task, envs, methods, {label for _, _, label in pairs}):
         verdict.status = NO_DIFFERENCE
-        verdict.evidence = (f"every score at or below {FLOOR} success or all equal: this budget "
-                            "cannot tell the methods apart; " + verdict.evidence)
+        verdict.evidence = (f"every score compared at or below {FLOOR} success or all equal: "
+                            "this budget cannot tell the methods apart; " + verdict.evidence)
     else:
         verdict.status = NOT_SUPPORTED
     return verdict

@@ -115,6 +115,21 @@ def test_flat_table_is_no_difference_measurable() -> None:
         == NOT_SUPPORTED
 
 
+def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> None:
+    """Claim (3) compares DMF-3 with DMF-2 at the first checkpoint: both at the floor there is no
+    difference this budget can measure, though both rise later (the push table's case)."""
+    frame = _frame({"dmf2-mgr": 0.9, "dmf3-mgr": 0.9}, spread=0.0, seed_effect=0.0)
+    first = frame.label.min()
+    frame.loc[frame.label == first, "success_rate"] = 0.04
+    third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
+    assert third.status == NO_DIFFERENCE, third.evidence
+    assert "every score compared at or below 0.1" in third.evidence
+    # Above the floor at the first checkpoint, the same shortfall is evidence against it.
+    frame.loc[(frame.label == first) & (frame.method == "dmf2-mgr"), "success_rate"] = 0.5
+    third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
+    assert third.status == NOT_SUPPORTED, third.evidence
+
+
 def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) -> None:
     from dmfbench.report import write_report
 
