@@ -668,8 +668,10 @@ def status_command(out: ResultsOpt = Path("results"),
 
 
 def _print_report(report: Report) -> None:
-    console.print(f"[bold]Table I, measured (profile {report.profile})[/]")
-    typer.echo(report.table_markdown)
+    # The long table: a row per cell and arm reads in a terminal; the paper's 18-column layout
+    # is in the report folder's table.md.
+    console.print(f"[bold]Table I, measured (profile {report.profile}), the paper's in brackets[/]")
+    typer.echo(report.beside_paper)
     for verdict in report.verdicts:
         typer.echo(f"[{verdict.status}] {verdict.task}: {verdict.claim}: {verdict.evidence}")
     for name, why in report.skipped:

@@ -615,7 +615,8 @@ class Report:
     """What ``write_report`` produced."""
 
     profile: str
-    table_markdown: str
+    table_markdown: str  # Table I in the paper's layout
+    beside_paper: str  # every arm of each cell, the paper's value in brackets
     verdicts: list[Verdict]
     files: list[Path]
     skipped: list[tuple[str, str]]
@@ -753,7 +754,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "## Compute", "", compute_markdown(compute),
     ]
     write("report.md", "\n".join(header + body))
-    return Report(profile, md_table, judged, files, results.skipped)
+    return Report(profile, md_table, beside_paper, judged, files, results.skipped)
 
 
 __all__ = ["Report", "ResultsError", "Verdict", "write_report"]
