@@ -532,7 +532,8 @@ def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, 
                   dry_run: bool = False) -> list[Outcome]:
     import os
 
-    from .grid import BACKENDS, estimate, plan
+    from .backends import BACKENDS
+    from .grid import estimate, plan
 
     if backend not in BACKENDS:  # before any plan is printed, dry run or not
         raise ValueError(f"--backend {backend!r}; valid: {', '.join(BACKENDS)}")
@@ -565,8 +566,10 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
         TimeRemainingColumn,
     )
 
-    from .grid import make_backend, run_grid, write_plan
+    from .backends import make_backend
+    from .grid import run_grid
     from .models import ensure_writable
+    from .status import write_plan
 
     ensure_writable(out)
     runner = make_backend(backend, workers, address, gpus_per_run, storage)
@@ -638,9 +641,9 @@ def status_command(out: ResultsOpt = Path("results"),
 
     Example: dmfbench status --results results
     """
-    from .grid import status_rows
     from .jobs import job_name
     from .report import steps_text
+    from .status import status_rows
 
     rows = status_rows(out)
     if as_json:

@@ -94,7 +94,7 @@ def run_demo(out: Path, workers: int, source: Path | None = None,
     source = source or shipped_results()
     jobs = plan(out, source, profile, overrides)
     copy_primitives(jobs, source)
-    from .grid import LocalBackend
+    from .backends import LocalBackend
 
     outcomes: list[Outcome] = run_grid(jobs, LocalBackend(workers), on_event=on_event)
     arms = []

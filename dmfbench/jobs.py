@@ -31,6 +31,15 @@ PROGRESS = "progress.json"
 ERRORS = "errors.log"
 
 
+def last_error(folder: Path) -> str:
+    """The last line of the folder's ``errors.log`` (why its job failed), or ''."""
+    try:
+        lines = [ln for ln in (folder / ERRORS).read_text().splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
 def job_name(kind: str, task: str, env: str, label: str, seed: object) -> str:
     """``push/env-3 dmf3-mgr [dmf_critic_init=primitive] s2``; a primitive is named by its
     variant alone (``primitive push/p1 s2``), its recipe being the profile's."""

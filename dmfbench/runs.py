@@ -47,7 +47,8 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     (:func:`grid.plan_run`) on the in-process backend, so ``run`` and ``grid`` share one
     scheduler: dependencies, locks, skips, corrupt folders set aside. A failure re-raises its
     own exception."""
-    from .grid import InProcessBackend, plan_run, run_grid  # grid plans with make_spec above
+    from .backends import InProcessBackend
+    from .grid import plan_run, run_grid  # grid plans with make_spec above
 
     ensure_writable(results)
     jobs = plan_run(spec, results)

@@ -168,13 +168,14 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
     monkeypatch.undo()
     after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     assert after == before
-    from dmfbench.grid import folder_state
+    from dmfbench.status import folder_state
 
     assert folder_state(tmp_path / other.run_id) == "failed"
 
 
 def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
-    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+    from dmfbench.backends import LocalBackend
+    from dmfbench.grid import GridSpec, plan, run_grid
     from dmfbench.models import ModelFileError, load_state
     from dmfbench.primitives import is_complete
 
@@ -198,7 +199,8 @@ def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
 
 
 def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
-    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+    from dmfbench.backends import LocalBackend
+    from dmfbench.grid import GridSpec, plan, run_grid
 
     grid = GridSpec(["ddpg-her", "ddpg-her-mgr"], ["push"], ["env-1", "env-3"], [0], "smoke",
                     TINY)

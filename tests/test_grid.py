@@ -12,9 +12,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from dmfbench.backends import LocalBackend
 from dmfbench.cli import app
-from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid, status_rows, write_plan
+from dmfbench.grid import GridSpec, plan, run_grid
 from dmfbench.primitives import is_complete
+from dmfbench.status import status_rows, write_plan
 
 from .conftest import TINY
 
@@ -90,7 +92,7 @@ def ray_local():
 
 
 def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) -> None:
-    from dmfbench.grid import RayBackend
+    from dmfbench.backends import RayBackend
 
     on_ray = tmp_path / "ray"
     # Driver storage: tasks train in temporary folders and return the files.
@@ -104,7 +106,7 @@ def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) 
 
 
 def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> None:
-    from dmfbench.grid import RayBackend
+    from dmfbench.backends import RayBackend
 
     small = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
                      profile="smoke", overrides=TINY)

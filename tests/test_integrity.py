@@ -249,8 +249,8 @@ def test_every_corruption_is_detected_skipped_and_retrained(name: str, finished:
                                                             tmp_path: Path) -> None:
     import shutil
 
-    from dmfbench.grid import folder_state
     from dmfbench.report import write_report
+    from dmfbench.status import folder_state
 
     results = tmp_path / "results"
     folder = results / finished.name
@@ -421,7 +421,8 @@ def test_mujoco_warnings_go_to_the_run_folder(tmp_path: Path, monkeypatch) -> No
 def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) -> None:
     import shutil
 
-    from dmfbench.grid import GridSpec, LocalBackend, plan, run_grid
+    from dmfbench.backends import LocalBackend
+    from dmfbench.grid import GridSpec, plan, run_grid
     from dmfbench.report import write_report
     from dmfbench.results import export_results
 

@@ -1,0 +1,146 @@
+"""What a grid has done, from its results folder alone: the plan it wrote (``grid.json``), each
+folder's state (done, corrupt, running, failed, interrupted, missing), and the rows ``dmfbench
+status`` prints, with a running job's live rate."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .jobs import ERRORS, Job, is_locked, last_error, read_progress
+from .models import atomic_write_text
+from .results import ablation_label
+from .rundir import CONFIG, FAILED_MARK, RunFolder
+
+PLAN = "grid.json"
+
+
+def write_plan(jobs: Sequence[Job], results: Path) -> None:
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
+    plan before that are running now (another grid on the same folder) stay listed after them,
+    so that status still shows both grids' live runs."""
+    entries = [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
+                "env": j.spec.env, "method": j.spec.method, "label": j.label,
+                "seed": j.spec.seed,
+                "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]
+    try:
+        earlier = read_plan(results) or []
+    except ValueError:  # an unreadable plan is replaced, as before
+        earlier = []
+    ours = {e["folder"] for e in entries}
+    entries += [e for e in earlier if e["folder"] not in ours and is_locked(Path(e["folder"]))]
+    atomic_write_text(results / PLAN, json.dumps({"jobs": entries}, indent=1))
+
+
+def _recorded_status(folder: Path) -> str:
+    """The status ``config.json`` records, or '' when it cannot be read."""
+    try:
+        record = json.loads((folder / CONFIG).read_text())
+    except (OSError, ValueError):
+        return ""
+    return str(record.get("status", "")) if isinstance(record, dict) else ""
+
+
+def folder_state(folder: Path) -> str:
+    """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone."""
+    state = RunFolder(folder).state()
+    if state:
+        return state
+    if not folder.exists():
+        return "missing"
+    if is_locked(folder):
+        return "running"
+    if (folder / ERRORS).exists() or (folder / FAILED_MARK).exists() or \
+            _recorded_status(folder) == "failed":
+        return "failed"
+    if (folder / "state.json").exists():
+        return "interrupted"
+    return "missing" if not (folder / CONFIG).exists() else "interrupted"
+
+
+PLAN_FIELDS = {"kind": str, "folder": str, "task": str, "env": str, "method": str, "seed": int,
+               "total_env_steps": int}
+
+
+def read_plan(results: Path) -> list[dict[str, Any]] | None:
+    """The jobs ``grid.json`` lists, or None when there is none; an unreadable or malformed one is
+    a one-line error naming it."""
+    path = results / PLAN
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a grid plan ({type(exc).__name__}); delete it or run the "
+                         "grid again") from None
+    jobs = data.get("jobs") if isinstance(data, dict) else None
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and all(isinstance(j.get(k), t) for k, t in PLAN_FIELDS.items())
+            for j in jobs):
+        raise ValueError(f"{path}: not a grid plan (expected jobs with "
+                         f"{', '.join(PLAN_FIELDS)}); delete it or run the grid again")
+    return jobs
+
+
+def status_rows(results: Path) -> list[dict[str, Any]]:
+    """The state of every job of the last grid under ``results`` (or of every run folder)."""
+    if results.exists() and not results.is_dir():
+        raise ValueError(f"--results {results}: is a file, not a results folder")
+    planned = read_plan(results)
+    if planned is None:  # no grid ran here: every run folder, described by its own record
+        planned = [_entry_from_record(p) for p in sorted(results.iterdir())
+                   if (p / CONFIG).exists()] if results.is_dir() else []
+    rows = []
+    for entry in planned:
+        folder = Path(entry["folder"])
+        state = folder_state(folder)
+        record = _read_record_or_none(folder)
+        rows.append({**entry, "label": entry.get("label") or _label_of(entry, record),
+                     "state": state, "env_steps": _env_steps(folder, record),
+                     "steps_per_s": _live_rate(folder) if state == "running" else None,
+                     "error": last_error(folder) if state == "failed" else ""})
+    return rows
+
+
+def _live_rate(folder: Path) -> float | None:
+    """A running job's env steps per second since its process started, from ``progress.json``."""
+    rate = (read_progress(folder) or {}).get("steps_per_s")
+    return float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
+
+
+def _entry_from_record(folder: Path) -> dict[str, Any]:
+    record = _read_record_or_none(folder) or {}
+    planned = record.get("planned_env_steps") or {}
+    total = max((int(v) for v in planned.values()), default=0) if isinstance(planned, dict) else 0
+    return {"kind": "run", "folder": str(folder), "task": record.get("task", "?"),
+            "env": record.get("env", "?"), "method": record.get("method", "?"),
+            "seed": record.get("seed", "?"), "total_env_steps": total}
+
+
+def _read_record_or_none(folder: Path) -> dict[str, Any] | None:
+    try:
+        return RunFolder(folder).read_record()
+    except ValueError:
+        return None
+
+
+def _label_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
+    """A plan written before grids recorded labels: the label from the run's own record."""
+    if entry.get("kind") == "run" and record is not None:
+        return ablation_label(record)
+    return str(entry.get("method", "?"))
+
+
+def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
+    """Env steps trained: the live progress, else the record's last checkpoint (an exported or
+    copied folder keeps no ``progress.json``)."""
+    progress = read_progress(folder)
+    if progress and "env_steps" in progress:
+        return int(progress["env_steps"])
+    steps = (record or {}).get("checkpoint_env_steps") or {}
+    return max((int(v) for v in steps.values()), default=0) if isinstance(steps, dict) else 0
+
+
+__all__ = ["PLAN", "folder_state", "read_plan", "status_rows", "write_plan"]
