@@ -184,6 +184,35 @@ def beside_paper_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
     return "\n".join(out)
 
 
+def per_seed_markdown(frame: pd.DataFrame, rows: dict[str, list[str]],
+                      titles: dict[int, str]) -> str:
+    """Each cell's success seed by seed: a table per task and env, a row per arm, at each
+    checkpoint the seeds' values in seed order (``0.06 / 0.04 / 0.00``); an arm that lacks some
+    of the cell's seeds names the ones it has. Three seeds' spread says more than their mean."""
+    labels = sorted(titles)
+    out = []
+    for task, envs in rows.items():
+        for env in envs:
+            cell = frame[(frame.task == task) & (frame.env == env)]
+            if cell.empty:
+                continue
+            seeds = sorted(int(x) for x in cell.seed.unique())
+            out += [f"**{task_title(task)} {env}**, seeds {' / '.join(map(str, seeds))}:", "",
+                    "| arm | " + " | ".join(titles[label] for label in labels) + " |",
+                    "|" + "---|" * (1 + len(labels))]
+            for arm in _method_order(sorted(set(cell.method))):
+                runs = cell[cell.method == arm].sort_values("seed")
+                own = sorted(int(x) for x in runs.seed.unique())
+                name = f"`{arm}`" + ("" if own == seeds else
+                                     f" (seed{'s' if len(own) > 1 else ''} "
+                                     f"{' / '.join(map(str, own))})")
+                values = [" / ".join(f"{v:.2f}" for v in runs[runs.label == label].success_rate)
+                          or "–" for label in labels]
+                out.append(f"| {name} | " + " | ".join(values) + " |")
+            out.append("")
+    return "\n".join(out)
+
+
 def seeds_markdown(cells: pd.DataFrame, methods: list[str],
                    rows: dict[str, list[str]]) -> str:
     """Seeds behind each Table I cell (the fewest over its checkpoints)."""
@@ -668,6 +697,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("table.md", md_table)
     beside_paper = beside_paper_markdown(cells, rows, titles)
     write("table_beside_paper.md", beside_paper)
+    write("table_per_seed.md", per_seed_markdown(frame, rows, titles))
     write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format=_float_text))
     comparison = compare_with_paper(cells)
@@ -730,7 +760,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "95% Student-t intervals over seeds: `table.csv`; beside the paper's values: "
         "[paper_vs_measured.md](paper_vs_measured.md).", "",
         "Every arm of each cell, the mean over seeds with the paper's value in brackets "
-        "(`table_beside_paper.md`):", "", beside_paper,
+        "(`table_beside_paper.md`; seed by seed: [table_per_seed.md](table_per_seed.md)):", "",
+        beside_paper,
         "## Verdicts on the paper's claims", "",
         f"Each verdict is a one-sided permutation test per comparison (seed as the unit, cells "
         f"as strata), supported only when every comparison it needs is significant at "

@@ -119,15 +119,14 @@ def _answer_tables() -> list[list[str]]:
 
 
 def test_the_readmes_figures_are_the_shipped_records() -> None:
-    """Every per-seed success the README's answer tables show is what the shipped records say
-    (seeds in order, checkpoints in column order): the screen's arms (a table headed "arm") in
-    `results/ablations/`, a Table I cell's (headed "push env-1") in `results/quick/`, so the README
-    cannot go stale or round a number its own way."""
+    """Every per-seed success the README's screen table shows (headed "arm") is what the shipped
+    records in `results/ablations/` say (seeds in order, checkpoints in column order), so the
+    README cannot round a number its own way; Table I's cells are quoted from the report, below."""
     from dmfbench.results import load_results
 
     tables = _answer_tables()
     heads = [t[0].strip("|").split("|")[0].strip() for t in tables]
-    assert "arm" in heads and "push env-1" in heads, heads
+    assert "arm" in heads, heads
     for head, lines in zip(heads, tables):
         folder = "ablations" if head == "arm" else "quick"
         frame = load_results(README.parent / "results" / folder).frame
@@ -153,7 +152,8 @@ def test_the_readmes_quoted_report_files_are_current() -> None:
     verbatim (between `<!-- begin: PATH -->` and `<!-- end: PATH -->`); a block that differs from
     its file, which the shipped-results test regenerates from the records, fails here."""
     text = README.read_text()
-    assert "<!-- begin: results/report/quick/table_beside_paper.md -->" in text
+    for name in ("table_beside_paper.md", "table_per_seed.md"):
+        assert f"<!-- begin: results/report/quick/{name} -->" in text, name
     script = str(README.parent / "scripts" / "sync_readme.py")
     check = subprocess.run([sys.executable, script, "--check"], capture_output=True, text=True)
     assert check.returncode == 0, check.stderr

@@ -276,6 +276,18 @@ def test_the_long_table_shows_every_arm_beside_the_papers_value(tmp_path: Path) 
     assert not any("Sliding" in line for line in lines)  # no slide runs: no slide table
 
 
+def test_the_per_seed_table_lists_each_seed_in_order(tmp_path: Path) -> None:
+    for seed, success in enumerate((0.2, 0.4, 0.1)):
+        make_run(tmp_path, "push", "env-2", "ddpg-her-mgr", seed, [success, 0.5, 0.6, 0.7])
+    make_run(tmp_path, "push", "env-2", "dmf3-mgr", 1, [0.9] * 4, digest="def45678")
+    write_report(tmp_path, tmp_path / "out")
+    lines = (tmp_path / "out" / "table_per_seed.md").read_text().splitlines()
+    assert lines[0] == "**Push env-2**, seeds 0 / 1 / 2:"
+    assert "| `ddpg-her-mgr` | 0.20 / 0.40 / 0.10 | 0.50 / 0.50 / 0.50 |" in lines[4]
+    assert lines[5].startswith("| `dmf3-mgr` (seed 1) | 0.90 | 0.90 |")
+    assert not any("env-1" in line for line in lines)  # cells with no runs are left out
+
+
 def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) -> None:
     """While a screen is under way an arm may have fewer seeds than scratch: it is paired on
     the seeds both have (one pair: no interval), and intervals stay within [-1, 1]."""
