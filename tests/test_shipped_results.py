@@ -15,7 +15,8 @@ ROOT = Path(__file__).parent.parent / "results"
 # profile of their runs: a profile's table, and the seventh session's ablations of DMF.
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
-              "paper_vs_measured.md", "table_beside_paper.md", "verdicts.json", "report.md")
+              "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md", "verdicts.json",
+              "report.md")
 
 
 def _run_folders(profile: str) -> list[Path]:
