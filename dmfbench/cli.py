@@ -483,19 +483,27 @@ def primitives_list(out: ResultsOpt = Path("results"),
     if not rows:
         typer.echo(f"no primitives under {out / 'primitives'}")
         return
-    table = Table(title=escape(f"primitives in {out / 'primitives'}"))
-    for col in ("task", "variant", "seed", "profile", "status", "env steps", "final success",
-                "trained until", "key"):
-        table.add_column(col)
+    from rich import box
+
+    table = Table(title=escape(f"primitives in {out / 'primitives'}"), box=box.SIMPLE_HEAD,
+                  pad_edge=False)
+    # Short cells, so a row fits one line of an 80-column terminal. "until": the budget alone,
+    # or the competence rule's success and whether the run met it before its step cap.
+    # The state only while some primitive is not done.
+    states = any(r["status"] != "done" for r in rows)
+    for col in ("primitive", "profile", *(("state",) if states else ()), "env steps", "success",
+                "until", "key"):
+        table.add_column(col, overflow="fold")
     for r in rows:
         success = "" if r["final_success"] is None else f"{r['final_success']:.2f}"
-        until = "budget" if r["until_success"] is None else f"success {r['until_success']:.2f}"
+        until = "budget" if r["until_success"] is None else f"{r['until_success']:.2f}"
         if r["until_success"] is not None and r["final_success"] is not None:
             # Done under the competence rule: it got there, or its step cap ended it short.
             reached = r["final_success"] >= r["until_success"]
-            until += " (reached)" if reached else f" (not reached by {steps_text(r['env_steps'])})"
-        _add_row(table, r["task"], r["variant"], r["seed"], r["profile"], r["status"],
-                 r["env_steps"], success, until, r["key"])
+            until += ", met" if reached else ", not met"
+        _add_row(table, f"{r['task']}/{r['variant']} s{r['seed']}", r["profile"],
+                 *((r["status"],) if states else ()), steps_text(int(r["env_steps"])) if r["env_steps"] is not None else "", success,
+                 until, r["key"])
     console.print(table)
 
 

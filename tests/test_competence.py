@@ -140,9 +140,10 @@ def test_primitives_list_says_whether_the_rule_was_met(tmp_path: Path,
         training.train_run(spec, tmp_path / "primitives" / "push" / variant / "key",
                            log=lambda _: None)
     result = CliRunner().invoke(app, ["primitives", "list", "--results", str(tmp_path)],
-                                env={"COLUMNS": "200"})
+                                env={"COLUMNS": "80"})
     assert result.exit_code == 0, result.output
-    lines = {line.split("│")[2].strip(): line for line in result.output.splitlines()
-             if line.count("│") > 3}
-    assert "success 0.90 (reached)" in lines["p1"] and "0.95" in lines["p1"]
-    assert "success 0.90 (not reached by " in lines["p2"] and "0.40" in lines["p2"]
+    lines = {line.split()[0]: line for line in result.output.splitlines()
+             if line.strip().startswith("push/")}
+    assert "0.90, met" in lines["push/p1"] and "0.95" in lines["push/p1"]
+    assert "0.90, not met" in lines["push/p2"] and "0.40" in lines["push/p2"]
+    assert max(len(line) for line in result.output.splitlines()) <= 80
