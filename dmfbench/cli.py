@@ -501,9 +501,9 @@ def primitives_list(out: ResultsOpt = Path("results"),
             # Done under the competence rule: it got there, or its step cap ended it short.
             reached = r["final_success"] >= r["until_success"]
             until += ", met" if reached else ", not met"
+        steps = "" if r["env_steps"] is None else steps_text(int(r["env_steps"]))
         _add_row(table, f"{r['task']}/{r['variant']} s{r['seed']}", r["profile"],
-                 *((r["status"],) if states else ()), steps_text(int(r["env_steps"])) if r["env_steps"] is not None else "", success,
-                 until, r["key"])
+                 *((r["status"],) if states else ()), steps, success, until, r["key"])
     console.print(table)
 
 
