@@ -125,6 +125,15 @@ SeedsOpt = Annotated[str, typer.Option(
 
 
 
+def _table(title: str, **options: Any) -> Table:
+    """The listing commands' table: a rule under the header and no borders, so that rows fit one
+    line of an 80-column terminal. ``title`` is plain text (escaped, never rich markup)."""
+    from rich import box
+
+    return Table(title=escape(title), box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True,
+                 show_edge=False, **options)
+
+
 def _add_row(table: Table, *cells: object) -> None:
     """A table row of plain text: brackets in labels, names and paths are not rich markup."""
     table.add_row(*(escape(str(c)) for c in cells))
@@ -198,7 +207,7 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
                                                   help="one task (default: all)")] = None,
               as_json: JsonOpt = False,
               variants: VariantsOpt = None) -> None:
-    """List every variant: task, name, role, object, surface friction, obstacles, gym id.
+    """List every variant: task, name, role, object, surface, contact friction, obstacles.
 
     Example: dmfbench envs list --task push
     """
@@ -215,18 +224,19 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
-    table = Table(title="dmfbench environment suite")
-    for col in ("task", "name", "role", "object (friction)", "surface",
-                "object-table friction", "obstacles", "gym id"):
-        table.add_column(col)
+    table = _table("dmfbench environment suite")
+    # Narrow columns, one line a variant in 80 columns; the gym id is in --json and envs show.
+    for col in ("variant", "role", "object", "friction", "surface", "contact", "obstacles"):
+        table.add_column(col, overflow="fold")
     for r in rows:
-        _add_row(table, r["task"], r["name"], r["role"],
-                 f"{r['object']} ({r['object_friction']:g})", r["surface"],
-                 f"{r['table_contact_friction']:g}", r["obstacles"], r["gym_id"])
+        _add_row(table, f"{r['task']}/{r['name']}", r["role"], r["object"],
+                 f"{r['object_friction']:g}", r["surface"], f"{r['table_contact_friction']:g}",
+                 r["obstacles"])
     console.print(table)
-    console.print("object-table friction: what MuJoCo uses for that contact (the surface's, set "
-                  "by an explicit contact pair). The object's friction applies against the gripper and "
-                  "obstacles (MuJoCo takes the larger value there).", highlight=False)
+    console.print("friction: the object's; contact: the object-table friction MuJoCo uses (the "
+                  "surface's, set by an explicit contact pair). The object's own friction applies "
+                  "against the gripper and obstacles (MuJoCo takes the larger value there). Gym ids: "
+                  "dmfbench/<Task>-<variant>-v0 (--json lists them).", highlight=False)
 
 
 @envs_app.command("show")
@@ -483,10 +493,7 @@ def primitives_list(out: ResultsOpt = Path("results"),
     if not rows:
         typer.echo(f"no primitives under {out / 'primitives'}")
         return
-    from rich import box
-
-    table = Table(title=escape(f"primitives in {out / 'primitives'}"), box=box.SIMPLE_HEAD,
-                  pad_edge=False)
+    table = _table(f"primitives in {out / 'primitives'}")
     # Short cells, so a row fits one line of an 80-column terminal. "until": the budget alone,
     # or the competence rule's success and whether the run met it before its step cap.
     # The state only while some primitive is not done.
@@ -658,7 +665,7 @@ def status_command(out: ResultsOpt = Path("results"),
         typer.echo(json.dumps(rows, indent=2))
         return
     counts: dict[str, int] = {}
-    table = Table(title=escape(f"grid status in {out}"))
+    table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") for r in rows)
     # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
@@ -769,7 +776,6 @@ def compare_command(arm: Annotated[str, typer.Argument(
     Example: dmfbench compare "dmf3-mgr[dmf_critic_init=primitive]" tl-mgr --results results/ablations
     """
     import numpy as np
-    from rich import box
 
     from .report import compare_results, steps_text
 
@@ -780,9 +786,8 @@ def compare_command(arm: Annotated[str, typer.Argument(
                                "reference": found.reference,
                                "rows": json.loads(rows.to_json(orient="records"))}, indent=2))
         return
-    table = Table(title=escape(f"arm: {found.arm}; ref: {found.reference} (profile "
-                               f"{found.profile}; success over paired seeds, one-sided p: arm "
-                               "above ref)"), box=box.SIMPLE_HEAD, pad_edge=False)
+    table = _table(f"arm: {found.arm}; ref: {found.reference} (profile {found.profile}; success "
+                   "over paired seeds, one-sided p: arm above ref)")
     for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
