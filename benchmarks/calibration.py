@@ -60,6 +60,12 @@ CASES = [
     ("(2)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.6}, 5, True),
     ("(3)", {"dmf2-mgr": 0.5, "dmf3-mgr": 0.7}, 5, True),
     ("(4)", {"ddpg-her": 0.4, "tl": 0.4, "dmf3": 0.6}, 5, True),
+    ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.5}, 3,
+     False),
+    ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.7}, 3,
+     True),
+    ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.7}, 5,
+     True),
 ]
 
 

@@ -762,7 +762,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "Every arm of each cell, the mean over seeds with the paper's value in brackets "
         "(`table_beside_paper.md`; seed by seed: [table_per_seed.md](table_per_seed.md)):", "",
         beside_paper,
-        "## Verdicts on the paper's claims", "",
+        "## Verdicts on the paper's claims (and on dmfbench's variant B, where it ran)", "",
         f"Each verdict is a one-sided permutation test per comparison (seed as the unit, cells "
         f"as strata), supported only when every comparison it needs is significant at "
         f"{judged[0].alpha if judged else 0.05} (false-positive rate at most that); statuses: "

@@ -14,7 +14,8 @@ correction needed), plus the point conditions the claim states. Otherwise:
 - *not supported*: the data could have shown the claim and did not.
 
 Claims (1)-(3) name every target cell of Table I for the task; claim (4), Fig. 5, names push
-env-1. Scores per seed: success at a checkpoint, or the mean over the checkpoints (the area under
+env-1. Claim (B) is dmfbench's, not the paper's: that its variant B (``VARIANT_B``) jump-starts
+where the paper's DMF does not, judged by the same rule, for a task whose results hold B. Scores per seed: success at a checkpoint, or the mean over the checkpoints (the area under
 the success curve) where the claim is about learning speed.
 """
 
@@ -36,6 +37,9 @@ FLOOR = 0.1
 NON_INFERIORITY_MARGIN = 0.05
 # Fig. 5's panel: the cells claim (4) names, per task.
 FIG5_CELLS = {"push": ("env-1",)}
+# dmfbench's variant B, as reports label the arm: the paper's DMF-3 + MGR with the first
+# primitive's critic (the screen of README's answer found that the critic carries the transfer).
+VARIANT_B = "dmf3-mgr [dmf_critic_init=primitive]"
 
 SUPPORTED, NOT_SUPPORTED, NO_DATA = "supported", "not supported", "not enough data"
 NO_DIFFERENCE = "no difference measurable"
@@ -242,4 +246,14 @@ def judge(frame: pd.DataFrame, table_envs: Mapping[str, Sequence[str]]) -> list[
                 "(Fig. 5: area under the success curve)", task, frame, scores_of, fig5,
                 (*dmf, "tl", "ddpg-her"),
                 [(d, b, None) for d in dmf for b in ("tl", "ddpg-her")]))
+        # Judged only where the results hold B: a table of the paper's methods gets their claims.
+        if labels and VARIANT_B in set(frame[frame.task == task].method):
+            first = labels[0]
+            versus = [(VARIANT_B, "ddpg-her-mgr"), (VARIANT_B, "dmf3-mgr")]
+            out.append(_judge(
+                "(B) dmfbench's variant B, DMF-3 + MGR with the first primitive's critic "
+                "(not the paper's claim), jump-starts: above DDPG-HER + MGR and the paper's "
+                "DMF-3 + MGR at the first checkpoint in every cell", task, frame, scores_of, envs,
+                (VARIANT_B, "ddpg-her-mgr", "dmf3-mgr"), [(a, b, first) for a, b in versus],
+                _every_cell_positive(frame, task, envs, versus, [first])))
     return out

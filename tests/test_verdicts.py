@@ -34,6 +34,7 @@ def _rate(claim: str, levels: dict[str, float], seeds: int, trials: int = TRIALS
     ("(2)", {"ddpg-her": 0.5, "ddpg-her-mgr": 0.5}, 3),
     ("(3)", {"dmf2-mgr": 0.6, "dmf3-mgr": 0.6}, 3),
     ("(4)", {"ddpg-her": 0.5, "tl": 0.5, "dmf3": 0.5}, 5),
+    ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.5}, 3),
 ])
 def test_false_positive_rate_is_at_most_five_percent(claim: str, levels: dict[str, float],
                                                      seeds: int) -> None:
@@ -48,6 +49,10 @@ def test_false_positive_rate_is_at_most_five_percent(claim: str, levels: dict[st
     ("(1)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.4, "dmf2-mgr": 0.6, "dmf3-mgr": 0.6}, 0.5),
     ("(2)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.6}, 0.9),
     ("(3)", {"dmf2-mgr": 0.5, "dmf3-mgr": 0.7}, 0.9),
+    # B's claim reads the first checkpoint, where the simulated curves are at 0.4 of their final
+    # value: a 0.2 final difference is 0.08 there (docs/STATISTICS.md: supported in 0.90 of 500).
+    ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.7},
+     0.7),
 ])
 def test_power_with_a_real_difference_at_five_seeds(claim: str, levels: dict[str, float],
                                                     minimum: float) -> None:
@@ -128,6 +133,20 @@ def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> Non
     frame.loc[(frame.label == first) & (frame.method == "dmf2-mgr"), "success_rate"] = 0.5
     third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
     assert third.status == NOT_SUPPORTED, third.evidence
+
+
+def test_variant_b_is_judged_only_where_it_ran() -> None:
+    paper_only = _frame({"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5})
+    assert not [v for v in judge(paper_only, TABLE) if v.claim.startswith("(B)")]
+    b = "dmf3-mgr [dmf_critic_init=primitive]"
+    frame = _frame({"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, b: 0.95}, spread=0.02)
+    verdicts = {v.task: v for v in judge(frame, TABLE) if v.claim.startswith("(B)")}
+    assert {t: v.status for t, v in verdicts.items()} == {"push": SUPPORTED, "slide": SUPPORTED}
+    assert [(t.a, t.b, t.score) for t in verdicts["push"].tests] == [
+        (b, "ddpg-her-mgr", "50"), (b, "dmf3-mgr", "50")]
+    behind = _frame({"ddpg-her-mgr": 0.6, "dmf3-mgr": 0.5, b: 0.4})
+    assert next(v for v in judge(behind, TABLE) if v.claim.startswith("(B)")).status \
+        == NOT_SUPPORTED
 
 
 def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) -> None:
