@@ -15,8 +15,9 @@ correction needed), plus the point conditions the claim states. Otherwise:
 
 Claims (1)-(3) name every target cell of Table I for the task; claim (4), Fig. 5, names push
 env-1. Claim (B) is dmfbench's, not the paper's: that its variant B (``VARIANT_B``) jump-starts
-where the paper's DMF does not, judged by the same rule, for a task whose results hold B. Scores per seed: success at a checkpoint, or the mean over the checkpoints (the area under
-the success curve) where the claim is about learning speed.
+where the paper's DMF does not, judged by the same rule, for a task whose results hold B.
+Scores per seed: success at a checkpoint, or the mean over the checkpoints (the area under the
+success curve) where the claim is about learning speed.
 """
 
 from __future__ import annotations
