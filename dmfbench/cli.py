@@ -483,8 +483,8 @@ def primitives_list(out: ResultsOpt = Path("results"),
 
     Example: dmfbench primitives list --results results
     """
+    from .display import steps_text
     from .primitives import list_library
-    from .report import steps_text
 
     rows = list_library(out)
     if as_json:
@@ -656,8 +656,8 @@ def status_command(out: ResultsOpt = Path("results"),
 
     Example: dmfbench status --results results
     """
+    from .display import steps_text
     from .jobs import job_name
-    from .report import steps_text
     from .status import status_rows
 
     rows = status_rows(out)
@@ -777,7 +777,8 @@ def compare_command(arm: Annotated[str, typer.Argument(
     """
     import numpy as np
 
-    from .report import compare_results, steps_text
+    from .comparisons import compare_results
+    from .display import steps_text
 
     found = compare_results(results, arm, reference, profile)
     rows = found.rows

@@ -1,25 +1,26 @@
-"""The report: Table I regenerated beside the paper's, curves like Figs. 5-6, aggregate IQM, and a
-verdict on each of the paper's claims. Reads results only; the same results give the same report.
+"""The report: Table I regenerated beside the paper's (in its layout, the long way and seed by
+seed), the verdicts, the aggregate IQM, every arm against its references (``comparisons``), the
+curves (``figures``) and the compute. Reads results only; the same results give the same report.
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from .comparisons import arm_comparisons, arms_markdown
+from .display import METHOD_TITLES, fmt, method_order, paper_table, steps_text, task_title
 from .envs import TASK_SPECS, list_variants
+from .figures import plot_aggregate, plot_curves
 from .methods import TABLE_METHODS
 from .models import atomic_write_text
 from .results import (
     ResultsError,
     ablation_label,
-    arm_label,
     load_results,
     method_budgets,
     primitive_records,
@@ -27,21 +28,6 @@ from .results import (
 )
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
 from .verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, Verdict, judge
-
-METHOD_TITLES = {"ddpg-her": "DDPG-HER", "ddpg-her-mgr": "DDPG-HER + MGR",
-                 "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "T.L",
-                 "tl-mgr": "T.L + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
-
-
-def paper_table() -> pd.DataFrame:
-    """The project's copy of the paper's Table I (task, env, method, checkpoint, success_rate)."""
-    with resources.files("dmfbench.data").joinpath("paper_table1.csv").open() as handle:
-        return pd.read_csv(handle)
-
-
-def task_title(task: str) -> str:
-    """The task's name in Table I ("Push", "Sliding"), from the task registry."""
-    return TASK_SPECS[task].title if task in TASK_SPECS else task
 
 
 def table_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
@@ -65,11 +51,6 @@ def claim_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
     paper = paper_table()
     return {t: list(dict.fromkeys(paper[paper.task == t].env))
             for t in table_envs(frame) if t in set(frame.task) and t in set(paper.task)}
-
-
-def _method_order(methods: list[str]) -> list[str]:
-    known = [m for m in (*TABLE_METHODS, "tl", "tl-mgr", "dmf2", "dmf3") if m in methods]
-    return known + sorted(m for m in methods if m not in known)
 
 
 def cell_statistics(frame: pd.DataFrame, value: str = "success_rate") -> pd.DataFrame:
@@ -101,14 +82,10 @@ def compare_with_paper(cells: pd.DataFrame) -> pd.DataFrame:
                    "seeds", "difference", "paper_in_ci", "env_steps"]]
 
 
-def _fmt(value: float, digits: int = 3) -> str:
-    return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
-
-
 def _cell_text(cells: pd.DataFrame, task: str, env: str, method: str, label: int) -> str:
     row = cells[(cells.task == task) & (cells.env == env) & (cells.method == method)
                 & (cells.checkpoint == label)]
-    return _fmt(float(row["mean"].iloc[0])) if len(row) else "–"
+    return fmt(float(row["mean"].iloc[0])) if len(row) else "–"
 
 
 def checkpoint_titles(frame: pd.DataFrame, labels: list[int]) -> dict[int, str]:
@@ -120,18 +97,6 @@ def checkpoint_titles(frame: pd.DataFrame, labels: list[int]) -> dict[int, str]:
         titles[label] = (f"{label} ({steps_text(steps.pop())} steps)" if len(steps) == 1
                          else str(label))
     return titles
-
-
-def steps_text(steps: int) -> str:
-    """Env steps in short, to 3 digits: 25000 -> 25k, 1000000 -> 1M, 12345 -> 12.3k."""
-    units = ("", "k", "M", "G")
-    for power in range(len(units) - 1, 0, -1):
-        if steps >= 1000 ** power:
-            text = f"{steps / 1000 ** power:.3g}"
-            if "e" in text and power + 1 < len(units):  # 999,999 rounds to 1000k: 1M
-                return f"{steps / 1000 ** (power + 1):.3g}{units[power + 1]}"
-            return text + units[power]
-    return str(steps)
 
 
 def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int],
@@ -170,11 +135,11 @@ def beside_paper_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
         for env in envs:
             cell = in_task[in_task.env == env]
             named = [m for m in TABLE_METHODS if (task, env, m, labels[0]) in paper.index]
-            for arm in _method_order(sorted(set(cell.method) | set(named))):
+            for arm in method_order(sorted(set(cell.method) | set(named))):
                 have = cell[cell.method == arm].set_index("checkpoint")
                 texts = []
                 for label in labels:
-                    measured = _fmt(float(have.loc[label, "mean"]), 2) if label in have.index \
+                    measured = fmt(float(have.loc[label, "mean"]), 2) if label in have.index \
                         else "–"
                     reference = paper.get((task, env, arm, label))
                     texts.append(measured if reference is None else f"{measured} ({reference:.3f})")
@@ -200,7 +165,7 @@ def per_seed_markdown(frame: pd.DataFrame, rows: dict[str, list[str]],
             out += [f"**{task_title(task)} {env}**, seeds {' / '.join(map(str, seeds))}:", "",
                     "| arm | " + " | ".join(titles[label] for label in labels) + " |",
                     "|" + "---|" * (1 + len(labels))]
-            for arm in _method_order(sorted(set(cell.method))):
+            for arm in method_order(sorted(set(cell.method))):
                 runs = cell[cell.method == arm].sort_values("seed")
                 own = sorted(int(x) for x in runs.seed.unique())
                 name = f"`{arm}`" + ("" if own == seeds else
@@ -252,182 +217,6 @@ def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int],
     return "\n".join(lines) + "\n"
 
 
-def _base_method(label: str) -> str:
-    """``dmf3-mgr [dmf_head=primitive]`` -> ``dmf3-mgr``: the method an ablation varies."""
-    return label.split(" [", 1)[0]
-
-
-def _scratch_for(label: str) -> str:
-    """The from-scratch arm with the same reward: what transfer must beat."""
-    return "ddpg-her-mgr" if _base_method(label).endswith("-mgr") else "ddpg-her"
-
-
-def _transfer_for(label: str) -> str:
-    """For a DMF arm, transfer learning with the same reward (the paper's other baseline, Fig. 5);
-    '' for any other arm."""
-    base = _base_method(label)
-    if not base.startswith("dmf"):
-        return ""
-    return "tl-mgr" if base.endswith("-mgr") else "tl"
-
-
-def _by_seed(rows: pd.DataFrame, label: str) -> dict[Any, dict[int, float]]:
-    """One cell's success per seed for ``label``, in the form ``stats.compare`` takes."""
-    chosen = rows[rows.method == label]
-    return {"cell": dict(zip(chosen.seed.astype(int), chosen.success_rate))}
-
-
-def _paired_difference(own: dict[int, float], other: dict[int, float],
-                       episodes: int | None) -> dict[str, Any]:
-    """``own`` minus ``other`` on the seeds both have: seeds, diff, its 95% interval (low, high)
-    and the one-sided permutation p (own > other). Pairing the common seeds means an arm still
-    missing seeds is compared on the ones it has, never against an unpaired mix."""
-    from .stats import compare
-
-    common = sorted(set(own) & set(other))
-    nan = float("nan")
-    if not common:
-        return {"seeds": 0, "diff": nan, "low": nan, "high": nan, "p": nan}
-    result = compare({"cell": {s: own[s] for s in common}},
-                     {"cell": {s: other[s] for s in common}}, episodes=episodes)
-    # One pair has no seed-to-seed spread: no interval (the p is then 0.5 or 1).
-    low, high = (result.ci_low, result.ci_high) if len(common) > 1 else (nan, nan)
-    return {"seeds": len(common), "diff": result.difference, "low": low, "high": high,
-            "p": result.p_value}
-
-
-def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
-    """``arm`` against ``reference`` (two labels of ``frame``) in every cell both have, at every
-    checkpoint: their seed means, the paired difference, its 95% interval and the one-sided
-    permutation p (arm > reference) on the seeds both have. Where a task has two or more such
-    cells, a row ``env == "pooled"`` per checkpoint tests them together, cells as strata (the
-    verdicts' test: in one cell three seeds cannot reach p < 0.125, three cells of three can)."""
-    from .stats import compare
-
-    episodes = int(frame["eval_episodes"].max()) if len(frame) else None
-    rows = []
-    pooled: dict[tuple[str, int], dict[str, tuple[dict[int, float], dict[int, float]]]] = {}
-    for (task, env, label), at in frame.groupby(["task", "env", "label"]):
-        own, other = _by_seed(at, arm)["cell"], _by_seed(at, reference)["cell"]
-        pair = _paired_difference(own, other, episodes)
-        if not pair["seeds"]:
-            continue
-        common = sorted(set(own) & set(other))
-        pooled.setdefault((task, int(label)), {})[env] = (
-            {s: own[s] for s in common}, {s: other[s] for s in common})
-        rows.append({"task": task, "env": env, "cells": 1, "checkpoint": int(label),
-                     "env_steps": int(at.env_steps.max()), "seeds": pair["seeds"],
-                     "seed_list": ",".join(map(str, common)),
-                     "arm": float(np.mean([own[s] for s in common])),
-                     "reference": float(np.mean([other[s] for s in common])),
-                     **{k: v for k, v in pair.items() if k != "seeds"}})
-    for (task, label), cells in pooled.items():
-        if len(cells) < 2:
-            continue
-        result = compare({e: o for e, (o, _) in cells.items()},
-                         {e: r for e, (_, r) in cells.items()}, episodes=episodes)
-        at = frame[(frame.task == task) & (frame.label == label)]
-        rows.append({"task": task, "env": "pooled", "cells": len(cells), "checkpoint": label,
-                     "env_steps": int(at.env_steps.max()), "seeds": result.pairs,
-                     "seed_list": "+".join(str(len(o)) for o, _ in cells.values()),
-                     "arm": float(np.mean([np.mean(list(o.values())) for o, _ in cells.values()])),
-                     "reference": float(np.mean([np.mean(list(r.values()))
-                                                 for _, r in cells.values()])),
-                     "diff": result.difference, "low": result.ci_low, "high": result.ci_high,
-                     "p": result.p_value})
-    return pd.DataFrame(rows)
-
-
-@dataclass(frozen=True)
-class ArmComparison:
-    """Two arms of one results folder, compared (:func:`compare_arms`'s rows)."""
-
-    profile: str
-    arm: str
-    reference: str
-    rows: pd.DataFrame
-
-
-def compare_results(results: Path, arm: str, reference: str,
-                    profile: str | None = None) -> ArmComparison:
-    """Read ``results`` and compare two arms written as on the command line (``grid
-    --methods``); a one-line error names an arm with no complete runs and lists those present."""
-    frame, profile = select(load_results(results), profile)
-    present = sorted(frame.method.unique())
-    labels = []
-    for text in (arm, reference):
-        label = arm_label(text, profile)
-        if label not in present:
-            raise ResultsError(f"no complete runs of {label!r} in {results} (profile {profile}); "
-                               f"present: {'; '.join(present)}")
-        labels.append(label)
-    rows = compare_arms(frame, labels[0], labels[1])
-    if rows.empty:
-        raise ResultsError(f"{labels[0]!r} and {labels[1]!r} share no cell and seed in {results}")
-    return ArmComparison(profile, labels[0], labels[1], rows)
-
-
-def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
-    """Every arm (method or ablation label) of every cell at its first and last checkpoints,
-    against the from-scratch arm of its reward, a DMF arm also against TL of its reward, and an
-    ablation against the method it varies: the difference of seed means, its 95% interval and
-    the one-sided permutation p (arm > reference) on the seeds both have."""
-    rows = []
-    episodes = int(frame["eval_episodes"].max()) if len(frame) else None
-    for (task, env), cell in frame.groupby(["task", "env"]):
-        labels = sorted(int(c) for c in cell.label.unique())
-        for arm in _method_order(sorted(cell.method.unique())):
-            for checkpoint in dict.fromkeys((labels[0], labels[-1])):
-                at = cell[cell.label == checkpoint]
-                own = _by_seed(at, arm)["cell"]
-                if not own:
-                    continue
-                mean, low, high = mean_ci(np.array(list(own.values())), episodes=episodes)
-                row: dict[str, Any] = {"task": task, "env": env, "arm": arm,
-                                       "checkpoint": checkpoint, "seeds": len(own),
-                                       "success": mean, "ci_low": low, "ci_high": high}
-                for column, reference in (("scratch", _scratch_for(arm)),
-                                          ("transfer", _transfer_for(arm)),
-                                          ("method", _base_method(arm))):
-                    other = {} if reference == arm else _by_seed(at, reference)["cell"]
-                    pair = _paired_difference(own, other, episodes)
-                    row.update({f"vs_{column}": reference if pair["seeds"] else "",
-                                **{f"vs_{column}_{k}": v for k, v in pair.items()}})
-                rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def arms_markdown(arms: pd.DataFrame) -> str:
-    """The arm comparisons as one Markdown table per cell."""
-    if not len(arms):
-        return "(no runs)\n"
-
-    def versus(row: Any, column: str) -> str:
-        if not getattr(row, f"vs_{column}"):
-            return ""
-        diff, p = getattr(row, f"vs_{column}_diff"), getattr(row, f"vs_{column}_p")
-        seeds = getattr(row, f"vs_{column}_seeds")
-        paired = f"{seeds} paired seeds" if seeds > 1 else "one paired seed: no interval"
-        if not np.isfinite(getattr(row, f"vs_{column}_low")):
-            return f"{diff:+.2f} ({paired}), p={p:.3f}"
-        return (f"{diff:+.2f} [{getattr(row, f'vs_{column}_low'):+.2f}, "
-                f"{getattr(row, f'vs_{column}_high'):+.2f}] ({paired}), p={p:.3f}")
-
-    out = []
-    for (task, env), cell in arms.groupby(["task", "env"], sort=False):
-        out += [f"**{task_title(task)} {env}**", "",
-                "| arm | checkpoint | seeds | success [95% CI] | vs scratch: difference "
-                "[95% CI], p | vs TL (DMF arms) | vs the method it varies |",
-                "|---|---|---|---|---|---|---|"]
-        for row in cell.itertuples(index=False):
-            out.append(f"| {row.arm} | {row.checkpoint} | {row.seeds} | {_fmt(row.success, 2)} "
-                       f"[{_fmt(row.ci_low, 2)}, {_fmt(row.ci_high, 2)}] | "
-                       f"{versus(row, 'scratch')} | {versus(row, 'transfer')} | "
-                       f"{versus(row, 'method')} |")
-        out.append("")
-    return "\n".join(out)
-
-
 def _seed_scores(frame: pd.DataFrame, method: str, label: int | None = None,
                  value: str = "success_rate") -> dict[tuple[str, str], np.ndarray]:
     """Per cell, one score per seed: at checkpoint ``label``, or the mean over checkpoints."""
@@ -446,7 +235,7 @@ def compute_table(runs: list[dict], primitives: list[dict]) -> pd.DataFrame:
     groups: dict[str, list[dict]] = {}
     for record in runs:
         groups.setdefault(ablation_label(record), []).append(record)
-    order = _method_order(sorted(groups))
+    order = method_order(sorted(groups))
     if primitives:
         groups["primitives"], order = primitives, [*order, "primitives"]
     rows = []
@@ -469,7 +258,7 @@ def compute_markdown(table: pd.DataFrame) -> str:
              "|---|---|---|---|---|---|"]
     for row in table.itertuples(index=False):
         lines.append(f"| {row.arm} | {row.runs} | {row.env_steps:,} | {row.hours:.2f} | "
-                     f"{_fmt(row.steps_per_s, 0)} | {row.cpus} |")
+                     f"{fmt(row.steps_per_s, 0)} | {row.cpus} |")
     total = table.hours.sum()
     lines += ["", f"In all {table.runs.sum()} trainings, {table.env_steps.sum():,} env steps, "
               f"{total:.1f} hours of training (about core-hours: each run is one process with "
@@ -480,7 +269,7 @@ def compute_markdown(table: pd.DataFrame) -> str:
 def aggregate(frame: pd.DataFrame, label: int) -> pd.DataFrame:
     """Per method: IQM of success over cells and seeds at ``label``, stratified bootstrap CI."""
     rows = []
-    for method in _method_order(sorted(frame.method.unique())):
+    for method in method_order(sorted(frame.method.unique())):
         cells = _seed_scores(frame, method, label)
         point, low, high = stratified_iqm_ci(list(cells.values()))
         rows.append({"method": method, "cells": len(cells),
@@ -494,7 +283,7 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
     """P(``reference`` > other) at ``label``, averaged over the cells both have."""
     ref = _seed_scores(frame, reference, label)
     rows = []
-    for method in _method_order(sorted(frame.method.unique())):
+    for method in method_order(sorted(frame.method.unique())):
         if method == reference or not ref:
             continue
         other = _seed_scores(frame, method, label)
@@ -503,140 +292,6 @@ def improvement_probabilities(frame: pd.DataFrame, label: int,
                      "probability": probability_of_improvement([ref[c] for c in common],
                                                                [other[c] for c in common])})
     return pd.DataFrame(rows)
-
-
-def _save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Path]:
-    """PNG and SVG of a figure; SVG without a date and with fixed element ids (matplotlib draws
-    them at random otherwise), so the same results give the same files."""
-    import os
-
-    import matplotlib
-    import matplotlib.pyplot as plt
-
-    if layout:
-        fig.tight_layout()
-    paths = []
-    for suffix in ("png", "svg"):
-        path = out / f"{stem}.{suffix}"
-        tmp = out / f".{stem}.{os.getpid()}.tmp.{suffix}"  # then renamed: never half a picture
-        try:
-            with matplotlib.rc_context({"svg.hashsalt": stem}):
-                fig.savefig(tmp, dpi=110, metadata={"Date": None} if suffix == "svg" else None)
-            os.replace(tmp, path)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-        paths.append(path)
-    plt.close(fig)
-    return paths
-
-
-# Eleven markers against ten colours: a colour comes back with another marker (the 11th method
-# is blue like the 1st, but hexagons), so no two of 110 methods look alike.
-STYLE_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h")
-STYLE_LINES = ("-", "--", "-.", ":")
-
-
-def _style(index: int) -> dict[str, Any]:
-    """A colour, marker and line style per method, so overlapping lines stay visible."""
-    import matplotlib
-
-    return {"color": matplotlib.colormaps["tab10"](index % 10),
-            "marker": STYLE_MARKERS[index % len(STYLE_MARKERS)],
-            "linestyle": STYLE_LINES[index % len(STYLE_LINES)], "markersize": 5,
-            "markerfacecolor": "none", "linewidth": 1.4}
-
-
-def _plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
-                 caption: str) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    order = list(TASK_SPECS)
-    panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
-                    key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
-    ncols = min(3, len(panels))
-    nrows = int(np.ceil(len(panels) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.3 * nrows + 0.9),
-                             squeeze=False)
-    methods = _method_order(sorted(frame.method.unique()))
-    handles: dict[str, Any] = {}
-    for ax, (task, env) in zip(axes.ravel(), panels):
-        for index, method in enumerate(methods):
-            rows = frame[(frame.task == task) & (frame.env == env) & (frame.method == method)]
-            if rows.empty:
-                continue
-            episodes = int(rows.eval_episodes.iloc[0]) if value == "success_rate" else None
-            stats_rows = [(int(g.env_steps.iloc[0]), *mean_ci(g[value].to_numpy(),
-                                                              episodes=episodes))
-                          for _, g in rows.groupby("label")]
-            steps, means, lows, highs = map(np.asarray, zip(*stats_rows))
-            style = _style(index)
-            (line,) = ax.plot(steps, means, label=METHOD_TITLES.get(method, method), **style)
-            handles.setdefault(line.get_label(), line)
-            ok = np.isfinite(lows) & np.isfinite(highs)
-            if ok.any():
-                ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.12, color=style["color"])
-        ax.set_title(f"{task_title(task)} {env}")
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(ylabel)
-        if value == "success_rate":
-            ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-    for ax in axes.ravel()[len(panels):]:
-        ax.axis("off")
-    import textwrap
-
-    fig.suptitle("\n".join(textwrap.fill(line, max(40 * ncols, 70)) for line in caption.splitlines()),
-                 fontsize=9)
-    # As many legend columns as the figure's width holds at the longest label (ablation labels
-    # are long), and room below the panels for every row of them.
-    width, height = fig.get_size_inches()
-    width = max(width, 6.5)
-    longest = max((len(label) for label in handles), default=1)
-    columns = max(1, min(len(handles), int(width // (0.062 * longest + 0.55))))
-    rows = -(-len(handles) // columns)
-    height += 0.16 * rows  # a row of 8-point legend text
-    fig.set_size_inches(width, height)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=columns,
-               fontsize=8, frameon=False)
-    # The top edge is the figure's: tight_layout leaves room for the suptitle itself.
-    fig.tight_layout(rect=(0, min(0.6, (0.15 + 0.16 * rows) / height), 1, 1))
-    return _save_figure(fig, out, f"curves_{value}", layout=False)
-
-
-def _plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> list[Path]:
-    """One panel per checkpoint (the first, where a transfer shows, and the last), methods on a
-    shared y axis."""
-    import textwrap
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    methods = list(next(iter(tables.values())).method)
-    # Wide enough for the longest method label on the y axis (ablation labels are long).
-    longest = max((len(METHOD_TITLES.get(m, m)) for m in methods), default=10)
-    fig, axes = plt.subplots(1, len(tables), sharey=True, squeeze=False, figsize=(
-        max(6.5, 1.5 + 0.075 * longest + 2.6 * len(tables)), 1.0 + 0.45 * len(methods)))
-    for ax, (label, table) in zip(axes[0], tables.items()):
-        for index, row in enumerate(table.itertuples()):
-            style = _style(index)
-            low = row.iqm - row.ci_low if np.isfinite(row.ci_low) else 0.0
-            high = row.ci_high - row.iqm if np.isfinite(row.ci_high) else 0.0
-            ax.errorbar([row.iqm], [index], xerr=[[low], [high]], fmt=style["marker"],
-                        color=style["color"], capsize=4, markersize=7)
-        ax.set_xlabel(f"IQM success at checkpoint {label}\n(95% stratified bootstrap CI)")
-        ax.set_xlim(-0.02, 1.02)
-        ax.grid(alpha=0.3, axis="x")
-    axes[0][0].set_yticks(np.arange(len(methods)), [METHOD_TITLES.get(m, m) for m in methods])
-    axes[0][0].invert_yaxis()
-    # Over the whole figure, not the axes: long labels push the axes to the right.
-    fig.suptitle("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
-    return _save_figure(fig, out, "aggregate_iqm")
 
 
 @dataclass
@@ -656,7 +311,7 @@ def _markdown_frame(frame: pd.DataFrame) -> str:
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in frame.itertuples(index=False):
         lines.append("| " + " | ".join(
-            _fmt(v) if isinstance(v, float) else ("–" if v is None or v is pd.NA else str(v))
+            fmt(v) if isinstance(v, float) else ("–" if v is None or v is pd.NA else str(v))
             for v in row)
             + " |")
     return "\n".join(lines) + "\n"
@@ -681,7 +336,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     cells = cell_statistics(frame)
     labels = sorted(int(c) for c in cells.checkpoint.unique())
-    methods = [m for m in _method_order(sorted(frame.method.unique()))]
+    methods = [m for m in method_order(sorted(frame.method.unique()))]
     table_methods = [m for m in TABLE_METHODS if m in methods] or methods
     rows = table_envs(frame)
     budgets = method_budgets(frame)
@@ -708,15 +363,15 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     seeds_all = sorted({int(s) for s in frame.seed.unique()})
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, seeds {seeds_all}\n{budget_line}"
-    files += _plot_curves(frame, out, "success_rate", "success rate", caption)
-    files += _plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
-    files += _plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
+    files += plot_curves(frame, out, "success_rate", "success rate", caption)
+    files += plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
+    files += plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
     # The first checkpoint shows a jump-start, the last where training ends.
     aggregates = {label: aggregate(frame, label) for label in dict.fromkeys((labels[0], labels[-1]))}
     agg = pd.concat([t.assign(checkpoint=label) for label, t in aggregates.items()],
                     ignore_index=True)[["checkpoint", "method", "cells", "seeds", "iqm", "ci_low",
                                         "ci_high"]]
-    files += _plot_aggregate(aggregates, out, caption)
+    files += plot_aggregate(aggregates, out, caption)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.json", json.dumps({

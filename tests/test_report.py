@@ -365,7 +365,7 @@ def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
     # One budget behind a checkpoint: named; two (runs of another epoch_steps): the label alone.
     assert checkpoint_titles(frame, [50, 100, 150]) == {50: "50 (25k steps)", 100: "100",
                                                          150: "150 (1M steps)"}
-    from dmfbench.report import steps_text
+    from dmfbench.display import steps_text
 
     assert [steps_text(n) for n in (999, 12_345, 999_999, 2_500_000)] == ["999", "12.3k", "1M",
                                                                          "2.5M"]

@@ -1,0 +1,54 @@
+"""How results are named and written: the paper's method and task titles, the order of arms,
+numbers and env steps as text, and the paper's Table I as data. Shared by the report, the arm
+comparisons, the figures and the command line."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import numpy as np
+import pandas as pd
+
+from .envs import TASK_SPECS
+from .methods import TABLE_METHODS
+
+METHOD_TITLES = {"ddpg-her": "DDPG-HER", "ddpg-her-mgr": "DDPG-HER + MGR",
+                 "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "T.L",
+                 "tl-mgr": "T.L + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
+
+
+def paper_table() -> pd.DataFrame:
+    """The project's copy of the paper's Table I (task, env, method, checkpoint, success_rate)."""
+    with resources.files("dmfbench.data").joinpath("paper_table1.csv").open() as handle:
+        return pd.read_csv(handle)
+
+
+def task_title(task: str) -> str:
+    """The task's name in Table I ("Push", "Sliding"), from the task registry."""
+    return TASK_SPECS[task].title if task in TASK_SPECS else task
+
+
+def method_order(methods: list[str]) -> list[str]:
+    """Table I's methods, then Figs. 5-6's, then any other arm (an ablation) by name."""
+    known = [m for m in (*TABLE_METHODS, "tl", "tl-mgr", "dmf2", "dmf3") if m in methods]
+    return known + sorted(m for m in methods if m not in known)
+
+
+def fmt(value: float | None, digits: int = 3) -> str:
+    """A number to ``digits`` decimals; a dash where there is none."""
+    return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def steps_text(steps: int) -> str:
+    """Env steps in short, to 3 digits: 25000 -> 25k, 1000000 -> 1M, 12345 -> 12.3k."""
+    units = ("", "k", "M", "G")
+    for power in range(len(units) - 1, 0, -1):
+        if steps >= 1000 ** power:
+            text = f"{steps / 1000 ** power:.3g}"
+            if "e" in text and power + 1 < len(units):  # 999,999 rounds to 1000k: 1M
+                return f"{steps / 1000 ** (power + 1):.3g}{units[power + 1]}"
+            return text + units[power]
+    return str(steps)
+
+
+__all__ = ["METHOD_TITLES", "fmt", "method_order", "paper_table", "steps_text", "task_title"]
