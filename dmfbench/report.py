@@ -327,6 +327,31 @@ def _verdict_line(v: Verdict) -> str:
     return f"- **{v.status}** ({task_title(v.task)}) — {v.claim}: {v.evidence}"
 
 
+def verdicts_markdown(verdicts: list[Verdict]) -> str:
+    """One short line a verdict: its status and, where it was tested, the weakest of its
+    comparisons (the largest p: an intersection-union test stands or falls with it); where
+    data are missing, what is missing. ``verdicts.json`` and report.md hold every number."""
+    lines = []
+    for v in verdicts:
+        head = f"- **{v.status}** ({task_title(v.task)}) {v.claim}"
+        if not v.tests:
+            lines.append(f"{head}: {v.evidence}")
+            continue
+        weakest = max(v.tests, key=lambda t: (t.p_value, -t.difference))
+        won = sum(t.significant for t in v.tests)
+        interval = (f" [{weakest.ci_low:+.2f}, {weakest.ci_high:+.2f}]"
+                    if np.isfinite(weakest.ci_low) else "")
+        where = "the area under the curve" if weakest.score == "auc" else \
+            f"checkpoint {weakest.score}"
+        text = (f"{won} of {len(v.tests)} comparisons significant at {v.alpha}; the weakest, "
+                f"`{weakest.a}` - `{weakest.b}` at {where}: {weakest.difference:+.2f}{interval}, "
+                f"p = {weakest.p_value:.3f}")
+        if v.status == NO_DIFFERENCE:
+            text = f"every score compared at the floor or equal; {text}"
+        lines.append(f"{head}: {text}")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(results_dir: Path, out_dir: Path | None = None,
                  profile: str | None = None) -> Report:
     """Write the report files for the runs under ``results_dir`` into ``out_dir``."""
@@ -374,6 +399,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     files += plot_aggregate(aggregates, out, caption)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
+    write("verdicts.md", verdicts_markdown(judged))
     write("verdicts.json", json.dumps({
         "profile": profile,
         "budgets": {f"{t}/{m}": {"checkpoint_env_steps": dict(b.steps),
@@ -383,6 +409,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
 
     records = [r for r in results.records.values() if r.get("profile") == profile]
     compute = compute_table(records, primitive_records(results_dir, profile))
+    write("compute.md", compute_markdown(compute))
     seeds = sorted({int(s) for s in frame.seed.unique()})
     counts: dict[str, int] = {}
     for record in records:
@@ -423,6 +450,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"{judged[0].alpha if judged else 0.05} (false-positive rate at most that); statuses: "
         f"{SUPPORTED}, {NOT_SUPPORTED}, {NO_DIFFERENCE}, {NO_DATA}.", "",
         *[_verdict_line(v) for v in judged], "",
+        "In short (`verdicts.md`):", "", verdicts_markdown(judged),
         f"## Aggregate (checkpoint{'s' if len(aggregates) > 1 else ''} "
         + " and ".join(map(str, aggregates)) + ")", "",
         _markdown_frame(agg),

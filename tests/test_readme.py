@@ -56,12 +56,18 @@ def _as_test(command: str, workspace: Path) -> list[str]:
     results = str(workspace / "results")
     out: list[str] = []
     for i, arg in enumerate(args):
-        if args[i - 1] in ("--profile", "-p") and arg == "quick" and i > 0:
-            arg = "smoke"
+        reads_shipped = args[0] in ("report", "compare") and any(
+            a.startswith("results/") for a in args)
+        if args[i - 1] in ("--profile", "-p") and arg == "quick" and i > 0 and not reads_shipped:
+            arg = "smoke"  # a tiny budget for what trains; shipped records keep their profile
         if arg == "results" and args[i - 1] in ("-o", "--results", "--out"):
             arg = results
         if arg.startswith("results/") and args[0] == "compare":
             arg = str(README.parent / arg)  # read-only: the shipped records themselves
+        if arg.startswith("results/") and args[0] == "report" and args[i - 1] == "--results":
+            arg = str(README.parent / arg)  # the shipped records, read ...
+        if arg.startswith("results/") and args[i - 1] == "--report-dir":
+            arg = str(workspace / arg)  # ... and their report written elsewhere
         if arg.startswith("results/") and args[i - 1] == "--to":
             arg = str(workspace / arg)
         if args[i - 1] in ("-o", "--output") and arg.endswith((".png", ".gif")):

@@ -121,6 +121,18 @@ def test_verdicts_supported(tmp_path: Path) -> None:
     assert set(status.values()) == {SUPPORTED}
 
 
+def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
+    _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7, "dmf3-mgr": 0.8},
+            seeds=3)
+    lines = (tmp_path / "out" / "verdicts.md").read_text().splitlines()
+    mgr = next(line for line in lines if "(Push) (2)" in line)
+    assert mgr.startswith("- **supported** (Push) (2) MGR improves DDPG-HER")
+    assert "1 of 1 comparisons significant at 0.05; the weakest, `ddpg-her-mgr` - `ddpg-her` " \
+        "at the area under the curve: +0.1" in mgr
+    fig5 = next(line for line in lines if "(Push) (4)" in line)
+    assert fig5.startswith("- **not enough data**") and "dmf3 lacks env-1" in fig5
+
+
 def test_verdicts_not_supported(tmp_path: Path) -> None:
     status = _status(tmp_path, {"ddpg-her": 0.6, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
                                 "dmf3-mgr": 0.55, "dmf2": 0.2, "dmf3": 0.2, "tl": 0.4}, seeds=5)

@@ -16,7 +16,7 @@ ROOT = Path(__file__).parent.parent / "results"
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md", "verdicts.json",
-              "report.md")
+              "verdicts.md", "compute.md", "report.md")
 
 
 def _run_folders(profile: str) -> list[Path]:
