@@ -39,6 +39,13 @@ def fmt(value: float | None, digits: int = 3) -> str:
     return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
+def md_text(text: str) -> str:
+    """Free text (a folder name, a reason a run was skipped) as literal Markdown: its
+    punctuation escaped and HTML's brackets as entities, so none of it acts as markup."""
+    entities = {"<": "&lt;", ">": "&gt;", "&": "&amp;"}
+    return "".join(entities.get(c, "\\" + c if c in "\\`*_[]|#!~" else c) for c in text)
+
+
 def steps_text(steps: int) -> str:
     """Env steps in short, to 3 digits: 25000 -> 25k, 1000000 -> 1M, 12345 -> 12.3k."""
     units = ("", "k", "M", "G")
@@ -51,4 +58,5 @@ def steps_text(steps: int) -> str:
     return str(steps)
 
 
-__all__ = ["METHOD_TITLES", "fmt", "method_order", "paper_table", "steps_text", "task_title"]
+__all__ = ["METHOD_TITLES", "fmt", "md_text", "method_order", "paper_table", "steps_text",
+           "task_title"]

@@ -13,7 +13,15 @@ import numpy as np
 import pandas as pd
 
 from .comparisons import arm_comparisons, arms_markdown
-from .display import METHOD_TITLES, fmt, method_order, paper_table, steps_text, task_title
+from .display import (
+    METHOD_TITLES,
+    fmt,
+    md_text,
+    method_order,
+    paper_table,
+    steps_text,
+    task_title,
+)
 from .envs import TASK_SPECS, list_variants
 from .figures import plot_aggregate, plot_curves
 from .methods import TABLE_METHODS
@@ -435,7 +443,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
                       "Run `dmfbench reproduce --profile paper --seeds 3` for the paper's budget.")
     if results.skipped:
         header.append(f"- skipped {len(results.skipped)} incomplete or corrupted runs: "
-                      + "; ".join(f"{n} ({why})" for n, why in results.skipped))
+                      + "; ".join(md_text(f"{n} ({why})") for n, why in results.skipped))
     body = [
         "", "## Table I (measured success rate, mean over seeds)", "", md_table,
         "Seeds per cell:", "", seeds_markdown(cells, table_methods, rows),

@@ -36,12 +36,36 @@ class Results:
     root: Path | None = None  # the folder read, for messages
 
 
+# What a record's names and its config's text values may hold: they become report labels, table
+# cells and file text, so nothing in them may act as Markdown or HTML (a results folder can come
+# from anyone). Names are variant-name characters; config text adds the separators of values.
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_")
+_VALUE_CHARS = _NAME_CHARS | frozenset(".,=:+/ ")
+
+
+def _text_problem(where: str, value: object, allowed: frozenset[str], shown: str) -> str:
+    if isinstance(value, str) and (len(value) > 200 or set(value) - allowed):
+        return f"config.json: {where} {value[:60]!r} may hold only {shown} (at most 200)"
+    return ""
+
+
 def _record_problem(record: dict) -> str:
     """Why a run record's fields cannot be trusted ('' when they can)."""
     for name, kind in (("task", str), ("env", str), ("method", str), ("profile", str),
                        ("config_digest", str), ("run_id", str)):
         if not isinstance(record.get(name), kind):
             return f"config.json: {name} must be a string, got {record.get(name)!r}"
+    for name in ("task", "env", "method", "profile", "config_digest"):
+        problem = _text_problem(name, record[name], _NAME_CHARS, "letters, digits, - and _")
+        if problem:
+            return problem
+    config = record.get("config")
+    for key, value in (config.items() if isinstance(config, dict) else ()):
+        for item in value if isinstance(value, list) else [value]:
+            problem = _text_problem(f"config.{key}", item, _VALUE_CHARS,
+                                    "letters, digits, spaces and - _ . , = : + /")
+            if problem:
+                return problem
     if not isinstance(record.get("seed"), int) or isinstance(record.get("seed"), bool):
         return f"config.json: seed must be an integer, got {record.get('seed')!r}"
     checkpoints = record.get("config", {}).get("checkpoints") if isinstance(

@@ -184,6 +184,24 @@ def test_empty_partial_and_mixed_results(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "--profile" in result.output
 
 
+def test_a_record_cannot_write_markup_into_the_report(tmp_path: Path) -> None:
+    """A results folder can come from anyone: a config text value or a name with Markdown or HTML
+    in it makes its run skipped, not a label, and the reason is written as literal text."""
+    for seed in range(3):
+        make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.2] * 4)
+    bad = make_run(tmp_path, "push", "env-1", "tl-mgr", 0, [0.5] * 4, digest="ffff0000",
+                   config={"tl_source": "p1 | `x` <img src=y>"})
+    env = make_run(tmp_path, "push", "env-1_<b>", "ddpg-her", 0, [0.5] * 4)
+    report = write_report(tmp_path, tmp_path / "out")
+    skipped = dict(report.skipped)
+    assert "config.tl_source" in skipped[bad.name] and "may hold only" in skipped[bad.name]
+    assert "env 'env-1_<b>' may hold only letters, digits, - and _" in skipped[env.name]
+    for name in ("report.md", "table_beside_paper.md", "table_per_seed.md", "verdicts.md"):
+        text = (tmp_path / "out" / name).read_text()
+        assert "<img" not in text and "<b>" not in text and "`x`" not in text, name
+    assert "&lt;img src=y&gt;" in (tmp_path / "out" / "report.md").read_text()
+
+
 def test_reproduce_end_to_end(tmp_path: Path) -> None:
     from .conftest import TINY
 
