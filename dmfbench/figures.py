@@ -131,7 +131,7 @@ def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> 
     # Wide enough for the longest method label on the y axis (ablation labels are long).
     longest = max((len(METHOD_TITLES.get(m, m)) for m in methods), default=10)
     fig, axes = plt.subplots(1, len(tables), sharey=True, squeeze=False, figsize=(
-        max(6.5, 1.5 + 0.075 * longest + 2.6 * len(tables)), 1.0 + 0.45 * len(methods)))
+        max(6.5, 1.5 + 0.075 * longest + 2.6 * len(tables)), max(2.6, 1.0 + 0.45 * len(methods))))
     for ax, (label, table) in zip(axes[0], tables.items()):
         for index, row in enumerate(table.itertuples()):
             style = _style(index)
