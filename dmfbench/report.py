@@ -342,7 +342,7 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
     lines = []
     for v in verdicts:
         head = f"- **{v.status}** ({task_title(v.task)}) {v.claim}"
-        if not v.tests:
+        if not v.tests or v.status == NO_DATA:  # what is missing, or why it cannot decide
             lines.append(f"{head}: {v.evidence}")
             continue
         weakest = max(v.tests, key=lambda t: (t.p_value, -t.difference))

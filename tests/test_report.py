@@ -131,6 +131,14 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
         "at the area under the curve: +0.1" in mgr
     fig5 = next(line for line in lines if "(Push) (4)" in line)
     assert fig5.startswith("- **not enough data**") and "dmf3 lacks env-1" in fig5
+    # Tested but undecidable (one cell of three seeds): it says why, not a "weakest" comparison.
+    for seed in range(3):
+        for method, level in (("dmf3", 0.9), ("tl", 0.5)):  # ddpg-her's runs are the grid's
+            make_run(tmp_path, "push", "env-1", method, seed, [level] * 4)
+    write_report(tmp_path, tmp_path / "out")
+    fig5 = next(line for line in (tmp_path / "out" / "verdicts.md").read_text().splitlines()
+                if "(Push) (4)" in line)
+    assert fig5.startswith("- **not enough data**") and "cannot reach p <= 0.05" in fig5
 
 
 def test_verdicts_not_supported(tmp_path: Path) -> None:
