@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from dmfbench.simulate import bimodal_coverage, coverage, supported_rate
+from dmfbench.simulate import bimodal_coverage, coverage, status_counts
 from dmfbench.stats import mean_ci
+from dmfbench.verdicts import CONTRADICTED, SUPPORTED
 
 
 def percentile_bootstrap(values: np.ndarray, episodes: int) -> tuple[float, float, float]:
@@ -66,6 +67,13 @@ CASES = [
      True),
     ("(B)", {"ddpg-her-mgr": 0.5, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.7}, 5,
      True),
+    # The claim reversed (the compared arm 0.2 worse): how often the verdict says contradicted.
+    ("(1)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.6, "dmf2-mgr": 0.4, "dmf3-mgr": 0.4}, 5, "reversed"),
+    ("(2)", {"ddpg-her": 0.6, "ddpg-her-mgr": 0.4}, 3, "reversed"),
+    ("(2)", {"ddpg-her": 0.6, "ddpg-her-mgr": 0.4}, 5, "reversed"),
+    ("(4)", {"ddpg-her": 0.4, "tl": 0.6, "dmf3": 0.4}, 5, "reversed"),
+    ("(B)", {"ddpg-her-mgr": 0.7, "dmf3-mgr": 0.5, "dmf3-mgr [dmf_critic_init=primitive]": 0.5}, 3,
+     "reversed"),
 ]
 
 
@@ -82,18 +90,21 @@ def main() -> None:
              "", "## Coverage of the per-cell 95% interval (mean over seeds)", "",
              f"Share of {args.trials} simulated cells whose interval covers the true mean.", "",
              *coverage_rows(args.trials), "",
-             "## Verdicts: how often each says *supported*", "",
+             "## Verdicts: how often each says *supported* or *contradicted*", "",
              f"{args.trials // 4} simulated tables a row (push and slide, 3 target cells each, "
              "so twice as many task verdicts), 100 evaluation episodes, seed spread 0.1. "
-             "Where the methods do not differ this is the false-positive rate (nominal at most "
-             "0.05); where the DMF/MGR arm is 0.2 better at the last checkpoint, the power.", "",
-             "| claim | methods (true final success) | seeds | methods differ | supported | rate |",
-             "|---|---|---|---|---|---|"]
+             "Where the methods do not differ both rates are false-positive rates (nominal at "
+             "most 0.05); where the claim's arm is 0.2 better at the last checkpoint, "
+             "*supported* is the power; where it is 0.2 worse (reversed), *contradicted* is.",
+             "", "| claim | methods (true final success) | seeds | methods differ | supported "
+             "| rate | contradicted | rate |", "|---|---|---|---|---|---|---|---|"]
     for claim, levels, seeds, differ in CASES:
-        hits, total = supported_rate(claim, levels, seeds, args.trials // 4)
+        counts, total = status_counts(claim, levels, seeds, args.trials // 4)
+        hits, against = counts[SUPPORTED], counts[CONTRADICTED]
         shown = ", ".join(f"{m} {v}" for m, v in levels.items())
-        lines.append(f"| {claim} | {shown} | {seeds} | {'yes' if differ else 'no'} | "
-                     f"{hits} / {total} | {hits / total:.3f} |")
+        how = differ if isinstance(differ, str) else ("yes" if differ else "no")
+        lines.append(f"| {claim} | {shown} | {seeds} | {how} | {hits} / {total} | "
+                     f"{hits / total:.3f} | {against} / {total} | {against / total:.3f} |")
     lines += ["", f"({time.time() - start:.0f} s.)", ""]
     Path(args.out).write_text("\n".join(lines))
     print("\n".join(lines))

@@ -35,7 +35,15 @@ from .results import (
     select,
 )
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
-from .verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, Verdict, judge
+from .verdicts import (
+    CONTRADICTED,
+    NO_DATA,
+    NO_DIFFERENCE,
+    NOT_SUPPORTED,
+    SUPPORTED,
+    Verdict,
+    judge,
+)
 
 
 def table_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
@@ -356,6 +364,13 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
                 f"p = {weakest.p_value:.3f}")
         if v.status == NO_DIFFERENCE:
             text = f"every score compared at the floor or equal; {text}"
+        if v.opposite is not None:  # contradicted: the reversed comparison that shows it
+            o = v.opposite
+            where = "the area under the curve" if o.score == "auc" else f"checkpoint {o.score}"
+            text += (f"; the opposite holds, `{o.a}` - `{o.b}` at {where}: {o.difference:+.2f} "
+                     f"[{o.ci_low:+.2f}, {o.ci_high:+.2f}], "
+                     + (f"p = {o.p_value:.3f}" if o.p_value >= 0.001 else "p < 0.001")
+                     + f" (<= {v.opposite_alpha:.3g})")
         lines.append(f"{head}: {text}")
     return "\n".join(lines) + "\n"
 
@@ -456,7 +471,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"Each verdict is a one-sided permutation test per comparison (seed as the unit, cells "
         f"as strata), supported only when every comparison it needs is significant at "
         f"{judged[0].alpha if judged else 0.05} (false-positive rate at most that); statuses: "
-        f"{SUPPORTED}, {NOT_SUPPORTED}, {NO_DIFFERENCE}, {NO_DATA}.", "",
+        f"{SUPPORTED}, {CONTRADICTED} (the opposite of one comparison significant at "
+        f"{judged[0].alpha if judged else 0.05} over the number of comparisons), "
+        f"{NOT_SUPPORTED}, {NO_DIFFERENCE}, {NO_DATA}.", "",
         *[_verdict_line(v) for v in judged], "",
         "In short (`verdicts.md`):", "", verdicts_markdown(judged),
         f"## Aggregate (checkpoint{'s' if len(aggregates) > 1 else ''} "

@@ -9,6 +9,7 @@ states), so seed-paired tests see the correlation real runs have.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -86,19 +87,28 @@ def bimodal_coverage(rng: np.random.Generator, interval, low_p: float, high_p: f
     return hits / trials
 
 
-def supported_rate(claim: str, levels: Mapping[str, float], seeds: int, trials: int,
-                   seed: int = 1) -> tuple[int, int]:
-    """How often ``claim`` is judged *supported* over ``trials`` simulated tables (both tasks,
-    100 evaluation episodes, seed spread 0.1): (supported, task verdicts)."""
-    from .verdicts import SUPPORTED, judge
+def status_counts(claim: str, levels: Mapping[str, float], seeds: int, trials: int,
+                  seed: int = 1) -> tuple[Counter[str], int]:
+    """How often ``claim`` gets each status over ``trials`` simulated tables (both tasks, 100
+    evaluation episodes, seed spread 0.1): (count per status, task verdicts)."""
+    from .verdicts import judge
 
     rng = np.random.default_rng(seed)
-    hits = total = 0
+    counts: Counter[str] = Counter()
+    total = 0
     for _ in range(trials):
         frame = simulated_frame(rng, levels, TABLE, seeds=seeds, episodes=100, spread=0.1)
         for verdict in judge(frame, TABLE):
             if verdict.claim.startswith(claim):
                 total += 1
-                hits += verdict.status == SUPPORTED
-    return hits, total
+                counts[verdict.status] += 1
+    return counts, total
 
+
+def supported_rate(claim: str, levels: Mapping[str, float], seeds: int, trials: int,
+                   seed: int = 1) -> tuple[int, int]:
+    """How often ``claim`` is judged *supported*: (supported, task verdicts)."""
+    from .verdicts import SUPPORTED
+
+    counts, total = status_counts(claim, levels, seeds, trials, seed)
+    return counts[SUPPORTED], total

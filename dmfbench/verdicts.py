@@ -11,7 +11,11 @@ correction needed), plus the point conditions the claim states. Otherwise:
 - *no difference measurable*: the methods compared are all at the floor (success at most
   ``FLOOR``, what a policy that never moves the object scores) or all equal: the budget is too
   small to tell, which is no evidence against the paper;
-- *not supported*: the data could have shown the claim and did not.
+- *contradicted*: the data show the opposite of one of the claim's comparisons (B above A,
+  one-sided, significant at ``ALPHA`` divided by the claim's number of comparisons: Bonferroni,
+  so the chance of calling a claim contradicted when the methods do not differ stays at most
+  ``ALPHA``);
+- *not supported*: the data could have shown the claim and did not, nor its opposite.
 
 Claims (1)-(3) name every target cell of Table I for the task; claim (4), Fig. 5, names push
 env-1. Claim (B) is dmfbench's, not the paper's: that its variant B (``VARIANT_B``) jump-starts
@@ -23,7 +27,7 @@ success curve) where the claim is about learning speed.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -43,7 +47,7 @@ FIG5_CELLS = {"push": ("env-1",)}
 VARIANT_B = "dmf3-mgr [dmf_critic_init=primitive]"
 
 SUPPORTED, NOT_SUPPORTED, NO_DATA = "supported", "not supported", "not enough data"
-NO_DIFFERENCE = "no difference measurable"
+NO_DIFFERENCE, CONTRADICTED = "no difference measurable", "contradicted"
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,10 @@ class Verdict:
     tests: list[Test] = field(default_factory=list)
     cells: list[str] = field(default_factory=list)
     seeds_per_cell: dict[str, int] = field(default_factory=dict)
+    # Where the claim is contradicted: the reversed comparison that shows it (B above A), and the
+    # level it met (ALPHA over the claim's number of comparisons).
+    opposite: Test | None = None
+    opposite_alpha: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready, every number its own field."""
@@ -190,7 +198,31 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
                             "this budget cannot tell the methods apart; " + verdict.evidence)
     else:
         verdict.status = NOT_SUPPORTED
+        _look_for_opposite(verdict, task, scores_of, envs, pairs, episodes)
     return verdict
+
+
+def _look_for_opposite(verdict: Verdict, task: str, scores_of: SeedScores, envs: Sequence[str],
+                       pairs: Sequence[tuple[str, str, int | None]], episodes: int | None) -> None:
+    """Mark ``verdict`` contradicted where a reversed comparison (B above A) is significant at
+    ALPHA / len(pairs): the strongest such comparison is kept as the evidence."""
+    level = ALPHA / len(pairs)
+    reversed_tests = []
+    for a, b, label in pairs:
+        result = compare(_subset(scores_of.get(task, b, label), envs),
+                         _subset(scores_of.get(task, a, label), envs), episodes=episodes)
+        reversed_tests.append(Test.of(b, a, "auc" if label is None else str(label), result))
+    strongest = min(reversed_tests, key=lambda t: (t.p_value, -t.difference))
+    if strongest.p_value <= level and strongest.min_p_value <= level:
+        verdict.status = CONTRADICTED
+        verdict.opposite = replace(strongest, significant=True)  # at ``level``, not ALPHA
+        verdict.opposite_alpha = level
+        where = "the area under the curve" if strongest.score == "auc" else \
+            f"checkpoint {strongest.score}"
+        verdict.evidence += (f"; the opposite holds: {strongest.a} - {strongest.b} at {where} "
+                             f"{strongest.difference:+.3f} [{strongest.ci_low:+.3f}, "
+                             f"{strongest.ci_high:+.3f}] p={strongest.p_value:.4f} <= "
+                             f"{ALPHA}/{len(pairs)}")
 
 
 def _every_cell_positive(frame: pd.DataFrame, task: str, envs: Sequence[str],

@@ -17,7 +17,7 @@ from dmfbench.report import cell_statistics, table_latex, write_report
 from dmfbench.results import ResultsError, load_results
 from dmfbench.rundir import RunFolder
 from dmfbench.stats import mean_ci, stratified_iqm_ci
-from dmfbench.verdicts import NO_DATA, NOT_SUPPORTED, SUPPORTED
+from dmfbench.verdicts import CONTRADICTED, NO_DATA, NOT_SUPPORTED, SUPPORTED
 
 TARGET_ENVS = ("env-1", "env-2", "env-3")
 
@@ -141,11 +141,21 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     assert fig5.startswith("- **not enough data**") and "cannot reach p <= 0.05" in fig5
 
 
-def test_verdicts_not_supported(tmp_path: Path) -> None:
+def test_verdicts_contradicted(tmp_path: Path) -> None:
+    # Every claim reversed (seeds identical, so each reversal is as significant as 5 seeds allow).
     status = _status(tmp_path, {"ddpg-her": 0.6, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
                                 "dmf3-mgr": 0.55, "dmf2": 0.2, "dmf3": 0.2, "tl": 0.4}, seeds=5)
     assert set(status) == EXPECTED_CLAIMS
-    assert set(status.values()) == {NOT_SUPPORTED}
+    # Claim (4)'s four comparisons in one cell: 5 seeds reach p = 1/32 at best, above
+    # 0.05 / 4, so its reversal is not shown; it stays not supported.
+    assert {k: v for k, v in status.items() if k[1] != "(4)"} == {
+        k: CONTRADICTED for k in EXPECTED_CLAIMS if k[1] != "(4)"}
+    assert status[("push", "(4)")] == NOT_SUPPORTED
+    lines = (tmp_path / "out" / "verdicts.md").read_text().splitlines()
+    mgr = next(line for line in lines if "(Push) (2)" in line)
+    assert mgr.startswith("- **contradicted** (Push) (2)")
+    assert "the opposite holds, `ddpg-her` - `ddpg-her-mgr` at the area under the curve: +0.08" \
+        in mgr and "p < 0.001 (<= 0.05)" in mgr
 
 
 def test_verdicts_not_enough_data(tmp_path: Path) -> None:

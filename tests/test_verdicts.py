@@ -14,9 +14,22 @@ from scipy import stats as sps
 
 from dmfbench.results import ResultsError, check_budgets
 from dmfbench.rundir import RunFolder
-from dmfbench.simulate import bimodal_coverage, coverage, simulated_frame, supported_rate
+from dmfbench.simulate import (
+    bimodal_coverage,
+    coverage,
+    simulated_frame,
+    status_counts,
+    supported_rate,
+)
 from dmfbench.stats import compare, mean_ci
-from dmfbench.verdicts import NO_DATA, NO_DIFFERENCE, NOT_SUPPORTED, SUPPORTED, judge
+from dmfbench.verdicts import (
+    CONTRADICTED,
+    NO_DATA,
+    NO_DIFFERENCE,
+    NOT_SUPPORTED,
+    SUPPORTED,
+    judge,
+)
 
 from .test_report import make_run
 
@@ -38,11 +51,15 @@ def _rate(claim: str, levels: dict[str, float], seeds: int, trials: int = TRIALS
 ])
 def test_false_positive_rate_is_at_most_five_percent(claim: str, levels: dict[str, float],
                                                      seeds: int) -> None:
-    hits, total = _rate(claim, levels, seeds)
+    counts, total = status_counts(claim, levels, seeds, TRIALS, 7)
     # The tests are exact, so the true rate is <= 0.05; the observed count must be consistent
-    # with that (one-sided binomial test at 1%), and far from the old 162 of 400.
-    assert sps.binomtest(hits, total, 0.05, alternative="greater").pvalue > 0.01, (hits, total)
-    assert hits / total <= 0.08
+    # with that (one-sided binomial test at 1%), and far from the old 162 of 400. The same holds
+    # for calling the claim contradicted (Bonferroni over its comparisons).
+    for status in (SUPPORTED, CONTRADICTED):
+        hits = counts[status]
+        assert sps.binomtest(hits, total, 0.05, alternative="greater").pvalue > 0.01, \
+            (status, hits, total)
+        assert hits / total <= 0.08, (status, hits, total)
 
 
 @pytest.mark.parametrize(("claim", "levels", "minimum"), [
@@ -58,6 +75,12 @@ def test_power_with_a_real_difference_at_five_seeds(claim: str, levels: dict[str
                                                     minimum: float) -> None:
     hits, total = _rate(claim, levels, seeds=5, trials=30)
     assert hits / total >= minimum, (hits, total)
+
+
+def test_a_reversed_claim_is_found_contradicted() -> None:
+    # MGR 0.2 worse than sparse DDPG-HER at 5 seeds: claim (2) is shown false, not just unproven.
+    counts, total = status_counts("(2)", {"ddpg-her": 0.6, "ddpg-her-mgr": 0.4}, 5, 30, 7)
+    assert counts[CONTRADICTED] / total >= 0.9, (counts, total)
 
 
 def test_interval_comes_from_seeds() -> None:
@@ -117,7 +140,30 @@ def test_flat_table_is_no_difference_measurable() -> None:
     # A real reversal is evidence against the claim, not "no difference".
     worse = _frame({"ddpg-her": 0.6, "ddpg-her-mgr": 0.3})
     assert next(v for v in judge(worse, TABLE) if v.claim.startswith("(2)")).status \
-        == NOT_SUPPORTED
+        == CONTRADICTED
+
+
+def test_contradicted_needs_the_opposite_significant_at_a_corrected_level() -> None:
+    """*Contradicted* only where a reversed comparison is significant at 0.05 over the claim's
+    number of comparisons; a claim that merely fails stays *not supported*."""
+    worse = _frame({"ddpg-her": 0.6, "ddpg-her-mgr": 0.3})
+    second = next(v for v in judge(worse, TABLE) if v.task == "push" and v.claim.startswith("(2)"))
+    assert second.status == CONTRADICTED and second.opposite is not None
+    assert (second.opposite.a, second.opposite.b, second.opposite.score) == \
+        ("ddpg-her", "ddpg-her-mgr", "auc")
+    assert second.opposite.difference > 0.2 and second.opposite_alpha == pytest.approx(0.05)
+    assert "the opposite holds: ddpg-her - ddpg-her-mgr" in second.evidence
+    # Claim (1) names 16 comparisons: its opposite must reach 0.05 / 16.
+    levels = {"ddpg-her": 0.5, "ddpg-her-mgr": 0.8, "dmf2-mgr": 0.5, "dmf3-mgr": 0.5}
+    first = next(v for v in judge(_frame(levels), TABLE) if v.claim.startswith("(1)"))
+    assert first.status == CONTRADICTED and first.opposite_alpha == pytest.approx(0.05 / 16)
+    assert first.opposite is not None and first.opposite.a == "ddpg-her-mgr"
+    assert first.opposite.p_value <= 0.05 / 16
+    # Equal methods: the claim fails, and so does its opposite.
+    level = _frame({"ddpg-her": 0.5, "ddpg-her-mgr": 0.5})
+    statuses = {v.status for v in judge(level, TABLE) if v.claim.startswith("(2)")}
+    assert statuses <= {NOT_SUPPORTED, SUPPORTED}
+    assert CONTRADICTED not in statuses
 
 
 def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> None:
@@ -129,10 +175,11 @@ def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> Non
     third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
     assert third.status == NO_DIFFERENCE, third.evidence
     assert "every score compared at or below 0.1" in third.evidence
-    # Above the floor at the first checkpoint, the same shortfall is evidence against it.
+    # Above the floor at the first checkpoint, the same shortfall is evidence against it (here
+    # DMF-2 is significantly ahead: the opposite).
     frame.loc[(frame.label == first) & (frame.method == "dmf2-mgr"), "success_rate"] = 0.5
     third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
-    assert third.status == NOT_SUPPORTED, third.evidence
+    assert third.status == CONTRADICTED, third.evidence
 
 
 def test_variant_b_is_judged_only_where_it_ran() -> None:
@@ -146,7 +193,7 @@ def test_variant_b_is_judged_only_where_it_ran() -> None:
         (b, "ddpg-her-mgr", "50"), (b, "dmf3-mgr", "50")]
     behind = _frame({"ddpg-her-mgr": 0.6, "dmf3-mgr": 0.5, b: 0.4})
     assert next(v for v in judge(behind, TABLE) if v.claim.startswith("(B)")).status \
-        == NOT_SUPPORTED
+        == CONTRADICTED
 
 
 def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) -> None:
