@@ -121,7 +121,8 @@ ResumeOpt = Annotated[bool, typer.Option(
     "--resume/--restart", help="continue a partial run from its last snapshot (default), or "
                                "discard the snapshot and start over")]
 SeedsOpt = Annotated[str, typer.Option(
-    "--seeds", metavar="N|LIST", help="N (seeds 0..N-1) or a comma-separated list such as 0,2,5")]
+    "--seeds", metavar="N|LIST", help="N (seeds 0..N-1), a comma-separated list such as 0,2,5 "
+                                      "or a range such as 3-4")]
 
 
 

@@ -80,20 +80,36 @@ def _describe(job: Job) -> str:
     return spec.run_id
 
 
-def parse_seeds(value: str | int) -> list[int]:
-    """``--seeds``: N means seeds 0..N-1; a comma-separated list names them (``0,2,5``)."""
-    text = str(value).strip()
+_SEEDS_USAGE = "give N (seeds 0..N-1), a list such as 0,2,5 or a range such as 3-4"
+
+
+def _seed_part(text: str, part: str) -> list[int]:
+    """One comma-separated part of ``--seeds``: a seed, or an inclusive range ``A-B``."""
+    first, dash, last = part.partition("-")
     try:
-        if "," in text:
-            seeds = [int(part) for part in text.split(",") if part.strip()]
-        else:
-            seeds = list(range(int(text)))
+        low, high = int(first), int(last if dash else first)
     except ValueError:
-        raise ValueError(f"--seeds {text!r}: give N (seeds 0..N-1) or a list such as 0,2,5"
-                         ) from None
-    if not seeds and "," not in text:
-        raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
-                         "to name seeds, give a list such as 0, (seed 0 alone) or 0,2,5")
+        raise ValueError(f"--seeds {text!r}: {part!r} is not a seed; {_SEEDS_USAGE}") from None
+    if high < low:
+        raise ValueError(f"--seeds {text!r}: range {part!r} runs backwards; {_SEEDS_USAGE}")
+    return list(range(low, high + 1))
+
+
+def parse_seeds(value: str | int) -> list[int]:
+    """``--seeds``: N means seeds 0..N-1; a comma-separated list names them (``0,2,5``), and a
+    range ``A-B`` names A..B inclusive (``3-4``, ``0,3-4``)."""
+    text = str(value).strip()
+    if "," in text or "-" in text:
+        seeds = [s for part in text.split(",") if part.strip()
+                 for s in _seed_part(text, part.strip())]
+    else:
+        try:
+            seeds = list(range(int(text)))
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: {_SEEDS_USAGE}") from None
+        if not seeds:
+            raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
+                             "to name seeds, give a list such as 0, (seed 0 alone), 0,2,5 or 3-4")
     if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
                          "no repeats")

@@ -149,6 +149,28 @@ def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None
     assert not any(tmp_path.iterdir())
 
 
+def test_seeds_take_a_count_a_list_or_a_range(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+    from dmfbench.runs import parse_seeds
+
+    assert parse_seeds("3") == [0, 1, 2] and parse_seeds("0,") == [0]
+    assert parse_seeds("3-4") == [3, 4] and parse_seeds("0, 3-5") == [0, 3, 4, 5]
+    for bad, why in (("4-3", "runs backwards"), ("3-", "'3-' is not a seed"),
+                     ("0-2,2", "no repeats"), ("0", "must be at least 1")):
+        with pytest.raises(ValueError, match=why):
+            parse_seeds(bad)
+    base = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--profile",
+            "quick", "-o", str(tmp_path), "--dry-run", "--seeds"]
+    result = CliRunner().invoke(app, [*base, "3-4"])
+    assert result.exit_code == 0, result.output
+    assert " s3: " in result.output and " s4: " in result.output and " s2: " not in result.output
+    bad = CliRunner().invoke(app, [*base, "4-3"])
+    assert bad.exit_code == 2 and "range '4-3' runs backwards" in bad.output
+    assert not any(tmp_path.iterdir())
+
+
 def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> None:
     """A results folder carried to another machine holds rates several times apart: the plan
     reads those recorded on this machine's CPU when there are any, else all of them."""
