@@ -92,6 +92,8 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     if planned is None:  # no grid ran here: every run folder, described by its own record
         planned = [_entry_from_record(p) for p in sorted(results.iterdir())
                    if (p / CONFIG).exists()] if results.is_dir() else []
+    else:
+        planned += _running_unplanned(results, planned)
     rows = []
     for entry in planned:
         folder = Path(entry["folder"])
@@ -102,6 +104,24 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
                      "steps_per_s": _live_rate(folder) if state == "running" else None,
                      "error": last_error(folder) if state == "failed" else ""})
     return rows
+
+
+def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Folders another process is training now that the plan does not list: a grid that started
+    them after a later grid wrote its plan, or a ``dmfbench run``. Each described by its record."""
+    known = {Path(e["folder"]).resolve() for e in planned}
+    library = results / "primitives"
+    candidates = [p for p in results.iterdir() if p.is_dir() and p != library]
+    candidates += [p for p in library.glob("*/*/*") if p.is_dir()]
+    out = []
+    for folder in sorted(candidates):
+        if folder.resolve() in known or not is_locked(folder):
+            continue
+        entry = _entry_from_record(folder)
+        if folder.is_relative_to(library):
+            entry["kind"] = "primitive"
+        out.append(entry)
+    return out
 
 
 def _live_rate(folder: Path) -> float | None:

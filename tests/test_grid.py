@@ -297,6 +297,12 @@ def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
         shown = CliRunner().invoke(app, ["status", "--results", str(tmp_path)],
                                    env={"COLUMNS": "150"})
         assert shown.exit_code == 0 and "50/s, 0 min" in shown.output, shown.output
+        # The first grid goes on to its next job after the second wrote its plan: status
+        # still lists it, from the folder's own record.
+        with folder_lock(idle.folder):
+            idle_rows = {r["folder"]: r for r in status_rows(tmp_path)}
+            assert idle_rows[str(idle.folder)]["state"] == "running"
+            assert idle_rows[str(idle.folder)]["kind"] == "run"
     write_plan(second, tmp_path)  # nothing runs now: the plan is the last grid's alone
     assert [r["folder"] for r in status_rows(tmp_path)] == [str(second[0].folder)]
     assert str(idle.folder) not in json.dumps(status_rows(tmp_path))
