@@ -357,17 +357,14 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
         won = sum(t.significant for t in v.tests)
         interval = (f" [{weakest.ci_low:+.2f}, {weakest.ci_high:+.2f}]"
                     if np.isfinite(weakest.ci_low) else "")
-        where = "the area under the curve" if weakest.score == "auc" else \
-            f"checkpoint {weakest.score}"
         text = (f"{won} of {len(v.tests)} comparisons significant at {v.alpha}; the weakest, "
-                f"`{weakest.a}` - `{weakest.b}` at {where}: {weakest.difference:+.2f}{interval}, "
-                f"p = {weakest.p_value:.3f}")
+                f"`{weakest.a}` - `{weakest.b}` at {weakest.where}: "
+                f"{weakest.difference:+.2f}{interval}, p = {weakest.p_value:.3f}")
         if v.status == NO_DIFFERENCE:
             text = f"every score compared at the floor or equal; {text}"
         if v.opposite is not None:  # contradicted: the reversed comparison that shows it
             o = v.opposite
-            where = "the area under the curve" if o.score == "auc" else f"checkpoint {o.score}"
-            text += (f"; the opposite holds, `{o.a}` - `{o.b}` at {where}: {o.difference:+.2f} "
+            text += (f"; the opposite holds, `{o.a}` - `{o.b}` at {o.where}: {o.difference:+.2f} "
                      f"[{o.ci_low:+.2f}, {o.ci_high:+.2f}], "
                      + (f"p = {o.p_value:.3f}" if o.p_value >= 0.001 else "p < 0.001")
                      + f" (<= {v.opposite_alpha:.3g})")

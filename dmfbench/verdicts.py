@@ -73,6 +73,11 @@ class Test:
                    float(result.ci_high), float(result.p_value), float(result.min_p_value),
                    result.cells, result.pairs, result.paired, result.significant())
 
+    @property
+    def where(self) -> str:
+        """The score compared, in words: ``checkpoint 50`` or ``the area under the curve``."""
+        return "the area under the curve" if self.score == "auc" else f"checkpoint {self.score}"
+
 
 @dataclass
 class Verdict:
@@ -217,9 +222,8 @@ def _look_for_opposite(verdict: Verdict, task: str, scores_of: SeedScores, envs:
         verdict.status = CONTRADICTED
         verdict.opposite = replace(strongest, significant=True)  # at ``level``, not ALPHA
         verdict.opposite_alpha = level
-        where = "the area under the curve" if strongest.score == "auc" else \
-            f"checkpoint {strongest.score}"
-        verdict.evidence += (f"; the opposite holds: {strongest.a} - {strongest.b} at {where} "
+        verdict.evidence += (f"; the opposite holds: {strongest.a} - {strongest.b} at "
+                             f"{strongest.where} "
                              f"{strongest.difference:+.3f} [{strongest.ci_low:+.3f}, "
                              f"{strongest.ci_high:+.3f}] p={strongest.p_value:.4f} <= "
                              f"{ALPHA}/{len(pairs)}")
