@@ -103,12 +103,3 @@ def status_counts(claim: str, levels: Mapping[str, float], seeds: int, trials: i
                 total += 1
                 counts[verdict.status] += 1
     return counts, total
-
-
-def supported_rate(claim: str, levels: Mapping[str, float], seeds: int, trials: int,
-                   seed: int = 1) -> tuple[int, int]:
-    """How often ``claim`` is judged *supported*: (supported, task verdicts)."""
-    from .verdicts import SUPPORTED
-
-    counts, total = status_counts(claim, levels, seeds, trials, seed)
-    return counts[SUPPORTED], total

@@ -19,7 +19,6 @@ from dmfbench.simulate import (
     coverage,
     simulated_frame,
     status_counts,
-    supported_rate,
 )
 from dmfbench.stats import compare, mean_ci
 from dmfbench.verdicts import (
@@ -39,7 +38,9 @@ TRIALS = 100  # tables per case; two task verdicts each
 
 def _rate(claim: str, levels: dict[str, float], seeds: int, trials: int = TRIALS,
           seed: int = 7) -> tuple[int, int]:
-    return supported_rate(claim, levels, seeds, trials, seed)
+    """How often ``claim`` is judged supported: (supported, task verdicts)."""
+    counts, total = status_counts(claim, levels, seeds, trials, seed)
+    return counts[SUPPORTED], total
 
 
 @pytest.mark.parametrize(("claim", "levels", "seeds"), [
