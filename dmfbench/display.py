@@ -46,6 +46,16 @@ def md_text(text: str) -> str:
     return "".join(entities.get(c, "\\" + c if c in "\\`*_[]|#!~" else c) for c in text)
 
 
+def seeds_text(seeds: list[int]) -> str:
+    """Seeds in short: [0] -> seed 0, [0, 1, 2] -> seeds 0-2, [0, 2, 5] -> seeds 0, 2, 5."""
+    seeds = sorted(set(seeds))
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"seeds {seeds[0]}-{seeds[-1]}"
+    return "seeds " + ", ".join(map(str, seeds))
+
+
 def steps_text(steps: int) -> str:
     """Env steps in short, to 3 digits: 25000 -> 25k, 1000000 -> 1M, 12345 -> 12.3k."""
     units = ("", "k", "M", "G")

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .display import METHOD_TITLES, method_order, task_title
+from .display import METHOD_TITLES, method_order, seeds_text, task_title
 from .envs import TASK_SPECS
 from .stats import mean_ci
 
@@ -57,6 +57,15 @@ def _style(index: int) -> dict[str, Any]:
             "markerfacecolor": "none", "linewidth": 1.4}
 
 
+def _panel_title(panel: pd.DataFrame, task: str, env: str) -> str:
+    """A cell's name and the seeds behind it; where arms have different numbers of seeds (a
+    table still being measured), the range too, so a one-seed curve is never read as three."""
+    counts = panel.groupby("method")["seed"].nunique()
+    title = f"{task_title(task)} {env}, {seeds_text([int(s) for s in panel.seed.unique()])}"
+    low, high = int(counts.min()), int(counts.max())
+    return title if low == high else f"{title} ({low}-{high} an arm)"
+
+
 def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
                  caption: str) -> list[Path]:
     import matplotlib
@@ -89,7 +98,8 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
             ok = np.isfinite(lows) & np.isfinite(highs)
             if ok.any():
                 ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.12, color=style["color"])
-        ax.set_title(f"{task_title(task)} {env}")
+        ax.set_title(_panel_title(frame[(frame.task == task) & (frame.env == env)], task, env),
+                     fontsize=10)
         ax.set_xlabel("env steps")
         ax.set_ylabel(ylabel)
         if value == "success_rate":

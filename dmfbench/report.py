@@ -19,6 +19,7 @@ from .display import (
     md_text,
     method_order,
     paper_table,
+    seeds_text,
     steps_text,
     task_title,
 )
@@ -405,9 +406,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("paper_vs_measured.md", _markdown_frame(comparison))
     arms = arm_comparisons(frame)
     write("arms.csv", arms.to_csv(index=False, float_format=_float_text))
-    seeds_all = sorted({int(s) for s in frame.seed.unique()})
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
-    caption = f"profile {profile}, seeds {seeds_all}\n{budget_line}"
+    caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
+        f"{budget_line}"
     files += plot_curves(frame, out, "success_rate", "success rate", caption)
     files += plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
     files += plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)

@@ -419,6 +419,20 @@ def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
                                                                          "2.5M"]
 
 
+def test_figure_panels_name_the_seeds_behind_them() -> None:
+    """A curve panel says which seeds it draws, and how many an arm where arms differ (a table
+    still being measured), so a one-seed curve is never read as the caption's three."""
+    from dmfbench.display import seeds_text
+    from dmfbench.figures import _panel_title
+
+    assert [seeds_text(s) for s in ([0], [2, 0, 1], [0, 2, 5], [3, 4])] == [
+        "seed 0", "seeds 0-2", "seeds 0, 2, 5", "seeds 3, 4"]
+    rows = [("ddpg-her-mgr", s) for s in range(3)] + [("dmf3-mgr", 0)]
+    panel = pd.DataFrame(rows, columns=["method", "seed"])
+    assert _panel_title(panel, "slide", "env-1") == "Sliding env-1, seeds 0-2 (1-3 an arm)"
+    assert _panel_title(panel[panel.method == "dmf3-mgr"], "push", "env-2") == "Push env-2, seed 0"
+
+
 def test_compare_two_arms_written_as_on_the_command_line(tmp_path: Path) -> None:
     """`dmfbench compare`: an ablation label found from grid-style text, paired on common seeds,
     the JSON equal to the table's numbers; unknown arms are one-line errors listing those
