@@ -120,6 +120,12 @@ DryRunOpt = Annotated[bool, typer.Option(
 ResumeOpt = Annotated[bool, typer.Option(
     "--resume/--restart", help="continue a partial run from its last snapshot (default), or "
                                "discard the snapshot and start over")]
+# grid.ORDERS, written out: importing grid here would load torch for `dmfbench --help`.
+OrderOpt = Annotated[str, _choice(
+    "--order", names=("cell", "seed"),
+    help="cell: each cell's seeds in turn, every primitive first; seed: the whole grid at one "
+         "seed before the next, so an interrupted grid leaves every cell with the seeds it "
+         "reached")]
 SeedsOpt = Annotated[str, typer.Option(
     "--seeds", metavar="N|LIST", help="N (seeds 0..N-1), a comma-separated list such as 0,2,5 "
                                       "or a range such as 3-4")]
@@ -529,7 +535,8 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None,
-               algos: str | None = None, primitives: str | None = None) -> GridSpec:
+               algos: str | None = None, primitives: str | None = None,
+               order: str = "cell") -> GridSpec:
     from .grid import GridSpec
     from .methods import TABLE_METHODS, split_arms
 
@@ -540,7 +547,7 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
                     tasks=_split_list(tasks, paper_tasks()),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
-                    variants_files=[str(variants.resolve())] if variants else [])
+                    variants_files=[str(variants.resolve())] if variants else [], order=order)
 
 
 def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, address: str | None,
@@ -626,7 +633,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
 @user_errors
 def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: GridTasks = None,
                  envs: GridEnvs = None, primitives: GridPrimitives = None,
-                 seeds: SeedsOpt = "1",
+                 seeds: SeedsOpt = "1", order: OrderOpt = "cell",
                  profile: ProfileOpt = "smoke",
                  out: ResultsOpt = Path("results"), workers: Workers = None,
                  backend: Backend = "local", address: Address = None,
@@ -642,7 +649,7 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
     """
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants, algos, primitives)
+                      variants, algos, primitives, order)
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):

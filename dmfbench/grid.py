@@ -31,6 +31,13 @@ LOCKED_EXIT = int(ExitCode.LOCKED)
 COMPLETE_EXIT = int(ExitCode.COMPLETE)
 
 
+# The order a grid trains in. "cell": each cell's seeds one after another (task, env, arm, seed),
+# every primitive first. "seed": the whole grid at one seed before the next (seed, task, env,
+# arm), each seed's primitives just before its runs, so that an interrupted grid leaves every
+# cell with as many seeds as it reached, rather than some cells complete and others empty.
+ORDERS = ("cell", "seed")
+
+
 @dataclass
 class GridSpec:
     """What a grid covers."""
@@ -44,6 +51,7 @@ class GridSpec:
     primitives: Sequence[str] | None = None
     variants_files: Sequence[str] = ()
     algos: Sequence[str] = ()  # an axis of algorithms; empty: the config's (ddpg, the paper's)
+    order: str = "cell"  # which jobs come first: one of ORDERS
 
 
 @dataclass
@@ -96,11 +104,16 @@ def _without_idle_primitives(jobs: list[Job]) -> list[Job]:
 
 def plan(grid: GridSpec, results: Path) -> list[Job]:
     """Every job of the grid, primitives first (each once), each run depending on its own."""
+    if grid.order not in ORDERS:
+        raise ValueError(f"--order {grid.order!r}; valid: {', '.join(ORDERS)}")
     primitives: dict[str, Job] = {}
     runs: list[Job] = []
     algos: Sequence[str | None] = list(grid.algos) or [None]
-    for task, env, (arm, algo), seed in itertools.product(
-            grid.tasks, grid.envs, itertools.product(grid.methods, algos), grid.seeds):
+    cells = list(itertools.product(grid.tasks, grid.envs, itertools.product(grid.methods, algos),
+                                   grid.seeds))
+    if grid.order == "seed":  # a stable sort: within a seed, the cells keep their order
+        cells.sort(key=lambda cell: list(grid.seeds).index(cell[3]))
+    for task, env, (arm, algo), seed in cells:
         method, options = parse_arm(arm)
         algo_option = [f"algo={algo}"] if algo else []
         spec = make_spec(method, task, env, seed, grid.profile,
@@ -109,7 +122,10 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         for job in needed:
             primitives.setdefault(job.key, job)
         runs.append(run)
-    jobs = [*primitives.values(), *runs]  # plan_run has left out primitives nothing needs
+    # plan_run has left out the primitives nothing needs
+    jobs = [*primitives.values(), *runs] if grid.order == "cell" else [
+        job for seed in dict.fromkeys(grid.seeds)
+        for job in (*primitives.values(), *runs) if job.spec.seed == seed]
     for job in jobs:
         job.variants_files = list(grid.variants_files)
     return jobs
@@ -293,5 +309,5 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
     return [schedule.outcomes[j.key] for j in jobs]
 
 
-__all__ = ["GridSpec", "Outcome", "estimate", "plan", "plan_primitives", "plan_run",
+__all__ = ["ORDERS", "GridSpec", "Outcome", "estimate", "plan", "plan_primitives", "plan_run",
            "run_grid"]
