@@ -103,17 +103,15 @@ def _without_idle_primitives(jobs: list[Job]) -> list[Job]:
 
 
 def plan(grid: GridSpec, results: Path) -> list[Job]:
-    """Every job of the grid, primitives first (each once), each run depending on its own."""
+    """Every job of the grid in ``grid.order``, each primitive once, each run depending on its
+    own primitives."""
     if grid.order not in ORDERS:
         raise ValueError(f"--order {grid.order!r}; valid: {', '.join(ORDERS)}")
     primitives: dict[str, Job] = {}
     runs: list[Job] = []
     algos: Sequence[str | None] = list(grid.algos) or [None]
-    cells = list(itertools.product(grid.tasks, grid.envs, itertools.product(grid.methods, algos),
-                                   grid.seeds))
-    if grid.order == "seed":  # a stable sort: within a seed, the cells keep their order
-        cells.sort(key=lambda cell: list(grid.seeds).index(cell[3]))
-    for task, env, (arm, algo), seed in cells:
+    for task, env, (arm, algo), seed in itertools.product(
+            grid.tasks, grid.envs, itertools.product(grid.methods, algos), grid.seeds):
         method, options = parse_arm(arm)
         algo_option = [f"algo={algo}"] if algo else []
         spec = make_spec(method, task, env, seed, grid.profile,
@@ -122,10 +120,11 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         for job in needed:
             primitives.setdefault(job.key, job)
         runs.append(run)
-    # plan_run has left out the primitives nothing needs
-    jobs = [*primitives.values(), *runs] if grid.order == "cell" else [
-        job for seed in dict.fromkeys(grid.seeds)
-        for job in (*primitives.values(), *runs) if job.spec.seed == seed]
+    # plan_run has left out the primitives nothing needs. For "seed", each seed's jobs keep
+    # their relative order: its primitives (in the order runs first need them), then its runs.
+    jobs = [*primitives.values(), *runs]
+    if grid.order == "seed":
+        jobs = [job for seed in dict.fromkeys(grid.seeds) for job in jobs if job.spec.seed == seed]
     for job in jobs:
         job.variants_files = list(grid.variants_files)
     return jobs
