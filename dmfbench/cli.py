@@ -814,7 +814,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
 def reproduce_command(profile: ProfileOpt = "smoke",
                       tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
                       algos: GridAlgos = None,
-                      seeds: SeedsOpt = "1",
+                      seeds: SeedsOpt = "1", order: OrderOpt = "cell",
                       workers: Workers = None, out: ResultsOpt = Path("results"),
                       backend: Backend = "local", address: Address = None,
                       gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
@@ -833,7 +833,7 @@ def reproduce_command(profile: ProfileOpt = "smoke",
 
     get_profile(profile)
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants, algos)
+                      variants, algos, order=order)
     _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
                   resume, dry_run)
     if dry_run:

@@ -173,8 +173,9 @@ def test_seeds_take_a_count_a_list_or_a_range(tmp_path: Path) -> None:
 
 def test_seed_order_trains_the_whole_grid_at_one_seed_before_the_next(tmp_path: Path) -> None:
     """--order seed: seed 0 of every cell (its primitives just before its runs), then seed 1;
-    the default order keeps a cell's seeds together, every primitive first. A bad order is a
-    one-line error naming the valid ones, and nothing is written."""
+    the default order keeps a cell's seeds together, every primitive first; `grid` and
+    `reproduce` take the same option. A bad order is a one-line error naming the valid ones, and
+    nothing is written."""
     def order(name: str) -> list[tuple[str, str, int]]:
         grid = GridSpec(methods=["ddpg-her", "dmf2-mgr"], tasks=["push"], envs=["env-1", "env-2"],
                         seeds=[0, 1], profile="smoke", order=name)
@@ -188,17 +189,18 @@ def test_seed_order_trains_the_whole_grid_at_one_seed_before_the_next(tmp_path: 
     cell_first = order("cell")
     assert cell_first == [(*p, s) for s in (0, 1) for p in prims] + [
         (*a, s) for a in arms for s in (0, 1)]
-    base = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1,env-2",
-            "--seeds", "2", "-o", str(tmp_path / "out"), "--dry-run", "--order"]
-    result = CliRunner().invoke(app, [*base, "seed"])
-    assert result.exit_code == 0, result.output
-    planned = [line.split()[1:4] for line in result.output.splitlines()
-               if line.startswith("  run")]
-    assert planned == [["push/env-1", "ddpg-her", "s0:"], ["push/env-2", "ddpg-her", "s0:"],
-                       ["push/env-1", "ddpg-her", "s1:"], ["push/env-2", "ddpg-her", "s1:"]]
-    bad = CliRunner().invoke(app, [*base, "env"])
-    assert bad.exit_code == 2 and "--order 'env'; valid: cell, seed" in bad.output
-    assert not (tmp_path / "out").exists()
+    for command in ("grid", "reproduce"):  # reproduce plans its grid the same way
+        base = [command, "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1,env-2",
+                "--seeds", "2", "-o", str(tmp_path / "out"), "--dry-run", "--order"]
+        result = CliRunner().invoke(app, [*base, "seed"])
+        assert result.exit_code == 0, result.output
+        planned = [line.split()[1:4] for line in result.output.splitlines()
+                   if line.startswith("  run")]
+        assert planned == [["push/env-1", "ddpg-her", "s0:"], ["push/env-2", "ddpg-her", "s0:"],
+                           ["push/env-1", "ddpg-her", "s1:"], ["push/env-2", "ddpg-her", "s1:"]]
+        bad = CliRunner().invoke(app, [*base, "env"])
+        assert bad.exit_code == 2 and "--order 'env'; valid: cell, seed" in bad.output
+        assert not (tmp_path / "out").exists()
 
 
 def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> None:
