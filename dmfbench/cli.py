@@ -786,7 +786,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
     import numpy as np
 
     from .comparisons import compare_results
-    from .display import steps_text
+    from .display import p_text, steps_text
 
     found = compare_results(results, arm, reference, profile)
     rows = found.rows
@@ -797,7 +797,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
         return
     table = _table(f"arm: {found.arm}; ref: {found.reference} (profile {found.profile}; success "
                    "over paired seeds, one-sided p: arm above ref)")
-    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
+    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p (one-sided)"):
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
         interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
@@ -805,7 +805,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
         cell = f"{r.task} {r.env}" if r.cells == 1 else f"{r.task} pooled"
         _add_row(table, cell, f"{r.checkpoint} ({steps_text(r.env_steps)})",
                  r.seed_list,
-                 f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}", f"{r.p:.3f}")
+                 f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}", p_text(r.p))
     console.print(table)
 
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .display import fmt, method_order, task_title
+from .display import fmt, method_order, p_text, task_title
 from .results import ResultsError, arm_label, load_results, select
 from .stats import mean_ci
 
@@ -174,9 +174,9 @@ def arms_markdown(arms: pd.DataFrame) -> str:
         seeds = getattr(row, f"vs_{column}_seeds")
         paired = f"{seeds} paired seeds" if seeds > 1 else "one paired seed: no interval"
         if not np.isfinite(getattr(row, f"vs_{column}_low")):
-            return f"{diff:+.2f} ({paired}), p={p:.3f}"
+            return f"{diff:+.2f} ({paired}), {p_text(p)}"
         return (f"{diff:+.2f} [{getattr(row, f'vs_{column}_low'):+.2f}, "
-                f"{getattr(row, f'vs_{column}_high'):+.2f}] ({paired}), p={p:.3f}")
+                f"{getattr(row, f'vs_{column}_high'):+.2f}] ({paired}), {p_text(p)}")
 
     out = []
     for (task, env), cell in arms.groupby(["task", "env"], sort=False):

@@ -39,6 +39,12 @@ def fmt(value: float | None, digits: int = 3) -> str:
     return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
+def p_text(p: float) -> str:
+    """A p-value as text: three decimals, or "p < 0.001" below that (a sampled permutation test
+    reaches 1/10,001, which three decimals would print as a p of zero)."""
+    return f"p = {p:.3f}" if p >= 0.001 else "p < 0.001"
+
+
 def md_text(text: str) -> str:
     """Free text (a folder name, a reason a run was skipped) as literal Markdown: its
     punctuation escaped and HTML's brackets as entities, so none of it acts as markup."""
@@ -68,5 +74,6 @@ def steps_text(steps: int) -> str:
     return str(steps)
 
 
-__all__ = ["METHOD_TITLES", "fmt", "md_text", "method_order", "paper_table", "steps_text",
+__all__ = ["METHOD_TITLES", "fmt", "md_text", "method_order", "p_text", "paper_table",
+           "steps_text",
            "task_title"]

@@ -18,6 +18,7 @@ from .display import (
     fmt,
     md_text,
     method_order,
+    p_text,
     paper_table,
     seeds_text,
     steps_text,
@@ -360,15 +361,14 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
                     if np.isfinite(weakest.ci_low) else "")
         text = (f"{won} of {len(v.tests)} comparisons significant at {v.alpha}; the weakest, "
                 f"`{weakest.a}` - `{weakest.b}` at {weakest.where}: "
-                f"{weakest.difference:+.2f}{interval}, p = {weakest.p_value:.3f}")
+                f"{weakest.difference:+.2f}{interval}, {p_text(weakest.p_value)}")
         if v.status == NO_DIFFERENCE:
             text = f"every score compared at the floor or equal; {text}"
         if v.opposite is not None:  # contradicted: the reversed comparison that shows it
             o = v.opposite
             text += (f"; the opposite holds, `{o.a}` - `{o.b}` at {o.where}: {o.difference:+.2f} "
                      f"[{o.ci_low:+.2f}, {o.ci_high:+.2f}], "
-                     + (f"p = {o.p_value:.3f}" if o.p_value >= 0.001 else "p < 0.001")
-                     + f" (<= {v.opposite_alpha:.3g})")
+                     f"{p_text(o.p_value)} (<= {v.opposite_alpha:.3g})")
         lines.append(f"{head}: {text}")
     return "\n".join(lines) + "\n"
 

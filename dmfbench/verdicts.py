@@ -26,6 +26,7 @@ success curve) where the claim is about learning speed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -36,6 +37,9 @@ import pandas as pd
 from .stats import ALPHA, Comparison, compare
 
 MIN_SEEDS = 3
+# A sign-flip test of n seed pairs reaches p = 2**-n at best: the pairs a comparison needs to be
+# decidable at ALPHA (5 at 0.05), over however many cells it pools.
+PAIRS_NEEDED = math.ceil(math.log2(1 / ALPHA))
 FLOOR = 0.1
 # Claim (3)'s "at least as good": DMF-3 may be at most this much below DMF-2 (the lower end of
 # the 95% interval of the difference at the last checkpoint).
@@ -184,7 +188,7 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
         t = undecidable[0]
         verdict.evidence = (f"{t.a} vs {t.b}: {t.cells} cell(s) and {t.pairs} seed pairs cannot "
                             f"reach p <= {ALPHA} (smallest p {t.min_p_value:.3f}); need more "
-                            "seeds (5 in one cell)")
+                            f"seeds ({PAIRS_NEEDED} seed pairs over the cells compared)")
         return verdict
     won = sum(t.significant for t in verdict.tests)
     summary = "; ".join(f"{t.a} - {t.b} ({t.score}) {t.difference:+.3f} "

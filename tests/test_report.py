@@ -119,6 +119,10 @@ def test_verdicts_supported(tmp_path: Path) -> None:
                                 "dmf3-mgr": 0.8, "dmf2": 0.6, "dmf3": 0.65, "tl": 0.4}, seeds=5)
     assert set(status) == EXPECTED_CLAIMS
     assert set(status.values()) == {SUPPORTED}
+    # 15 seed pairs are sampled, not enumerated: p reaches 1/10,001, written as such, never 0.
+    mgr = next(line for line in (tmp_path / "out" / "verdicts.md").read_text().splitlines()
+               if "(Push) (2)" in line)
+    assert mgr.endswith("p < 0.001") and "p = 0.000" not in mgr
 
 
 def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
@@ -139,6 +143,7 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     fig5 = next(line for line in (tmp_path / "out" / "verdicts.md").read_text().splitlines()
                 if "(Push) (4)" in line)
     assert fig5.startswith("- **not enough data**") and "cannot reach p <= 0.05" in fig5
+    assert "(smallest p 0.125); need more seeds (5 seed pairs over the cells compared)" in fig5
 
 
 def test_verdicts_contradicted(tmp_path: Path) -> None:
@@ -264,7 +269,7 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
     assert sparse.vs_scratch != sparse.vs_scratch  # it is the sparse reward's scratch arm: NaN
     assert set(arms.checkpoint) == {50, 200}
     text = (tmp_path / "out" / "report.md").read_text()
-    assert "| ddpg-her-mgr [action_l2=1] | 50 | 3 | 0.50 [" in text and "p=0.125" in text
+    assert "| ddpg-her-mgr [action_l2=1] | 50 | 3 | 0.50 [" in text and "p = 0.125" in text
 
 
 
