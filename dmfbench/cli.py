@@ -592,18 +592,18 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
     from .backends import make_backend
     from .grid import run_grid
     from .models import ensure_writable
-    from .status import write_plan
+    from .status import running_grid
 
     ensure_writable(out)
     runner = make_backend(backend, workers, address, gpus_per_run, storage)
-    write_plan(jobs, out)
     err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "
                       f"primitives) on {backend} with {runner.workers} workers")
     with Progress(TextColumn("grid"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TextColumn("jobs {task.fields[finished]}/{task.fields[jobs]}"),
                   TextColumn("env steps {task.completed:.0f}/{task.total:.0f}"),
                   TextColumn("elapsed"), TimeElapsedColumn(),
-                  TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress:
+                  TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress, \
+            running_grid(jobs, out):
         bar = progress.add_task("grid", total=sum(j.spec.config.checkpoint_steps()[-1]
                                                   for j in jobs), finished=0, jobs=len(jobs))
         finished = {"n": 0}
@@ -660,7 +660,7 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
 @user_errors
 def status_command(out: ResultsOpt = Path("results"),
                    as_json: JsonOpt = False) -> None:
-    """Show the state of the last grid (done, running, failed, interrupted, missing).
+    """Show the state of the last grid (done, running, queued, failed, interrupted, missing).
 
     Example: dmfbench status --results results
     """

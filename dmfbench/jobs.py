@@ -144,8 +144,13 @@ def folder_lock(folder: Path) -> Iterator[None]:
 
 def is_locked(folder: Path) -> bool:
     """Whether some process holds the folder's lock right now."""
-    path = folder / LOCK
-    if not path.exists():
+    return lock_held(folder / LOCK)
+
+
+def lock_held(path: Path) -> bool:
+    """Whether some process holds an exclusive ``flock`` on ``path`` right now (a lock dies with
+    its process, so a crashed holder never reads as alive, and a reused PID cannot fool it)."""
+    if not path.is_file():
         return False
     with open(path) as handle:
         try:

@@ -1,36 +1,73 @@
 """What a grid has done, from its results folder alone: the plan it wrote (``grid.json``), each
-folder's state (done, corrupt, running, failed, interrupted, missing), and the rows ``dmfbench
-status`` prints, with a running job's live rate."""
+folder's state (done, corrupt, running, failed, interrupted, queued, missing), and the rows
+``dmfbench status`` prints, with a running job's live rate.
+
+Several grids may share a results folder (two one-worker chains keep two cores busy to the end).
+Each holds a lock in ``.grids/`` while it runs and tags its plan's entries with it, so the plan a
+later grid writes keeps every job of a grid still running, started or not."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
-from collections.abc import Sequence
+import os
+import re
+import uuid
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from .jobs import ERRORS, Job, is_locked, last_error, read_progress
+from .jobs import ERRORS, Job, is_locked, last_error, lock_held, read_progress
 from .models import atomic_write_text
 from .results import ablation_label
 from .rundir import CONFIG, FAILED_MARK, RunFolder
 
 PLAN = "grid.json"
+GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry
+_TOKEN = re.compile(r"[0-9]+-[0-9a-f]{8}")
 
 
-def write_plan(jobs: Sequence[Job], results: Path) -> None:
+@contextlib.contextmanager
+def running_grid(jobs: Sequence[Job], results: Path) -> Iterator[None]:
+    """Write the grid's plan and hold its lock for the block (the grid's run), so that a grid
+    started meanwhile on the same folder keeps this one's jobs in the plan it writes."""
+    token = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    lock = results / GRIDS / f"{token}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            write_plan(jobs, results, grid=token)
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # the last grid out leaves no trace
+                lock.parent.rmdir()
+
+
+def grid_running(results: Path, token: object) -> bool:
+    """Whether the grid whose plan entries carry ``token`` is running now (its lock held). A
+    token that is not one :func:`running_grid` makes (a hand-edited plan) names no grid."""
+    return (isinstance(token, str) and _TOKEN.fullmatch(token) is not None
+            and lock_held(results / GRIDS / f"{token}.lock"))
+
+
+def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> None:
     """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
-    plan before that are running now (another grid on the same folder) stay listed after them,
-    so that status still shows both grids' live runs."""
+    plan before that whose grid is still running (another grid on the same folder), or whose
+    folder another process trains now, stay listed after them."""
     entries = [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
                 "env": j.spec.env, "method": j.spec.method, "label": j.label,
-                "seed": j.spec.seed,
-                "total_env_steps": j.spec.config.checkpoint_steps()[-1]} for j in jobs]
+                "seed": j.spec.seed, "total_env_steps": j.spec.config.checkpoint_steps()[-1],
+                **({"grid": grid} if grid else {})} for j in jobs]
     try:
         earlier = read_plan(results) or []
     except ValueError:  # an unreadable plan is replaced, as before
         earlier = []
     ours = {e["folder"] for e in entries}
-    entries += [e for e in earlier if e["folder"] not in ours and is_locked(Path(e["folder"]))]
+    entries += [e for e in earlier if e["folder"] not in ours
+                and (grid_running(results, e.get("grid")) or is_locked(Path(e["folder"])))]
     atomic_write_text(results / PLAN, json.dumps({"jobs": entries}, indent=1))
 
 
@@ -44,7 +81,8 @@ def _recorded_status(folder: Path) -> str:
 
 
 def folder_state(folder: Path) -> str:
-    """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone."""
+    """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone
+    (status calls a missing job of a grid still running "queued")."""
     state = RunFolder(folder).state()
     if state:
         return state
@@ -98,6 +136,8 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     for entry in planned:
         folder = Path(entry["folder"])
         state = folder_state(folder)
+        if state == "missing" and grid_running(results, entry.get("grid")):
+            state = "queued"
         record = _read_record_or_none(folder)
         rows.append({**entry, "label": entry.get("label") or _label_of(entry, record),
                      "state": state, "env_steps": _env_steps(folder, record),
@@ -163,4 +203,5 @@ def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
     return max((int(v) for v in steps.values()), default=0) if isinstance(steps, dict) else 0
 
 
-__all__ = ["PLAN", "folder_state", "read_plan", "status_rows", "write_plan"]
+__all__ = ["GRIDS", "PLAN", "folder_state", "grid_running", "read_plan", "running_grid",
+           "status_rows", "write_plan"]

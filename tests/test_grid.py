@@ -304,6 +304,36 @@ def test_status_reads_exported_records(local_results: Path, tmp_path: Path) -> N
     assert row["env_steps"] == max(record["checkpoint_env_steps"].values()) > 0
 
 
+def test_status_keeps_every_job_of_a_grid_still_running(tmp_path: Path) -> None:
+    """A grid started beside a running one writes a plan that keeps the first grid's jobs that
+    have not started (queued, not missing) as well as its running one; once the first grid has
+    ended, its jobs that never started are no longer listed."""
+    from dmfbench.jobs import folder_lock
+    from dmfbench.status import GRIDS, running_grid
+
+    first = plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2"],
+                          seeds=[0], profile="smoke", overrides=TINY), tmp_path)
+    second = plan(GridSpec(methods=["ddpg-her-mgr"], tasks=["push"], envs=["env-1"],
+                           seeds=[0], profile="smoke", overrides=TINY), tmp_path)
+    running, waiting = first
+    with running_grid(first, tmp_path), folder_lock(running.folder):
+        assert {r["state"] for r in status_rows(tmp_path)} == {"running", "queued"}
+        write_plan(second, tmp_path)  # the second grid starts
+        states = {r["folder"]: r["state"] for r in status_rows(tmp_path)}
+        assert states == {str(second[0].folder): "missing", str(running.folder): "running",
+                          str(waiting.folder): "queued"}
+    assert not (tmp_path / GRIDS).exists()
+    assert {r["folder"]: r["state"] for r in status_rows(tmp_path)}[str(waiting.folder)] \
+        == "missing"
+    write_plan(second, tmp_path)
+    assert [r["folder"] for r in status_rows(tmp_path)] == [str(second[0].folder)]
+    # A hand-edited plan's grid token names no lock file outside .grids.
+    from dmfbench.status import grid_running
+
+    (tmp_path / "x.lock").write_text("")
+    assert not grid_running(tmp_path, "../x") and not grid_running(tmp_path, 7)
+
+
 def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
     """Two grids on one results folder: the second plan keeps the first plan's job that is
     running now (its lock held), drops its others, and status shows the live rate."""
