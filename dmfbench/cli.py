@@ -797,15 +797,15 @@ def compare_command(arm: Annotated[str, typer.Argument(
         return
     table = _table(f"arm: {found.arm}; ref: {found.reference} (profile {found.profile}; success "
                    "over paired seeds, one-sided p: arm above ref)")
-    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p (one-sided)"):
+    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
         interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
                     " (1 seed)")
         cell = f"{r.task} {r.env}" if r.cells == 1 else f"{r.task} pooled"
         _add_row(table, cell, f"{r.checkpoint} ({steps_text(r.env_steps)})",
-                 r.seed_list,
-                 f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}", p_text(r.p))
+                 r.seed_list, f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}",
+                 p_text(r.p, named=False))
     console.print(table)
 
 

@@ -39,10 +39,13 @@ def fmt(value: float | None, digits: int = 3) -> str:
     return "–" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
-def p_text(p: float) -> str:
-    """A p-value as text: three decimals, or "p < 0.001" below that (a sampled permutation test
-    reaches 1/10,001, which three decimals would print as a p of zero)."""
-    return f"p = {p:.3f}" if p >= 0.001 else "p < 0.001"
+def p_text(p: float, named: bool = True) -> str:
+    """A p-value as text: "p = 0.012", or "p < 0.001" below that (a sampled permutation test
+    reaches 1/10,001, which three decimals would print as a p of zero); unnamed, for a table's
+    p column: "0.012", "< 0.001"."""
+    if p < 0.001:
+        return "p < 0.001" if named else "< 0.001"
+    return f"p = {p:.3f}" if named else f"{p:.3f}"
 
 
 def md_text(text: str) -> str:

@@ -424,6 +424,14 @@ def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
                                                                          "2.5M"]
 
 
+def test_a_p_value_below_0001_is_never_written_as_zero() -> None:
+    from dmfbench.display import p_text
+
+    assert [p_text(p) for p in (0.0125, 0.001, 0.0009999)] == ["p = 0.013", "p = 0.001",
+                                                                 "p < 0.001"]
+    assert [p_text(p, named=False) for p in (0.5, 1e-4)] == ["0.500", "< 0.001"]
+
+
 def test_figure_panels_name_the_seeds_behind_them() -> None:
     """A curve panel says which seeds it draws, and how many an arm where arms differ (a table
     still being measured), so a one-seed curve is never read as the caption's three."""
