@@ -62,6 +62,23 @@ class Backend(Protocol):
 
 
 BACKENDS = ("local", "ray")
+STORAGES = ("driver", "shared")
+
+
+def check_backend_options(kind: str, workers: int | None = None, gpus_per_run: float = 0.0,
+                          storage: str = "driver", retries: int = 0) -> None:
+    """A one-line error (named as the command line names it) for an option no grid can run
+    with; the grid calls it before it plans, so that a dry run rejects what a run would."""
+    if kind not in BACKENDS:
+        raise ValueError(f"--backend {kind!r}; valid: {', '.join(BACKENDS)}")
+    if storage not in STORAGES:
+        raise ValueError(f"--ray-storage {storage!r}; valid: {', '.join(STORAGES)}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers {workers}: give 1 or more (default: every core)")
+    if not gpus_per_run >= 0:  # NaN too
+        raise ValueError(f"--gpus-per-run {gpus_per_run}: give 0 or more (a fraction shares one)")
+    if retries < 0:
+        raise ValueError(f"--retries {retries}: give 0 (no retry) or more")
 
 
 def make_backend(kind: str, workers: int | None = None, address: str | None = None,
@@ -70,11 +87,10 @@ def make_backend(kind: str, workers: int | None = None, address: str | None = No
     ``ray`` tasks (on the cluster at ``address``, or a local Ray)."""
     import os
 
+    check_backend_options(kind, workers, gpus_per_run, storage)
     if kind == "local":
         return LocalBackend(workers or os.cpu_count() or 1)
-    if kind == "ray":
-        return RayBackend(address, gpus_per_run, storage)
-    raise ValueError(f"--backend {kind!r}; valid: {', '.join(BACKENDS)}")
+    return RayBackend(address, gpus_per_run, storage)
 
 
 class LocalBackend:
@@ -152,8 +168,7 @@ class RayBackend:
                  storage: str = "driver", num_cpus: int | None = None) -> None:
         import ray
 
-        if storage not in ("driver", "shared"):
-            raise ValueError(f"storage {storage!r}; valid: driver, shared")
+        check_backend_options("ray", gpus_per_run=gpus_per_run, storage=storage)
         self.ray = ray
         self.started_ray = not ray.is_initialized()
         if self.started_ray:
@@ -255,5 +270,5 @@ class InProcessBackend:
             raise RuntimeError(f"{outcome.job.folder}: {outcome.reason}")
 
 
-__all__ = ["BACKENDS", "Backend", "InProcessBackend", "LocalBackend", "RayBackend",
-           "make_backend"]
+__all__ = ["BACKENDS", "STORAGES", "Backend", "InProcessBackend", "LocalBackend", "RayBackend",
+           "check_backend_options", "make_backend"]

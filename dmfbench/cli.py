@@ -555,13 +555,11 @@ def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, 
                   dry_run: bool = False) -> list[Outcome]:
     import os
 
-    from .backends import BACKENDS
+    from .backends import check_backend_options
     from .grid import estimate, plan
 
-    if backend not in BACKENDS:  # before any plan is printed, dry run or not
-        raise ValueError(f"--backend {backend!r}; valid: {', '.join(BACKENDS)}")
-    if storage not in ("driver", "shared"):
-        raise ValueError(f"--ray-storage {storage!r}; valid: driver, shared")
+    # Before any plan is printed, dry run or not.
+    check_backend_options(backend, workers, gpus_per_run, storage, retries)
     jobs = plan(grid, out)
     cost = estimate(jobs, out, workers or os.cpu_count() or 1)
     if dry_run:
@@ -715,7 +713,10 @@ def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None
     """
     import os
 
+    from .backends import check_backend_options
     from .demo import run_demo, table
+
+    check_backend_options("local", workers)
 
     def event(state: str, job: Job, detail: str) -> None:
         if job.kind == "run":

@@ -80,6 +80,28 @@ def test_run_unknown_method_and_too_many_primitives(tmp_path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+def test_grid_counts_out_of_range_are_one_line_errors(tmp_path) -> None:
+    """--workers 0 once meant every core and --retries -1 no retry, silently: each is now an
+    error naming the option and what is valid, from a dry run as from a real one, and nothing
+    is written."""
+    grid = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--out",
+            str(tmp_path)]
+    for extra, message in ((["--workers", "0"], "--workers 0: give 1 or more"),
+                           (["--retries", "-1"], "--retries -1: give 0 (no retry) or more"),
+                           (["--gpus-per-run", "-0.5"], "--gpus-per-run -0.5: give 0 or more"),
+                           (["--ray-storage", "nfs"], "--ray-storage 'nfs'; valid: driver, shared"),
+                           (["--backend", "slurm"], "--backend 'slurm'; valid: local, ray")):
+        for dry in ([], ["--dry-run"]):
+            result = runner.invoke(app, [*grid, *extra, *dry])
+            assert result.exit_code == 2 and message in result.output, (extra, result.output)
+            assert len(result.output.strip().splitlines()) == 1, result.output
+    for command in (["demo", "--out", str(tmp_path / "demo")],
+                    ["primitives", "train", "--out", str(tmp_path)]):
+        result = runner.invoke(app, [*command, "--workers", "-2"])
+        assert result.exit_code == 2 and "--workers -2: give 1 or more" in result.output
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_envs_show_is_a_rounded_table() -> None:
     result = runner.invoke(app, ["envs", "show", "env-3", "--task", "push"])
     assert result.exit_code == 0
