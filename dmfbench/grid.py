@@ -107,6 +107,10 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
     own primitives."""
     if grid.order not in ORDERS:
         raise ValueError(f"--order {grid.order!r}; valid: {', '.join(ORDERS)}")
+    for option, names in (("--methods", grid.methods), ("--tasks", grid.tasks),
+                          ("--envs", grid.envs), ("--seeds", grid.seeds)):
+        if not names:  # "--methods ," would otherwise be a grid of nothing that "finished"
+            raise ValueError(f"{option}: names nothing; give one or more, comma-separated")
     primitives: dict[str, Job] = {}
     runs: list[Job] = []
     algos: Sequence[str | None] = list(grid.algos) or [None]

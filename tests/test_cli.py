@@ -80,10 +80,10 @@ def test_run_unknown_method_and_too_many_primitives(tmp_path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-def test_grid_counts_out_of_range_are_one_line_errors(tmp_path) -> None:
-    """--workers 0 once meant every core and --retries -1 no retry, silently: each is now an
-    error naming the option and what is valid, from a dry run as from a real one, and nothing
-    is written."""
+def test_grid_options_out_of_range_or_empty_are_one_line_errors(tmp_path) -> None:
+    """--workers 0 once meant every core, --retries -1 no retry, --methods , a grid of nothing,
+    silently: each is now an error naming the option and what is valid, from a dry run as from
+    a real one, and nothing is written."""
     grid = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--out",
             str(tmp_path)]
     for extra, message in ((["--workers", "0"], "--workers 0: give 1 or more"),
@@ -95,6 +95,9 @@ def test_grid_counts_out_of_range_are_one_line_errors(tmp_path) -> None:
             result = runner.invoke(app, [*grid, *extra, *dry])
             assert result.exit_code == 2 and message in result.output, (extra, result.output)
             assert len(result.output.strip().splitlines()) == 1, result.output
+    for option in ("--methods", "--tasks", "--envs"):
+        result = runner.invoke(app, [*grid, option, ",", "--dry-run"])
+        assert result.exit_code == 2 and f"{option}: names nothing" in result.output
     for command in (["demo", "--out", str(tmp_path / "demo")],
                     ["primitives", "train", "--out", str(tmp_path)]):
         result = runner.invoke(app, [*command, "--workers", "-2"])
