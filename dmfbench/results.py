@@ -280,9 +280,11 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     Returns the folders written."""
     import shutil
 
-
     if not source.is_dir():
         raise ResultsError(f"results folder {source} does not exist")
+    if target.resolve() == source.resolve():
+        raise ResultsError(f"--to {target} is the results folder itself (--results {source}); "
+                           "export into another folder")
     written = []
     for folder in sorted(p for p in source.iterdir() if p.is_dir() and p.name != "primitives"):
         run = RunFolder(folder)

@@ -440,3 +440,11 @@ def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) ->
     write_report(shipped, tmp_path / "b")
     for name in ("table.csv", "table.md", "table.tex", "paper_vs_measured.csv", "verdicts.json"):
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text(), name
+    # Exported onto itself: a one-line error before anything is written (it once copied each
+    # run's records onto themselves, then failed on the first primitive with shutil's message).
+    before = {p: p.read_bytes() for p in shipped.rglob("*") if p.is_file()}
+    same = runner.invoke(app, ["export", "--results", str(shipped), "--to",
+                               str(shipped / ".." / "shipped")])
+    assert same.exit_code == 2 and "is the results folder itself" in same.output, same.output
+    assert len(same.output.strip().splitlines()) == 1
+    assert {p: p.read_bytes() for p in shipped.rglob("*") if p.is_file()} == before
