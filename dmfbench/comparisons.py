@@ -5,6 +5,7 @@ Both pair the seeds two arms have in common and test with ``stats.compare``, the
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,17 +48,16 @@ def _paired_difference(own: dict[int, float], other: dict[int, float],
     """``own`` minus ``other`` on the seeds both have: seeds, diff, its 95% interval (low, high)
     and the one-sided permutation p (own > other). Pairing the common seeds means an arm still
     missing seeds is compared on the ones it has, never against an unpaired mix."""
-    from .stats import compare
+    from .stats import compare, on_common_seeds
 
-    common = sorted(set(own) & set(other))
+    paired = on_common_seeds({"cell": own}, {"cell": other})
     nan = float("nan")
-    if not common:
+    if not paired[0]:
         return {"seeds": 0, "diff": nan, "low": nan, "high": nan, "p": nan}
-    result = compare({"cell": {s: own[s] for s in common}},
-                     {"cell": {s: other[s] for s in common}}, episodes=episodes)
+    result = compare(*paired, episodes=episodes)
     # One pair has no seed-to-seed spread: no interval (the p is then 0.5 or 1).
-    low, high = (result.ci_low, result.ci_high) if len(common) > 1 else (nan, nan)
-    return {"seeds": len(common), "diff": result.difference, "low": low, "high": high,
+    low, high = (result.ci_low, result.ci_high) if result.pairs > 1 else (nan, nan)
+    return {"seeds": result.pairs, "diff": result.difference, "low": low, "high": high,
             "p": result.p_value}
 
 
@@ -67,24 +67,24 @@ def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
     permutation p (arm > reference) on the seeds both have. Where a task has two or more such
     cells, a row ``env == "pooled"`` per checkpoint tests them together, cells as strata (the
     verdicts' test: in one cell three seeds cannot reach p < 0.125, three cells of three can)."""
-    from .stats import compare
+    from .stats import compare, on_common_seeds
 
     episodes = int(frame["eval_episodes"].max()) if len(frame) else None
     rows = []
-    pooled: dict[tuple[str, int], dict[str, tuple[dict[int, float], dict[int, float]]]] = {}
+    pooled: dict[tuple[str, int], dict[str, tuple[Mapping[int, float], Mapping[int, float]]]] = {}
     for (task, env, label), at in frame.groupby(["task", "env", "label"]):
         own, other = _by_seed(at, arm)["cell"], _by_seed(at, reference)["cell"]
         pair = _paired_difference(own, other, episodes)
         if not pair["seeds"]:
             continue
-        common = sorted(set(own) & set(other))
-        pooled.setdefault((task, int(label)), {})[env] = (
-            {s: own[s] for s in common}, {s: other[s] for s in common})
+        mine, theirs = (cells["cell"] for cells in on_common_seeds({"cell": own},
+                                                                     {"cell": other}))
+        pooled.setdefault((task, int(label)), {})[env] = (mine, theirs)
         rows.append({"task": task, "env": env, "cells": 1, "checkpoint": int(label),
                      "env_steps": int(at.env_steps.max()), "seeds": pair["seeds"],
-                     "seed_list": ",".join(map(str, common)),
-                     "arm": float(np.mean([own[s] for s in common])),
-                     "reference": float(np.mean([other[s] for s in common])),
+                     "seed_list": ",".join(map(str, mine)),
+                     "arm": float(np.mean(list(mine.values()))),
+                     "reference": float(np.mean(list(theirs.values()))),
                      **{k: v for k, v in pair.items() if k != "seeds"}})
     for (task, label), cells in pooled.items():
         if len(cells) < 2:

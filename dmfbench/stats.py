@@ -137,6 +137,16 @@ def _unpaired(xs: list[np.ndarray], ys: list[np.ndarray],
     return np.mean(np.stack(parts), axis=0), max(1.0 / splits, 1.0 / (N_PERMUTATIONS + 1))
 
 
+def on_common_seeds(a: Cells, b: Cells) -> tuple[Cells, Cells]:
+    """``a`` and ``b`` cut to the seeds both have in each cell, cells with none left out. The
+    report compares arms on these (a paired test): a seed only one arm has run yet then changes
+    neither the test nor whether it can decide, so more seeds never weaken a verdict."""
+    common = {c: sorted(set(a[c]) & set(b[c])) for c in a if c in b}
+    common = {c: seeds for c, seeds in common.items() if seeds}
+    return ({c: {s: a[c][s] for s in seeds} for c, seeds in common.items()},
+            {c: {s: b[c][s] for s in seeds} for c, seeds in common.items()})
+
+
 def compare(a: Cells, b: Cells, confidence: float = CONFIDENCE,
             episodes: int | None = None) -> Comparison:
     """Test A > B over the cells both have (see the module docstring). With ``episodes`` the

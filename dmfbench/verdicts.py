@@ -1,7 +1,9 @@
 """The paper's claims, each judged per task by a statistical test with a stated error rate.
 
 Every claim is an intersection of one-sided comparisons "A scores above B" (``stats.compare``:
-exact permutation tests with the seed as the unit and cells as strata). A claim is *supported*
+exact permutation tests with the seed as the unit and cells as strata), each on the seeds both
+methods ran (``stats.on_common_seeds``), so that a seed only one of them has run yet changes
+nothing and more seeds never take a verdict back. A claim is *supported*
 only when every one of its comparisons is significant at ``ALPHA`` (an intersection-union test, so
 the chance of calling a false claim supported stays at most ``ALPHA``, with no multiplicity
 correction needed), plus the point conditions the claim states. Otherwise:
@@ -34,7 +36,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .stats import ALPHA, Comparison, compare
+from .stats import ALPHA, Comparison, compare, on_common_seeds
 
 MIN_SEEDS = 3
 # A sign-flip test of n seed pairs reaches p = 2**-n at best: the pairs a comparison needs to be
@@ -166,6 +168,14 @@ def _subset(scores: Scores, envs: Sequence[str]) -> Scores:
     return {e: scores[e] for e in envs if e in scores}
 
 
+def _compare(scores_of: SeedScores, task: str, a: str, b: str, label: int | None,
+             envs: Sequence[str], episodes: int | None) -> Comparison:
+    """``a`` above ``b`` at ``label`` (None: the AUC) over ``envs``, on the seeds both ran."""
+    return compare(*on_common_seeds(_subset(scores_of.get(task, a, label), envs),
+                                    _subset(scores_of.get(task, b, label), envs)),
+                   episodes=episodes)
+
+
 def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
            envs: Sequence[str],
            methods: Sequence[str], pairs: Sequence[tuple[str, str, int | None]],
@@ -180,8 +190,7 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
         return verdict
     episodes = _episodes(frame)
     for a, b, label in pairs:
-        result = compare(_subset(scores_of.get(task, a, label), envs),
-                         _subset(scores_of.get(task, b, label), envs), episodes=episodes)
+        result = _compare(scores_of, task, a, b, label, envs, episodes)
         verdict.tests.append(Test.of(a, b, "auc" if label is None else str(label), result))
     undecidable = [t for t in verdict.tests if t.min_p_value > ALPHA]
     if undecidable:
@@ -218,8 +227,7 @@ def _look_for_opposite(verdict: Verdict, task: str, scores_of: SeedScores, envs:
     level = ALPHA / len(pairs)
     reversed_tests = []
     for a, b, label in pairs:
-        result = compare(_subset(scores_of.get(task, b, label), envs),
-                         _subset(scores_of.get(task, a, label), envs), episodes=episodes)
+        result = _compare(scores_of, task, b, a, label, envs, episodes)
         reversed_tests.append(Test.of(b, a, "auc" if label is None else str(label), result))
     strongest = min(reversed_tests, key=lambda t: (t.p_value, -t.difference))
     if strongest.p_value <= level and strongest.min_p_value <= level:
@@ -266,9 +274,8 @@ def judge(frame: pd.DataFrame, table_envs: Mapping[str, Sequence[str]]) -> list[
                        "at the last", task, frame, scores_of, envs, dmf_mgr,
                        [("dmf3-mgr", "dmf2-mgr", labels[0] if labels else None)])
         if third.status not in (NO_DATA,) and labels:
-            final = compare(_subset(scores_of.get(task, "dmf3-mgr", labels[-1]), envs),
-                            _subset(scores_of.get(task, "dmf2-mgr", labels[-1]), envs),
-                            episodes=_episodes(frame))
+            final = _compare(scores_of, task, "dmf3-mgr", "dmf2-mgr", labels[-1], envs,
+                             _episodes(frame))
             test = Test.of("dmf3-mgr", "dmf2-mgr", str(labels[-1]), final)
             third.tests.append(test)
             inferior = final.ci_low < -NON_INFERIORITY_MARGIN

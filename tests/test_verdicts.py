@@ -133,6 +133,18 @@ def test_claim_four_at_three_seeds_says_why_it_cannot_decide() -> None:
     assert claim4.status == NO_DATA and "cannot reach p <= 0.05" in claim4.evidence
 
 
+def test_a_seed_only_one_arm_has_changes_no_verdict() -> None:
+    """Verdicts pair the seeds both arms ran. Tested unpaired when one arm had an extra seed,
+    claim (4) was decidable while TL had four seeds and DMF three, then undecidable once DMF's
+    fourth seed landed: more data must never take a verdict back."""
+    frame = _frame({"ddpg-her": 0.2, "tl": 0.9, "dmf3": 0.05}, seeds=5)
+    uneven = frame[(frame.method != "dmf3") | (frame.seed < 3)]  # dmf3 at seeds 0-2 alone
+    claim4 = next(v for v in judge(uneven, TABLE) if v.claim.startswith("(4)"))
+    assert claim4.status == NO_DATA and claim4.tests
+    assert all(t.paired and t.pairs == 3 for t in claim4.tests)
+    assert "3 seed pairs cannot reach p <= 0.05" in claim4.evidence
+
+
 def test_flat_table_is_no_difference_measurable() -> None:
     frame = _frame({"ddpg-her": 0.0, "ddpg-her-mgr": 0.0, "dmf2-mgr": 0.0, "dmf3-mgr": 0.0},
                    spread=0.0, seed_effect=0.0)
