@@ -104,6 +104,7 @@ class LocalBackend:
     def start(self, job: Job, resume: bool) -> Any:
         """Launch a worker process for ``job``."""
         path = Path(self._tmp.name) / f"{abs(hash(job.key))}-{time.monotonic_ns()}.json"
+        job = job.absolute()  # the worker starts in the run folder, not here
         path.write_text(job.to_json())
         args = [sys.executable, "-m", "dmfbench.jobs", str(path)] + (["--resume"] if resume else [])
         job.folder.mkdir(parents=True, exist_ok=True)
@@ -182,6 +183,7 @@ class RayBackend:
 
     def start(self, job: Job, resume: bool) -> Any:
         """Submit ``job`` as a Ray task."""
+        job = job.absolute()  # a Ray task starts in a working folder of Ray's
         inputs: dict[str, bytes] = {}
         if not self.shared:
             for folder in job.primitive_dirs:

@@ -10,7 +10,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
-import click
 import typer
 from rich.console import Console
 from rich.markup import escape
@@ -74,8 +73,32 @@ SetOpt = Annotated[list[str] | None, typer.Option(
          "'Hyperparameters'")]
 VariantsOpt = Annotated[Path | None, typer.Option(
     "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
-ResultsOpt = Annotated[Path, typer.Option("--out", "--results", "-o",
-                                          help="results folder")]
+# One meaning per option name, in every command: -o/--out is where output goes (the results
+# folder a training command writes, the file or folder a report, render or export writes);
+# -r/--results is the results folder a command reads.
+OutOpt = Annotated[Path, typer.Option(
+    "--out", "-o", help="results folder to train into (complete runs and primitives in it are "
+                        "reused)")]
+ReadOpt = Annotated[Path, typer.Option("--results", "-r", help="results folder to read")]
+# The spellings these options had before, kept hidden for one release with a warning.
+OldResultsOpt = Annotated[Path | None, typer.Option(
+    "--results", hidden=True, help="deprecated spelling of -o/--out")]
+OldOutOpt = Annotated[Path | None, typer.Option(
+    "--out", "-o", hidden=True, help="deprecated spelling of -r/--results")]
+OldSeedOpt = Annotated[int | None, typer.Option(
+    "--seed", hidden=True, help="deprecated spelling of --episode-seed")]
+EpisodeSeedOpt = Annotated[int, typer.Option(
+    "--episode-seed", help="seed of the first episode (the next ones count up from it)")]
+
+
+def _renamed(value: Any, old_value: Any, old: str, new: str) -> Any:
+    """``old_value`` when the deprecated spelling ``old`` was given (with a warning), else
+    ``value``."""
+    if old_value is None:
+        return value
+    err_console.print(f"warning: {old} is deprecated here; use {new} (the old spelling is "
+                      "removed in the next release)", highlight=False)
+    return old_value
 ConfigOpt = Annotated[Path | None, typer.Option(
     "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
 OnlyProfileOpt = Annotated[str | None, _choice(
@@ -126,6 +149,10 @@ OrderOpt = Annotated[str, _choice(
     help="cell: each cell's seeds in turn, every primitive first; seed: the whole grid at one "
          "seed before the next, so an interrupted grid leaves every cell with the seeds it "
          "reached")]
+PrimitivesFromOpt = Annotated[list[Path] | None, typer.Option(
+    "--primitives-from", metavar="FOLDER",
+    help="another results folder whose complete primitives are copied instead of trained "
+         "(repeatable; the checkout's shipped results/quick is always searched last)")]
 SeedsOpt = Annotated[str, typer.Option(
     "--seeds", metavar="N|LIST", help="N (seeds 0..N-1), a comma-separated list such as 0,2,5 "
                                       "or a range such as 3-4")]
@@ -160,8 +187,10 @@ def user_errors(func: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
-        except (typer.Exit, typer.Abort, click.exceptions.ClickException):
-            raise  # typer.Exit is a RuntimeError: it must keep its own exit code
+        except (typer.Exit, typer.Abort, typer.BadParameter):
+            # typer's own exits and usage errors (typer >= 0.29 carries its own click, so the
+            # click package is not a dependency): each keeps its own exit code and message.
+            raise
         except KeyboardInterrupt:
             err_console.print("interrupted: finished runs are kept, a partial run keeps its last "
                               "checkpoint; the same command continues from there", highlight=False)
@@ -315,8 +344,13 @@ def _flatten(data: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
 @user_errors
 def envs_render(name: Annotated[str, typer.Argument(help="variant name, e.g. env-1")],
                 task: TaskOpt = "push",
-                output: Annotated[Path, typer.Option("--output", "-o")] = Path("variant.png"),
-                width: int = 640, height: int = 480, seed: int = 0,
+                output: Annotated[Path, typer.Option(
+                    "--out", "-o", "--output", help="the PNG to write")] = Path("variant.png"),
+                width: Annotated[int, typer.Option(help="image width in pixels (16-4096)")] = 640,
+                height: Annotated[int, typer.Option(help="image height in pixels (16-4096)")] = 480,
+                episode_seed: Annotated[int, typer.Option(
+                    "--episode-seed", help="seed of the reset that places object and goal")] = 0,
+                old_seed: OldSeedOpt = None,
                 variants: VariantsOpt = None) -> None:
     """Render a headless picture of a variant (needs OSMesa or EGL; the `render` extra).
 
@@ -324,6 +358,7 @@ def envs_render(name: Annotated[str, typer.Argument(help="variant name, e.g. env
     """
     from .render import render_variant
 
+    seed = _renamed(episode_seed, old_seed, "--seed", "--episode-seed")
     _load_variants(variants)
     path = render_variant(task, name, output, width, height, seed)
     typer.echo(f"wrote {path}")
@@ -427,27 +462,42 @@ def run_command(
     env: Annotated[str, typer.Option("--env", "-e", help="variant, e.g. env-1")] = "env-1",
     seed: Annotated[int, typer.Option("--seed", "-s", help="seed of training (0..2**31-1)")] = 0,
     profile: ProfileOpt = "smoke",
-    out: ResultsOpt = Path("results"),
+    out: OutOpt = Path("results"),
+    old_results: OldResultsOpt = None,
     overrides: SetOpt = None,
     algo: AlgoOpt = None,
     primitives: Annotated[str | None, typer.Option(
         "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
+    primitives_from: PrimitivesFromOpt = None,
     resume: ResumeOpt = True,
     config_file: ConfigOpt = None,
     variants: VariantsOpt = None,
+    dry_run: DryRunOpt = False,
 ) -> None:
-    """Train one method on one variant, evaluated at checkpoints 50/100/150/200.
+    """Train one method on one variant, evaluated at the profile's checkpoints (Table I's
+    50/100/150/200 unless --set checkpoints=... says otherwise). The primitives a TL or DMF
+    run needs are taken from the results folder's library, copied from --primitives-from or
+    the shipped results/quick, or trained first (the plan says which, and what it costs).
 
     Example: dmfbench run --method dmf3-mgr --task push --env env-1 --profile smoke
     """
+    from .grid import plan_run
+    from .primitives import libraries
     from .runs import execute, make_spec
 
+    out = _renamed(out, old_results, "--results", "-o/--out")
     _load_variants(variants)
-    names = [p.strip() for p in primitives.split(",")] if primitives else None
+    names = _split_list(primitives, []) if primitives is not None else None
+    if primitives is not None and not names:
+        raise ValueError("--primitives: names nothing; give one or more, e.g. p1,p3")
     options = [*([f"algo={algo}"] if algo else []), *_overrides(config_file, overrides)]
     spec = make_spec(method, task, env, seed, profile, options, names)
+    found = libraries(out, primitives_from or [])
+    jobs = plan_run(spec, out, found)
+    if _show_plan(jobs, out, 1, dry_run, found, always=False):
+        return
     folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
-                                                         resume=resume))
+                                                         resume=resume, jobs=jobs))
     _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
     typer.echo(f"results in {folder}")
 
@@ -457,7 +507,8 @@ def run_command(
 def primitives_train(task: TaskOpt = "push",
                      seeds: SeedsOpt = "1",
                      profile: ProfileOpt = "smoke",
-                     out: ResultsOpt = Path("results"), workers: Workers = None,
+                     out: OutOpt = Path("results"), old_results: OldResultsOpt = None,
+                     workers: Workers = None,
                      resume: ResumeOpt = True,
                      overrides: SetOpt = None,
                      variants: VariantsOpt = None) -> None:
@@ -470,6 +521,7 @@ def primitives_train(task: TaskOpt = "push",
     from .envs import primitives as primitive_variants
     from .grid import plan_primitives
 
+    out = _renamed(out, old_results, "--results", "-o/--out")
     _load_variants(variants)
     config = apply_overrides(get_profile(profile), overrides or [])
     names = [v.name for v in primitive_variants(task)]
@@ -484,7 +536,7 @@ def primitives_train(task: TaskOpt = "push",
 
 @primitives_app.command("list")
 @user_errors
-def primitives_list(out: ResultsOpt = Path("results"),
+def primitives_list(results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
                     as_json: JsonOpt = False) -> None:
     """List the primitives in the library under the results folder.
 
@@ -493,6 +545,7 @@ def primitives_list(out: ResultsOpt = Path("results"),
     from .display import steps_text
     from .primitives import list_library
 
+    out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = list_library(out)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
@@ -536,9 +589,11 @@ def _split_list(value: str | None, default: list[str]) -> list[str]:
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
                profile: str, overrides: list[str] | None, variants: Path | None,
                algos: str | None = None, primitives: str | None = None,
-               order: str = "cell") -> GridSpec:
+               order: str = "cell", out: Path = Path("results"),
+               primitives_from: Sequence[Path] = ()) -> GridSpec:
     from .grid import GridSpec
     from .methods import TABLE_METHODS, split_arms
+    from .primitives import libraries
 
     _load_variants(variants)
     return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
@@ -547,7 +602,8 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
                     tasks=_split_list(tasks, paper_tasks()),
                     envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
-                    variants_files=[str(variants.resolve())] if variants else [], order=order)
+                    variants_files=[str(variants.resolve())] if variants else [], order=order,
+                    libraries=libraries(out, primitives_from))
 
 
 def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, address: str | None,
@@ -556,23 +612,74 @@ def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, 
     import os
 
     from .backends import check_backend_options
-    from .grid import estimate, plan
+    from .grid import plan
 
     # Before any plan is printed, dry run or not.
     check_backend_options(backend, workers, gpus_per_run, storage, retries)
     jobs = plan(grid, out)
-    cost = estimate(jobs, out, workers or os.cpu_count() or 1)
+    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run, grid.libraries):
+        return []
+    return _run_jobs_cli(jobs, out, workers, backend, address, gpus_per_run, storage, retries,
+                         resume)
+
+
+def _show_plan(jobs: list[Job], out: Path, workers: int, dry_run: bool,
+               libraries: Sequence[Path] = (), always: bool = True) -> bool:
+    """Print what a plan trains and costs: every job on a dry run (then True: train nothing);
+    otherwise the estimate (``always``, or when primitives are to be trained or copied), and a
+    warning for each primitive that overrides re-key."""
+    from .grid import estimate, rekeyed_primitives
+
+    cost = estimate(jobs, out, workers)
+    rekeyed = rekeyed_primitives(jobs, out, libraries)
     if dry_run:
         typer.echo(f"plan: {cost}")
         for job in jobs:
-            state = "complete" if job.is_complete() else "to train"
+            state = ("complete" if job.is_complete() else
+                     f"copied from {job.copy_from}" if job.copy_from else "to train")
             typer.echo(f"  {job.kind:<9} {job.spec.task}/{job.spec.env} {job.label} "
                        f"s{job.spec.seed}: {job.spec.config.checkpoint_steps()[-1]:,} env steps, "
                        f"{state}  {job.folder}")
-        return []
-    err_console.print(f"estimate: {cost}", highlight=False)
-    return _run_jobs_cli(jobs, out, workers, backend, address, gpus_per_run, storage, retries,
-                         resume)
+    elif always or any(j.kind == "primitive" and not j.is_complete() for j in jobs):
+        err_console.print(f"plan: {cost}", highlight=False)
+    for job in rekeyed:
+        err_console.print(
+            f"warning: primitive {job.spec.task}/{job.spec.env} s{job.spec.seed} will be trained "
+            "anew: the overrides change the primitives' recipe, and the library holds it for the "
+            "profile's own; to keep it, set only run options (primitive_set holds the "
+            "primitives' own)", highlight=False)
+    return dry_run
+
+
+# Where stderr is not a terminal (a log file, CI), the bar cannot redraw: a plain line this
+# often says how far the grid is instead.
+LOG_PROGRESS_EVERY_S = 60.0
+
+
+def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int], None]:
+    """A progress hook that, when stderr is not a terminal, prints ``progress: jobs 2/5, env
+    steps 30,000/75,000, elapsed 3:10, ETA 5:00`` once every :data:`LOG_PROGRESS_EVERY_S`."""
+    import time
+
+    start = time.monotonic()
+    last = {"at": start, "steps": -1}
+
+    def clock(seconds: float) -> str:
+        minutes, secs = divmod(int(seconds), 60)
+        return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
+
+    def hook(done: int, total: int) -> None:
+        now = time.monotonic()
+        if err_console.is_terminal or now - last["at"] < LOG_PROGRESS_EVERY_S or \
+                done == last["steps"]:
+            return
+        last.update(at=now, steps=done)
+        elapsed = now - start
+        eta = clock(elapsed * (total - done) / done) if done > 0 else "unknown"
+        err_console.print(f"progress: jobs {finished()}/{jobs}, env steps {done:,}/{total:,}, "
+                          f"elapsed {clock(elapsed)}, ETA {eta}", highlight=False)
+
+    return hook
 
 
 def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
@@ -611,12 +718,19 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
             if state in ("done", "skipped", "failed"):
                 finished["n"] += 1
                 progress.update(bar, finished=finished["n"])
-            colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow"}
+            colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow",
+                      "copied": "cyan"}
             progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
                                    + (f": {escape(detail)}" if detail else ""), highlight=False)
 
+        log_line = _progress_log(len(jobs), lambda: finished["n"])
+
+        def on_progress(done: int, total: int) -> None:
+            progress.update(bar, completed=done)
+            log_line(done, total)
+
         outcomes = run_grid(jobs, runner, retries=retries, resume=resume, on_event=event,
-                            on_progress=lambda done, total: progress.update(bar, completed=done))
+                            on_progress=on_progress)
     counts = {state: sum(o.state == state for o in outcomes) for state in ("done", "skipped",
                                                                           "failed")}
     err_console.print(f"grid finished: {counts['done']} done, {counts['skipped']} skipped, "
@@ -633,7 +747,8 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
                  envs: GridEnvs = None, primitives: GridPrimitives = None,
                  seeds: SeedsOpt = "1", order: OrderOpt = "cell",
                  profile: ProfileOpt = "smoke",
-                 out: ResultsOpt = Path("results"), workers: Workers = None,
+                 out: OutOpt = Path("results"), old_results: OldResultsOpt = None,
+                 workers: Workers = None,
                  backend: Backend = "local", address: Address = None,
                  gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
                  retries: RetriesOpt = 1,
@@ -641,13 +756,15 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
                  overrides: SetOpt = None,
                  config_file: ConfigOpt = None,
                  variants: VariantsOpt = None,
+                 primitives_from: PrimitivesFromOpt = None,
                  dry_run: DryRunOpt = False) -> None:
     """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
 
     Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
     """
+    out = _renamed(out, old_results, "--results", "-o/--out")
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants, algos, primitives, order)
+                      variants, algos, primitives, order, out, primitives_from or [])
     outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
                              retries, resume, dry_run)
     if any(o.state == "failed" for o in outcomes):
@@ -656,7 +773,7 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
 
 @app.command("status")
 @user_errors
-def status_command(out: ResultsOpt = Path("results"),
+def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
                    as_json: JsonOpt = False) -> None:
     """Show the state of the last grid (done, running, queued, failed, interrupted, missing).
 
@@ -666,6 +783,7 @@ def status_command(out: ResultsOpt = Path("results"),
     from .jobs import job_name
     from .status import status_rows
 
+    out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = status_rows(out)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
@@ -704,39 +822,45 @@ def _print_report(report: Report) -> None:
 
 @app.command("demo")
 @user_errors
-def demo_command(out: ResultsOpt = Path("results/demo"), workers: Workers = None) -> None:
+def demo_command(out: OutOpt = Path("results/demo"), old_results: OldResultsOpt = None,
+                 workers: Workers = None, dry_run: DryRunOpt = False) -> None:
     """DMF's effect in minutes: scratch, DMF-3 (paper), DMF-3 (critic from p1), p1's critic
     alone and TL on push env-1, 15k env steps each, from the shipped pretrained primitives
-    (seed 0), side by side.
+    (seed 0), side by side, and one line on what they show.
 
     Example: dmfbench demo
     """
     import os
 
     from .backends import check_backend_options
-    from .demo import run_demo, table
+    from .demo import arms, conclusion, plan, table
 
+    out = _renamed(out, old_results, "--results", "-o/--out")
     check_backend_options("local", workers)
-
-    def event(state: str, job: Job, detail: str) -> None:
-        if job.kind == "run":
-            err_console.print(f"{state:>8} {job.spec.method} {job.folder.name}", highlight=False)
-
-    err_console.print("demo: push env-1, seed 0, 15k env steps an arm, from the shipped "
-                      "primitives (a few minutes on 2 cores)")
-    arms = run_demo(out, workers or os.cpu_count() or 1, on_event=event)
+    jobs = plan(out)
+    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run):
+        return
+    err_console.print("demo: push env-1, seed 0, five arms of 15k env steps, from the shipped "
+                      f"primitives ({DEMO_MINUTES} on 2 idle cores)", highlight=False)
+    outcomes = _run_jobs_cli(jobs, out, workers, "local", None, 0.0, "driver", 1, True)
+    result = arms(outcomes)
     typer.echo("\nSuccess rate (50 evaluation episodes; one seed, so a demonstration, not a "
-               "result: the README says where the measured table stands):\n")
-    typer.echo(table(arms))
-    typer.echo(f"runs in {out}; `dmfbench report --results {out}` draws their curves")
+               "result: docs/RESULTS.md has the measured table):\n")
+    typer.echo(table(result))
+    typer.echo(conclusion(result))
+    typer.echo(f"\nruns in {out}; `dmfbench report -r {out}` draws their curves")
+    if any(a.outcome == "failed" for a in result):
+        raise typer.Exit(int(ExitCode.FAILED))
 
 
 @app.command("export")
 @user_errors
 def export_command(source: Annotated[Path, typer.Option("--results", "-r",
                                                         help="results folder to read")],
-                   target: Annotated[Path, typer.Option("--to", help="folder to write, e.g. "
-                                                        "results/quick")],
+                   target: Annotated[Path | None, typer.Option(
+                       "--out", "-o", help="folder to write, e.g. results/quick")] = None,
+                   old_to: Annotated[Path | None, typer.Option(
+                       "--to", hidden=True, help="deprecated spelling of -o/--out")] = None,
                    profile: OnlyProfileOpt = None,
                    with_primitives: Annotated[bool, typer.Option(
                        "--primitives/--no-primitives",
@@ -745,26 +869,34 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
     """Copy complete runs' records (no weights, snapshots or logs) and complete primitives into
     a folder that can be committed and reported from.
 
-    Example: dmfbench export --results /work/table --to results/quick --profile quick
+    Example: dmfbench export --results runs --out results/quick --profile quick
     """
     from .results import export_results
 
+    target = _renamed(target, old_to, "--to", "-o/--out")
+    if target is None:
+        raise ValueError("export: give the folder to write with -o/--out, e.g. -o results/quick")
     written = export_results(source, target, profile, primitives=with_primitives)
     typer.echo(f"exported {len(written)} folders from {source} to {target}")
 
 
 @app.command("report")
 @user_errors
-def report_command(results: ResultsOpt = Path("results"),
+def report_command(results: ReadOpt = Path("results"),
                    report_dir: Annotated[Path | None, typer.Option(
-                       "--report-dir", help="where to write the report (default "
-                                            "RESULTS/report/PROFILE)")] = None,
+                       "--out", "-o", help="the folder to write the report into (default "
+                                           "RESULTS/report/PROFILE)")] = None,
+                   old_report_dir: Annotated[Path | None, typer.Option(
+                       "--report-dir", hidden=True,
+                       help="deprecated spelling of -o/--out")] = None,
                    profile: OnlyProfileOpt = None) -> None:
     """Regenerate Table I, the curves and the verdicts from the results folder alone.
 
-    Example: dmfbench report --results results/quick --report-dir results/report/quick
+    Example: dmfbench report --results results/quick -o results/report/quick
     """
     from .report import write_report
+
+    report_dir = _renamed(report_dir, old_report_dir, "--report-dir", "-o/--out")
 
     report = write_report(results, report_dir, profile)
     _print_report(report)
@@ -776,7 +908,8 @@ def report_command(results: ResultsOpt = Path("results"),
 def compare_command(arm: Annotated[str, typer.Argument(
                         help="an arm as in grid --methods, e.g. 'dmf3-mgr[dmf_critic_init=primitive]'")],
                     reference: Annotated[str, typer.Argument(help="the arm to compare it with")],
-                    results: ResultsOpt = Path("results"), profile: OnlyProfileOpt = None,
+                    results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
+                    profile: OnlyProfileOpt = None,
                     as_json: JsonOpt = False) -> None:
     """ARM against REFERENCE in every cell and checkpoint both have: paired difference of
     success over their common seeds, 95% interval, one-sided permutation p (ARM above); with
@@ -789,6 +922,7 @@ def compare_command(arm: Annotated[str, typer.Argument(
     from .comparisons import compare_results
     from .display import p_text, steps_text
 
+    results = _renamed(results, old_out, "-o/--out", "-r/--results")
     found = compare_results(results, arm, reference, profile)
     rows = found.rows
     if as_json:
@@ -816,25 +950,32 @@ def reproduce_command(profile: ProfileOpt = "smoke",
                       tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
                       algos: GridAlgos = None,
                       seeds: SeedsOpt = "1", order: OrderOpt = "cell",
-                      workers: Workers = None, out: ResultsOpt = Path("results"),
+                      workers: Workers = None, out: OutOpt = Path("results"),
+                      old_results: OldResultsOpt = None,
                       backend: Backend = "local", address: Address = None,
                       gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
                       retries: RetriesOpt = 1,
                       resume: ResumeOpt = True,
                       overrides: SetOpt = None,
                       config_file: ConfigOpt = None, variants: VariantsOpt = None,
+                      primitives_from: PrimitivesFromOpt = None,
                       dry_run: DryRunOpt = False) -> None:
     """Train what is missing (primitives, then runs), then write the report and print Table I.
 
-    Example: dmfbench reproduce                     # small profile, minutes on 2 cores
-    Example: dmfbench reproduce --profile paper --seeds 3 --backend ray --address auto
+    Example (the smoke profile, minutes on 2 cores): dmfbench reproduce
+
+    Example (the paper's budget on a Ray cluster): dmfbench reproduce --profile paper --seeds 3
+    --backend ray --address auto
     """
     from .config import get_profile
     from .report import write_report
 
+    out = _renamed(out, old_results, "--results", "-o/--out")
+
     get_profile(profile)
     grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
-                      variants, algos, order=order)
+                      variants, algos, order=order, out=out,
+                      primitives_from=primitives_from or [])
     _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
                   resume, dry_run)
     if dry_run:
@@ -858,7 +999,8 @@ def evaluate_command(
         stochastic: Annotated[bool, typer.Option(
             "--stochastic", help="sample exploration noise instead of the deterministic "
                                  "policy")] = False,
-        seed: Annotated[int, typer.Option("--seed", help="seed of the first episode")] = 10_000,
+        seed: EpisodeSeedOpt = 10_000,
+        old_seed: OldSeedOpt = None,
         csv_out: Annotated[Path | None, typer.Option("--csv", help="per-episode CSV")] = None,
         video: Annotated[Path | None, typer.Option("--video", help=".gif or .mp4 of the "
                                                    "episodes (render extra)")] = None,
@@ -870,6 +1012,7 @@ def evaluate_command(
     from .evaluate import evaluate_run
     from .models import atomic_write_text
 
+    seed = _renamed(seed, old_seed, "--seed", "--episode-seed")
     _load_variants(variants)
     result = evaluate_run(run, env, episodes, not stochastic, seed, video)
     if csv_out is not None:
@@ -888,17 +1031,25 @@ def evaluate_command(
 @user_errors
 def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder")],
                    output: Annotated[Path, typer.Option(
-                       "--output", "-o", help="the GIF to write")] = Path("rollout.gif"),
-                   episodes: Annotated[int, typer.Option(help="episodes to record")] = 1,
-                   seed: Annotated[int, typer.Option(help="seed of the first episode")] = 10_000
-                   ) -> None:
+                       "--out", "-o", "--output", help="the GIF to write")] = Path("rollout.gif"),
+                   episodes: Annotated[int, typer.Option(
+                       "--episodes", "-n", help="episodes to record")] = 1,
+                   seed: EpisodeSeedOpt = 10_000,
+                   old_seed: OldSeedOpt = None,
+                   variants: VariantsOpt = None) -> None:
     """Render a rollout of a run's trained policy in its variant as a GIF (render extra).
 
     Example: dmfbench render --run results/push_env-1_dmf3-mgr_s0_smoke_xxxx -o rollout.gif
     """
     from .render import render_rollout
 
+    seed = _renamed(seed, old_seed, "--seed", "--episode-seed")
+    _load_variants(variants)
     typer.echo(f"wrote {render_rollout(run, output, episodes, seed)}")
+
+
+# What the demo took on idle cores (docs/USAGE.md says where it was measured).
+DEMO_MINUTES = "about 6 minutes"
 
 
 def main() -> None:

@@ -5,23 +5,23 @@ to 187.5k by the competence rule) ship in ``results/quick/primitives/``. The dem
 arms on push env-1 for 15k env steps each (checkpoints at 5k, 10k and 15k, 50 evaluation
 episodes): training from scratch with MGR, the paper's DMF-3 + MGR, DMF-3 + MGR with the critic
 from p1 (``dmf_critic_init=primitive``), p1's critic with an actor from scratch
-(``tl_transfer=critic``: the screen's finding that the critic carries the transfer) and transfer
-learning from p1, and prints their success side by side.
-Everything it writes is an ordinary results folder (``dmfbench report`` reads it).
+(``tl_transfer=critic``) and transfer learning from p1, and prints their success side by side
+with one line saying what the numbers show. It is an ordinary grid: the primitives are copied
+from the shipped library into the results folder, the runs are jobs (``dmfbench status`` and
+``dmfbench report`` read the folder).
 """
 
 from __future__ import annotations
 
-import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from .config import get_profile
-from .grid import Outcome, primitive_job, run_grid
+from .config import TrainConfig, get_profile
+from .grid import Outcome, plan_run
 from .jobs import Job
 from .methods import parse_method
-from .primitives import needed_primitives, primitive_recipe
+from .primitives import libraries
 from .rundir import RunFolder
 from .runs import make_spec
 
@@ -29,79 +29,75 @@ PROFILE = "quick"
 TASK, ENV, SEED = "push", "env-1", 0
 # 5k, 10k and 15k env steps at quick's 500 env steps per checkpoint unit.
 OVERRIDES = ("checkpoints=10,20,30",)
-ARMS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("ddpg-her-mgr", ()),
-    ("dmf3-mgr", ()),
-    ("dmf3-mgr", ("dmf_critic_init=primitive",)),
-    ("tl-mgr", ("tl_transfer=critic",)),
-    ("tl-mgr", ()),
+
+
+@dataclass(frozen=True)
+class DemoArm:
+    """One arm of the demo: what a reader calls it, and the method and options that make it."""
+
+    title: str
+    method: str
+    options: tuple[str, ...] = ()
+
+
+ARMS = (
+    DemoArm("DDPG-HER + MGR, from scratch", "ddpg-her-mgr"),
+    DemoArm("DMF-3 + MGR, the paper's (critic from scratch)", "dmf3-mgr"),
+    DemoArm("DMF-3 + MGR, critic from p1", "dmf3-mgr", ("dmf_critic_init=primitive",)),
+    DemoArm("p1's critic, actor from scratch (no fusion)", "tl-mgr", ("tl_transfer=critic",)),
+    DemoArm("TL from p1 + MGR", "tl-mgr"),
 )
-
-
-def shipped_results() -> Path:
-    """Where a checkout keeps the shipped records and primitives (``results/quick``)."""
-    return Path(__file__).resolve().parent.parent / "results" / PROFILE
 
 
 @dataclass(frozen=True)
 class Arm:
-    """One line of the demo's table."""
+    """One line of the demo's table: the arm, its run folder and how its job ended."""
 
-    label: str
+    title: str
     folder: Path
     outcome: str
+    carries_critic: bool  # starts from p1's trained critic
 
 
-def plan(out: Path, source: Path, profile: str = PROFILE,
+def carries_primitive_critic(method: str, config: TrainConfig) -> bool:
+    """Whether a run starts with a primitive's trained critic (TL of all or of the critic, or
+    DMF with ``dmf_critic_init=primitive``)."""
+    init = parse_method(method).init
+    if init == "tl":
+        return config.tl_transfer in ("all", "critic")
+    return init == "dmf" and config.dmf_critic_init == "primitive"
+
+
+def plan(out: Path, source: Path | None = None, profile: str = PROFILE,
          overrides: Sequence[str] = OVERRIDES) -> list[Job]:
-    """The primitive jobs (already complete once copied from ``source``) and the arms' runs."""
+    """The primitive jobs (copied from ``source``, by default the shipped library) and the
+    arms' runs; a one-line error when a primitive is in neither ``out`` nor ``source``."""
     get_profile(profile)
+    found = [source] if source is not None else libraries(out)
     primitive_jobs: dict[str, Job] = {}
     runs = []
-    for method, extra in ARMS:
-        spec = make_spec(method, TASK, ENV, SEED, profile, [*overrides, *extra])
-        deps = []
-        for name in needed_primitives(parse_method(method), TASK, spec.config, None):
-            # The recipe as the shipped library resolves it (a primitive trained before the
-            # competence rule that reached it serves as it is).
-            recipe = primitive_recipe(source, TASK, name, profile, SEED, spec.config)
-            job = primitive_job(out, TASK, name, profile, SEED, recipe)
+    for arm in ARMS:
+        spec = make_spec(arm.method, TASK, ENV, SEED, profile, [*overrides, *arm.options])
+        *needed, run = plan_run(spec, out, found)
+        for job in needed:
             primitive_jobs.setdefault(job.key, job)
-            deps.append(job.folder)
-        runs.append(Job("run", spec, out / spec.run_id, deps, [str(d) for d in deps]))
+        runs.append(run)
+    for job in primitive_jobs.values():
+        if job.copy_from is None and not job.is_complete():
+            where = source if source is not None else "the shipped results/quick"
+            raise ValueError(
+                f"primitive {TASK}/{job.spec.env} (seed {SEED}) is in neither {out} nor {where}; "
+                f"train the primitives with `dmfbench primitives train --task {TASK} --seeds 1 "
+                f"--profile {PROFILE}` (about 2 core-hours) or run from a checkout that ships them")
     return [*primitive_jobs.values(), *runs]
 
 
-def copy_primitives(jobs: list[Job], source: Path) -> None:
-    """Copy the shipped primitives the demo needs into ``out``; a one-line error if missing."""
-    for job in jobs:
-        if job.kind != "primitive" or RunFolder(job.folder).is_complete(need_model=True):
-            continue
-        shipped = source / job.folder.relative_to(job.folder.parents[3])
-        if not RunFolder(shipped).is_complete(need_model=True):
-            raise ValueError(
-                f"shipped primitive {shipped} is missing or incomplete; train the primitives "
-                f"with `dmfbench primitives train --task {TASK} --seeds 1 --profile {PROFILE}`"
-                " (about 2 core-hours) or run from a checkout that ships them")
-        shutil.copytree(shipped, job.folder, dirs_exist_ok=True)
-
-
-def run_demo(out: Path, workers: int, source: Path | None = None,
-             on_event: Callable[[str, Job, str], None] = lambda *_: None,
-             profile: str = PROFILE, overrides: Sequence[str] = OVERRIDES) -> list[Arm]:
-    """Train the arms into ``out`` (complete ones are reused) and return them; another
-    ``profile`` and ``overrides`` (with primitives trained for them in ``source``) for tests."""
-    source = source or shipped_results()
-    jobs = plan(out, source, profile, overrides)
-    copy_primitives(jobs, source)
-    from .backends import LocalBackend
-
-    outcomes: list[Outcome] = run_grid(jobs, LocalBackend(workers), on_event=on_event)
-    arms = []
-    for outcome, (method, extra) in zip([o for o in outcomes if o.job.kind == "run"], ARMS):
-        label = method + (f" [{', '.join(extra)}]" if extra else "")
-        arms.append(Arm(label, outcome.job.folder, outcome.state))
-    return arms
+def arms(outcomes: Sequence[Outcome]) -> list[Arm]:
+    """The demo's arms, in :data:`ARMS`' order, from how the grid's run jobs ended."""
+    runs = [o for o in outcomes if o.job.kind == "run"]
+    return [Arm(arm.title, o.job.folder, o.state,
+                carries_primitive_critic(arm.method, o.job.spec.config))
+            for arm, o in zip(ARMS, runs)]
 
 
 def table(arms: list[Arm]) -> str:
@@ -109,11 +105,47 @@ def table(arms: list[Arm]) -> str:
     lines, steps = [], None
     for arm in arms:
         if arm.outcome == "failed":
-            lines.append(f"| {arm.label} | failed (see {arm.folder / 'errors.log'}) |")
+            lines.append(f"| {arm.title} | failed (see {arm.folder / 'errors.log'}) |")
             continue
         rows = RunFolder(arm.folder).rows()
         steps = steps or [r.env_steps for r in rows]
-        lines.append(f"| {arm.label} | " + " | ".join(f"{r.success_rate:.2f}" for r in rows)
+        lines.append(f"| {arm.title} | " + " | ".join(f"{r.success_rate:.2f}" for r in rows)
                      + " |")
-    head = "| method | " + " | ".join(f"{s:,} env steps" for s in steps or []) + " |"
+    head = "| arm | " + " | ".join(f"{s:,} env steps" for s in steps or []) + " |"
     return "\n".join([head, "|" + "---|" * (1 + len(steps or [])), *lines]) + "\n"
+
+
+# Two first-checkpoint success rates closer than this are "the same start" for the demo's line
+# (one seed of 50 episodes: a binomial standard error of up to 0.07).
+SEPARATION = 0.2
+
+
+def conclusion(arms: list[Arm]) -> str:
+    """One line on what the first checkpoint shows, computed from it: which arms start near
+    transfer learning (the last arm) and which near training from scratch (the first)."""
+    done = [a for a in arms if a.outcome != "failed"]
+    if len(done) < len(arms) or len(done) < 2:
+        return "Some arms failed: the table cannot be read as a comparison."
+    first = {a.title: RunFolder(a.folder).rows()[0] for a in done}
+    scratch, tl = done[0], done[-1]
+    low, high = first[scratch.title].success_rate, first[tl.title].success_rate
+    steps = f"{first[scratch.title].env_steps:,} env steps"
+    if high - low < SEPARATION:
+        return (f"At {steps} transfer learning ({high:.2f}) and training from scratch ({low:.2f}) "
+                "have not separated: nothing here shows a jump-start.")
+    middle = (low + high) / 2
+    others = done[1:-1]
+    near_tl = [a for a in others if first[a.title].success_rate >= middle]
+    near_scratch = [a for a in others if first[a.title].success_rate < middle]
+
+    def named(group: list[Arm]) -> str:
+        return "; ".join(f"{a.title} ({first[a.title].success_rate:.2f})" for a in group)
+
+    text = f"At {steps}, {len(near_tl)} of {len(others)} arms start near TL from p1 ({high:.2f})"
+    text += f": {named(near_tl)}" if near_tl else ""
+    if near_scratch:
+        text += f"; near scratch ({low:.2f}): {named(near_scratch)}"
+    critic = {a.title for a in others if a.carries_critic}
+    if near_tl and critic == {a.title for a in near_tl}:
+        text += ". The arms that start high are exactly those that carry p1's critic"
+    return text + "."

@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING, Any
 from .exits import ExitCode
 from .jobs import Job, is_locked, last_error, read_progress
 from .methods import parse_arm, parse_method
-from .primitives import library_folder, needed_primitives, primitive_recipe, primitive_spec
+from .primitives import (
+    copy_primitive,
+    is_complete,
+    library_folder,
+    needed_primitives,
+    primitive_recipe,
+    primitive_spec,
+)
 from .rundir import CONFIG, TIMING
 from .runs import make_spec
 
@@ -52,6 +59,9 @@ class GridSpec:
     variants_files: Sequence[str] = ()
     algos: Sequence[str] = ()  # an axis of algorithms; empty: the config's (ddpg, the paper's)
     order: str = "cell"  # which jobs come first: one of ORDERS
+    # Other primitive libraries (results folders) a primitive may be copied from rather than
+    # trained, searched in order after the grid's own: ``--primitives-from``, the shipped one.
+    libraries: Sequence[Path] = ()
 
 
 @dataclass
@@ -65,11 +75,22 @@ class Outcome:
 
 
 def primitive_job(results: Path, task: str, name: str, profile: str, seed: int,
-                  config: TrainConfig) -> Job:
-    """The job that trains one primitive into the library."""
+                  config: TrainConfig, libraries: Sequence[Path] = ()) -> Job:
+    """The job that puts one primitive into the library under ``results``: trains it, or, when
+    that library lacks it and one of ``libraries`` holds it complete (the same content key:
+    the same task, variant spec, profile, seed and recipe), copies it from there."""
     recipe = primitive_recipe(results, task, name, profile, seed, config)
-    return Job("primitive", primitive_spec(task, name, profile, seed, recipe),
-               library_folder(results, task, name, profile, seed, recipe))
+    own = library_folder(results, task, name, profile, seed, recipe)
+    if not is_complete(own):
+        for library in libraries:
+            found = primitive_recipe(library, task, name, profile, seed, config)
+            source = library_folder(library, task, name, profile, seed, found)
+            if is_complete(source):
+                return Job("primitive", primitive_spec(task, name, profile, seed, found),
+                           library_folder(results, task, name, profile, seed, found),
+                           copy_from=source)
+    return Job("primitive", primitive_spec(task, name, profile, seed, recipe), own)
+
 
 
 def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str,
@@ -83,15 +104,36 @@ def plan_primitives(results: Path, task: str, names: Sequence[str], profile: str
     return jobs
 
 
-def plan_run(spec: RunSpec, results: Path) -> list[Job]:
+def plan_run(spec: RunSpec, results: Path, libraries: Sequence[Path] = ()) -> list[Job]:
     """The jobs one run needs: a job per primitive it fuses or transfers from (into the library
-    under ``results``), then the run's own job, which depends on them."""
+    under ``results``, copied from one of ``libraries`` where they hold it), then the run's own
+    job, which depends on them."""
     names = needed_primitives(parse_method(spec.method), spec.task, spec.config, spec.primitives)
-    prims = [primitive_job(results, spec.task, name, spec.profile, spec.seed, spec.config)
-             for name in names]
+    prims = [primitive_job(results, spec.task, name, spec.profile, spec.seed, spec.config,
+                           libraries) for name in names]
     deps = [str(job.folder) for job in prims]
     return _without_idle_primitives(
         [*prims, Job("run", spec, results / spec.run_id, [j.folder for j in prims], deps)])
+
+
+def rekeyed_primitives(jobs: Sequence[Job], results: Path,
+                       libraries: Sequence[Path] = ()) -> list[Job]:
+    """The primitive jobs that will be trained only because the run's overrides changed the
+    primitives' recipe: under the profile's own config the library (or one of ``libraries``)
+    holds them complete. A plan shows these, so that ``--set`` never retrains primitives
+    unannounced."""
+    from .config import get_profile
+
+    rekeyed = []
+    for job in jobs:
+        if job.kind != "primitive" or job.is_complete() or job.copy_from is not None:
+            continue
+        spec = job.spec
+        plain = primitive_job(results, spec.task, spec.env, spec.profile, spec.seed,
+                              get_profile(spec.profile), libraries)
+        if plain.folder != job.folder and (plain.is_complete() or plain.copy_from is not None):
+            rekeyed.append(job)
+    return rekeyed
 
 
 def _without_idle_primitives(jobs: list[Job]) -> list[Job]:
@@ -120,7 +162,7 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         algo_option = [f"algo={algo}"] if algo else []
         spec = make_spec(method, task, env, seed, grid.profile,
                          [*grid.overrides, *algo_option, *options], grid.primitives)
-        *needed, run = plan_run(spec, results)
+        *needed, run = plan_run(spec, results, grid.libraries)
         for job in needed:
             primitives.setdefault(job.key, job)
         runs.append(run)
@@ -206,7 +248,7 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
     profile = jobs[0].spec.profile if jobs else ""
     measured, same_cpu = measured_rates(results, profile) if results.is_dir() else ({}, False)
     rates = {**DEFAULT_STEPS_PER_S, **measured}
-    todo = [j for j in jobs if not j.is_complete()]
+    todo = [j for j in jobs if not j.is_complete() and j.copy_from is None]
     seconds = {j.key: j.spec.config.checkpoint_steps()[-1] / rates[_init_of(j)] for j in todo}
     core = sum(seconds.values())
     # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
@@ -269,10 +311,15 @@ class _Schedule:
                 continue
             del self.running[key]
             code, message = status
-            if code == COMPLETE_EXIT:
+            if code in (0, COMPLETE_EXIT) and not job.is_complete():
+                # The worker says it finished, yet no complete record is where the job
+                # belongs: it wrote somewhere else. Never "skipped", never retried blindly.
+                self.end(job, "failed", f"the worker ended with exit status {code} but left "
+                                        f"no complete record in {job.folder}")
+            elif code == COMPLETE_EXIT:
                 self.attempts[key] -= 1
                 self.end(job, "skipped", detail="completed by another process")
-            elif code == 0 and job.is_complete():
+            elif code == 0:
                 self.end(job, "done")
             elif code == LOCKED_EXIT:
                 self.attempts[key] -= 1
@@ -297,7 +344,14 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
              on_progress: Callable[[int, int], None] = lambda *_: None,
              poll_s: float = 0.2) -> list[Outcome]:
     """Run every job once its dependencies are complete; return how each ended. Events:
-    started, waiting (another process holds the folder), retry, done, skipped, failed."""
+    copied (a primitive from another library), started, waiting (another process holds the
+    folder), retry, done, skipped, failed."""
+    # Primitives found in another library are copied in first, so that the results folder holds
+    # everything its runs used and reports from it alone (a folder being trained is left alone).
+    for job in jobs:
+        if job.copy_from is not None and not job.is_complete() and not is_locked(job.folder):
+            copy_primitive(job.copy_from, job.folder)
+            on_event("copied", job, f"from {job.copy_from}")
     schedule = _Schedule(jobs, backend, retries, resume, on_event)
     grand_total = sum(schedule.totals.values())
     try:
@@ -312,5 +366,14 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
     return [schedule.outcomes[j.key] for j in jobs]
 
 
-__all__ = ["ORDERS", "GridSpec", "Outcome", "estimate", "plan", "plan_primitives", "plan_run",
-           "run_grid"]
+__all__ = [
+    "ORDERS",
+    "GridSpec",
+    "Outcome",
+    "estimate",
+    "plan",
+    "plan_primitives",
+    "plan_run",
+    "rekeyed_primitives",
+    "run_grid",
+]

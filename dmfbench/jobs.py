@@ -58,6 +58,9 @@ class Job:
     primitive_dirs: list[Path] = field(default_factory=list)
     depends_on: list[str] = field(default_factory=list)  # keys of jobs that must finish first
     variants_files: list[str] = field(default_factory=list)  # user variants the job needs
+    # A complete primitive in another library (``--primitives-from``, the shipped one) that
+    # this job copies instead of training; the driver copies it, so workers never see it.
+    copy_from: Path | None = None
 
     def is_complete(self) -> bool:
         """Finished and intact; a primitive also needs its weights (DMF and TL load them)."""
@@ -85,6 +88,15 @@ class Job:
     def key(self) -> str:
         """Unique name of the job: its folder."""
         return str(self.folder)
+
+    def absolute(self) -> Job:
+        """This job with absolute paths, for a worker that starts in another working folder
+        (a local worker runs in its run folder, a Ray task wherever Ray puts it): a relative
+        ``results`` would otherwise be read from there."""
+        return dataclasses.replace(self, folder=self.folder.absolute(),
+                                   primitive_dirs=[p.absolute() for p in self.primitive_dirs],
+                                   variants_files=[str(Path(v).absolute())
+                                                   for v in self.variants_files])
 
     def to_json(self) -> str:
         """Serialise (the config as its dict)."""

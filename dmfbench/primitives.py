@@ -31,11 +31,16 @@ _USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "prim
 PRIMITIVE_CHECKPOINTS = 4
 
 
-def primitive_config(config: TrainConfig) -> TrainConfig:
+def primitive_config(config: TrainConfig, profile: str) -> TrainConfig:
     """The config a primitive is trained with: the run's, with the primitives' own recipe
     (``primitive_set``) and budget (``primitive_steps`` env steps, at 4 checkpoints, then on to
     ``primitive_max_steps`` until ``primitive_min_success`` is reached), whatever the run's own
-    ``epoch_steps`` and ``checkpoints``."""
+    ``epoch_steps``, ``checkpoints`` and ``eval_episodes``. A primitive is evaluated on the
+    profile's ``eval_episodes`` (the competence rule reads them, so they shape its training):
+    a run that evaluates itself on fewer or more episodes uses the same primitives; to change
+    the primitives' own, put ``eval_episodes=N`` in ``primitive_set``."""
+    from .config import get_profile
+
     defaults = TrainConfig()
     reset: dict[str, Any] = {name: getattr(defaults, name) for name in _USER_ONLY_FIELDS}
     epoch = config.primitive_steps // PRIMITIVE_CHECKPOINTS
@@ -46,7 +51,7 @@ def primitive_config(config: TrainConfig) -> TrainConfig:
         reset["stop_from"] = PRIMITIVE_CHECKPOINTS
     reset["checkpoints"] = tuple(range(1, last + 1))
     reset["epoch_steps"] = epoch
-    reset["eval_episodes"] = config.eval_episodes
+    reset["eval_episodes"] = get_profile(profile).eval_episodes
     base = dataclasses.replace(config, **reset)
     return apply_overrides(base, list(config.primitive_set)) if config.primitive_set else base
 
@@ -55,7 +60,7 @@ def primitive_key(task: str, variant: str, profile: str, seed: int, config: Trai
     """Content address of a primitive: task, variant (its full spec), profile, seed, recipe."""
     payload = json.dumps({"task": task, "variant": variant, "profile": profile, "seed": seed,
                           "variant_spec": get_variant(task, variant).to_dict(),
-                          "config": primitive_config(config).identity_dict()}, sort_keys=True)
+                          "config": primitive_config(config, profile).identity_dict()}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
 
@@ -63,7 +68,8 @@ def primitive_spec(task: str, variant: str, profile: str, seed: int,
                    config: TrainConfig) -> RunSpec:
     """The run that trains one primitive."""
     method = "ddpg-her-mgr" if config.primitive_reward == "mgr" else "ddpg-her"
-    return RunSpec(method, task, variant, seed, profile, primitive_config(config)).frozen()
+    return RunSpec(method, task, variant, seed, profile,
+                   primitive_config(config, profile)).frozen()
 
 
 def library_folder(results: Path, task: str, variant: str, profile: str, seed: int,
@@ -96,6 +102,40 @@ def primitive_dir(results: Path, task: str, variant: str, profile: str, seed: in
     """Where the primitive a run with ``config`` uses is (or will be) stored."""
     recipe = primitive_recipe(results, task, variant, profile, seed, config)
     return library_folder(results, task, variant, profile, seed, recipe)
+
+
+def shipped_library() -> Path | None:
+    """The primitive library a checkout ships (``results/quick``: the push and slide primitives
+    behind the measured table), or None where there is none (an installed wheel)."""
+    folder = Path(__file__).resolve().parent.parent / "results" / "quick"
+    return folder if (folder / "primitives").is_dir() else None
+
+
+def libraries(results: Path, named: Sequence[Path] = ()) -> list[Path]:
+    """Where a run under ``results`` may copy a complete primitive from instead of training it:
+    the ``named`` folders (``--primitives-from``) in order, then the shipped library; never
+    ``results`` itself."""
+    shipped = shipped_library()
+    found = [*named, *([shipped] if shipped else [])]
+    for folder in named:
+        if not (folder / "primitives").is_dir():
+            raise ValueError(f"--primitives-from {folder}: no primitive library there (expected "
+                             f"{folder / 'primitives'}/<task>/<variant>/<key>/)")
+    return [f for f in dict.fromkeys(found) if f.resolve() != results.resolve()]
+
+
+def copy_primitive(source: Path, destination: Path) -> Path:
+    """Copy a complete primitive (its records, weights and manifest, nothing else: no snapshot,
+    logs or lock) into ``destination``, where it verifies as it did in ``source``."""
+    import shutil
+
+    from .rundir import MANIFEST, MODEL_FILES, RECORD_FILES
+
+    destination.mkdir(parents=True, exist_ok=True)
+    for name in (*RECORD_FILES, *MODEL_FILES, MANIFEST):  # the manifest last: it seals the copy
+        if (source / name).is_file():
+            shutil.copy2(source / name, destination / name)
+    return destination
 
 
 def is_complete(folder: Path) -> bool:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .rundir import CHECKPOINTS, CONFIG, MANIFEST, MODEL_FILES, RECORD_FILES, RunFolder
+from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -278,12 +278,12 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     DMF and TL runs need them; ``primitives=False`` leaves them out, e.g. when another shipped
     folder holds them). Only ``profile``'s runs when given; incomplete ones are left out.
     Returns the folders written."""
-    import shutil
+    from .primitives import copy_primitive
 
     if not source.is_dir():
         raise ResultsError(f"results folder {source} does not exist")
     if target.resolve() == source.resolve():
-        raise ResultsError(f"--to {target} is the results folder itself (--results {source}); "
+        raise ResultsError(f"-o {target} is the results folder itself (--results {source}); "
                            "export into another folder")
     written = []
     for folder in sorted(p for p in source.iterdir() if p.is_dir() and p.name != "primitives"):
@@ -299,11 +299,6 @@ def export_results(source: Path, target: Path, profile: str | None = None,
             continue
         if profile is not None and primitive.read_record().get("profile") != profile:
             continue
-        destination = target / meta.parent.relative_to(source)
-        destination.mkdir(parents=True, exist_ok=True)
-        for name in (*RECORD_FILES, *MODEL_FILES, MANIFEST):
-            if primitive.file(name).is_file():
-                shutil.copy2(primitive.file(name), destination / name)
-        written.append(destination)
+        written.append(copy_primitive(meta.parent, target / meta.parent.relative_to(source)))
     return written
 

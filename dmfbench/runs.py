@@ -40,18 +40,18 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
 
 
 def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
-            log: Callable[[str], None] = print,
-            resume: bool = False) -> tuple[Path, list[CheckpointResult]]:
+            log: Callable[[str], None] = print, resume: bool = False,
+            jobs: list[Job] | None = None) -> tuple[Path, list[CheckpointResult]]:
     """Train ``spec`` (and any primitives it needs) under ``results``; reuse what is complete.
     With ``resume``, a partial run continues from its last snapshot. This is a one-job grid
-    (:func:`grid.plan_run`) on the in-process backend, so ``run`` and ``grid`` share one
-    scheduler: dependencies, locks, skips, corrupt folders set aside. A failure re-raises its
-    own exception."""
+    (``jobs``, or :func:`grid.plan_run` of ``spec``) on the in-process backend, so ``run`` and
+    ``grid`` share one scheduler: dependencies, locks, skips, corrupt folders set aside,
+    primitives copied from other libraries. A failure re-raises its own exception."""
     from .backends import InProcessBackend
     from .grid import plan_run, run_grid  # grid plans with make_spec above
 
     ensure_writable(results)
-    jobs = plan_run(spec, results)
+    jobs = jobs if jobs is not None else plan_run(spec, results)
 
     def on_progress(job: Job, steps: int, total: int) -> None:
         if progress is not None:
@@ -62,6 +62,8 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
         if state == "skipped":
             log(f"{name}: found {job.folder}" if job.kind == "primitive"
                 else f"{spec.run_id}: already complete, reusing {job.folder}")
+        elif state == "copied":
+            log(f"{name}: {detail}")
         elif state == "started" and job.kind == "primitive":
             log(f"{name}: not in the library, training it first")
         elif state == "waiting":

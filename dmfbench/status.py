@@ -57,7 +57,7 @@ def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> N
     """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
     plan before that whose grid is still running (another grid on the same folder), or whose
     folder another process trains now, stay listed after them."""
-    entries = [{"kind": j.kind, "folder": str(j.folder), "task": j.spec.task,
+    entries = [{"kind": j.kind, "folder": _plan_path(results, j.folder), "task": j.spec.task,
                 "env": j.spec.env, "method": j.spec.method, "label": j.label,
                 "seed": j.spec.seed, "total_env_steps": j.spec.config.checkpoint_steps()[-1],
                 **({"grid": grid} if grid else {})} for j in jobs]
@@ -67,8 +67,24 @@ def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> N
         earlier = []
     ours = {e["folder"] for e in entries}
     entries += [e for e in earlier if e["folder"] not in ours
-                and (grid_running(results, e.get("grid")) or is_locked(Path(e["folder"])))]
+                and (grid_running(results, e.get("grid"))
+                     or is_locked(plan_folder(results, e["folder"])))]
     atomic_write_text(results / PLAN, json.dumps({"jobs": entries}, indent=1))
+
+
+def _plan_path(results: Path, folder: Path) -> str:
+    """How the plan names a job's folder: relative to the results folder, so that the plan reads
+    the same from any working folder and after the results folder moves."""
+    try:
+        return folder.absolute().relative_to(results.absolute()).as_posix()
+    except ValueError:  # a folder outside the results folder: named as it is
+        return str(folder)
+
+
+def plan_folder(results: Path, name: str) -> Path:
+    """The folder a plan entry names (relative entries are under the results folder)."""
+    path = Path(name)
+    return path if path.is_absolute() else results / path
 
 
 def _recorded_status(folder: Path) -> str:
@@ -134,12 +150,13 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
         planned += _running_unplanned(results, planned)
     rows = []
     for entry in planned:
-        folder = Path(entry["folder"])
+        folder = plan_folder(results, entry["folder"])
         state = folder_state(folder)
         if state == "missing" and grid_running(results, entry.get("grid")):
             state = "queued"
         record = _read_record_or_none(folder)
-        rows.append({**entry, "label": entry.get("label") or _label_of(entry, record),
+        rows.append({**entry, "folder": str(folder),
+                     "label": entry.get("label") or _label_of(entry, record),
                      "state": state, "env_steps": _env_steps(folder, record),
                      "steps_per_s": _live_rate(folder) if state == "running" else None,
                      "error": last_error(folder) if state == "failed" else ""})
@@ -149,7 +166,7 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
 def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Folders another process is training now that the plan does not list: a grid that started
     them after a later grid wrote its plan, or a ``dmfbench run``. Each described by its record."""
-    known = {Path(e["folder"]).resolve() for e in planned}
+    known = {plan_folder(results, e["folder"]).resolve() for e in planned}
     library = results / "primitives"
     candidates = [p for p in results.iterdir() if p.is_dir() and p != library]
     candidates += [p for p in library.glob("*/*/*") if p.is_dir()]

@@ -146,10 +146,9 @@ def test_status_names_each_job_on_one_line_in_80_columns(tmp_path) -> None:
 
 
 def _commands(group, path=()):
-    import click
-
+    # typer's groups and commands (typer >= 0.29 carries its own click: no click import here)
     for name, command in group.commands.items():
-        if isinstance(command, click.Group):
+        if hasattr(command, "commands"):
             yield from _commands(command, (*path, name))
         else:
             yield (*path, name), command

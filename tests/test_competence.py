@@ -37,10 +37,10 @@ def test_competence_recipe_extends_the_primitives_budget() -> None:
     from dmfbench.primitives import primitive_config
 
     quick = get_profile("quick")
-    recipe = primitive_config(quick)
+    recipe = primitive_config(quick, "quick")
     assert recipe.epoch_steps == 37_500 and recipe.checkpoints == tuple(range(1, 9))
     assert (recipe.stop_success, recipe.stop_from) == (0.9, 4)
-    plain = primitive_config(dataclasses.replace(quick, primitive_min_success=0.0))
+    plain = primitive_config(dataclasses.replace(quick, primitive_min_success=0.0), "quick")
     assert plain.checkpoints == (1, 2, 3, 4) and plain.stop_success == 0.0
 
 

@@ -1,5 +1,6 @@
-"""The demo trains its arms from shipped primitives and prints them side by side (here on
-the smoke budget, with the session's primitive library standing in for the shipped one)."""
+"""The demo trains its arms from shipped primitives and prints them side by side with a line on
+what they show (here on the smoke budget, with the test session's primitive library standing in
+for the shipped one), from a relative results folder as its default is."""
 
 from __future__ import annotations
 
@@ -7,27 +8,62 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.demo import ARMS, run_demo, table
+from dmfbench.backends import LocalBackend
+from dmfbench.demo import ARMS, Arm, conclusion, plan, table
+from dmfbench.demo import arms as demo_arms
+from dmfbench.grid import run_grid
+from dmfbench.rundir import RunFolder
 
 from .conftest import TINY
 
 
-def test_demo_from_shipped_primitives(library: Path, tmp_path: Path) -> None:
-    arms = run_demo(tmp_path / "demo", 2, source=library, profile="smoke",
-                    overrides=[*TINY, "checkpoints=1,2"])
-    assert [a.outcome for a in arms] == ["done"] * len(ARMS)
-    text = table(arms)
-    assert "dmf3-mgr [dmf_critic_init=primitive]" in text and "tl-mgr [tl_transfer=critic]" in text
+def test_demo_from_shipped_primitives_into_a_relative_folder(
+        library: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    out = Path("results/demo")  # relative, as the command's default
+    jobs = plan(out, source=library, profile="smoke", overrides=[*TINY, "checkpoints=1,2"])
+    assert sum(j.copy_from is not None for j in jobs) == 3  # p1-p3 found, none to train
+    result = demo_arms(run_grid(jobs, LocalBackend(2), retries=0))
+    assert [a.outcome for a in result] == ["done"] * len(ARMS)
+    # Each run's record is where the grid looks for it, not nested under its own folder.
+    assert all(RunFolder(a.folder).is_complete() for a in result)
+    assert not list(tmp_path.glob("results/demo/*/results"))
+    text = table(result)
+    assert "DMF-3 + MGR, critic from p1" in text and "TL from p1 + MGR" in text
     assert text.count("\n") == 2 + len(ARMS)
+    assert conclusion(result).startswith("At ")
     # The primitives were copied, not retrained: the library's files, byte for byte.
-    copied = sorted((tmp_path / "demo" / "primitives").glob("push/*/*/model.safetensors"))
+    copied = sorted(out.glob("primitives/push/*/*/model.safetensors"))
     assert len(copied) == 3
     for path in copied:
-        original = library / path.relative_to(tmp_path / "demo")
-        assert path.read_bytes() == original.read_bytes()
+        assert path.read_bytes() == (library / path.relative_to(out)).read_bytes()
 
 
 def test_demo_without_shipped_primitives_says_how_to_get_them(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="dmfbench primitives train"):
-        run_demo(tmp_path / "demo", 1, source=tmp_path / "nothing", profile="smoke",
-                 overrides=[*TINY, "checkpoints=1,2"])
+        plan(tmp_path / "demo", source=tmp_path / "nothing", profile="smoke",
+             overrides=[*TINY, "checkpoints=1,2"])
+
+
+def _arm(tmp_path: Path, title: str, success: float, critic: bool) -> Arm:
+    """An arm whose one checkpoint row says ``success`` (a real checkpoints.csv)."""
+    folder = tmp_path / title.replace(" ", "_")
+    folder.mkdir()
+    (folder / "checkpoints.csv").write_text(
+        "label,env_steps,success_rate,sparse_return,mgr_return,eval_episodes\n"
+        f"10,5000,{success},-40.0,-10.0,50\n")
+    return Arm(title, folder, "done", critic)
+
+
+def test_the_conclusion_is_computed_from_the_numbers(tmp_path: Path) -> None:
+    """The line names which arms start near TL and which near scratch, and says the high ones
+    carry p1's critic only when they do; with no separation it says so."""
+    arms = [_arm(tmp_path, "scratch", 0.02, False), _arm(tmp_path, "paper DMF", 0.04, False),
+            _arm(tmp_path, "DMF critic", 0.88, True), _arm(tmp_path, "TL", 0.94, True)]
+    line = conclusion(arms)
+    assert "1 of 2 arms start near TL from p1 (0.94): DMF critic (0.88)" in line
+    assert "near scratch (0.02): paper DMF (0.04)" in line
+    assert "exactly those that carry p1's critic" in line
+    flat = [_arm(tmp_path, "s2", 0.10, False), _arm(tmp_path, "d2", 0.12, True),
+            _arm(tmp_path, "t2", 0.20, True)]
+    assert "have not separated" in conclusion(flat)
