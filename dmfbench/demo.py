@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .config import TrainConfig, get_profile
+from .display import arm_title
 from .grid import Outcome, plan_run
 from .jobs import Job
 from .methods import parse_method
@@ -31,21 +32,13 @@ TASK, ENV, SEED = "push", "env-1", 0
 OVERRIDES = ("checkpoints=10,20,30",)
 
 
-@dataclass(frozen=True)
-class DemoArm:
-    """One arm of the demo: what a reader calls it, and the method and options that make it."""
-
-    title: str
-    method: str
-    options: tuple[str, ...] = ()
-
-
-ARMS = (
-    DemoArm("DDPG-HER + MGR, from scratch", "ddpg-her-mgr"),
-    DemoArm("DMF-3 + MGR, the paper's (critic from scratch)", "dmf3-mgr"),
-    DemoArm("DMF-3 + MGR, critic from p1", "dmf3-mgr", ("dmf_critic_init=primitive",)),
-    DemoArm("p1's critic, actor from scratch (no fusion)", "tl-mgr", ("tl_transfer=critic",)),
-    DemoArm("TL from p1 + MGR", "tl-mgr"),
+# The arms, as (method, options): scratch first and TL last (the conclusion reads them so).
+ARMS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("ddpg-her-mgr", ()),
+    ("dmf3-mgr", ()),
+    ("dmf3-mgr", ("dmf_critic_init=primitive",)),
+    ("tl-mgr", ("tl_transfer=critic",)),
+    ("tl-mgr", ()),
 )
 
 
@@ -53,7 +46,7 @@ ARMS = (
 class Arm:
     """One line of the demo's table: the arm, its run folder and how its job ended."""
 
-    title: str
+    title: str  # display.arm_title of its label: "DMF-3 + MGR, critic from p1"
     folder: Path
     outcome: str
     carries_critic: bool  # starts from p1's trained critic
@@ -76,8 +69,8 @@ def plan(out: Path, source: Path | None = None, profile: str = PROFILE,
     found = [source] if source is not None else libraries(out)
     primitive_jobs: dict[str, Job] = {}
     runs = []
-    for arm in ARMS:
-        spec = make_spec(arm.method, TASK, ENV, SEED, profile, [*overrides, *arm.options])
+    for method, options in ARMS:
+        spec = make_spec(method, TASK, ENV, SEED, profile, [*overrides, *options])
         *needed, run = plan_run(spec, out, found)
         for job in needed:
             primitive_jobs.setdefault(job.key, job)
@@ -95,9 +88,8 @@ def plan(out: Path, source: Path | None = None, profile: str = PROFILE,
 def arms(outcomes: Sequence[Outcome]) -> list[Arm]:
     """The demo's arms, in :data:`ARMS`' order, from how the grid's run jobs ended."""
     runs = [o for o in outcomes if o.job.kind == "run"]
-    return [Arm(arm.title, o.job.folder, o.state,
-                carries_primitive_critic(arm.method, o.job.spec.config))
-            for arm, o in zip(ARMS, runs)]
+    return [Arm(arm_title(o.job.label), o.job.folder, o.state,
+                carries_primitive_critic(o.job.spec.method, o.job.spec.config)) for o in runs]
 
 
 def table(arms: list[Arm]) -> str:
@@ -131,8 +123,8 @@ def conclusion(arms: list[Arm]) -> str:
     low, high = first[scratch.title].success_rate, first[tl.title].success_rate
     steps = f"{first[scratch.title].env_steps:,} env steps"
     if high - low < SEPARATION:
-        return (f"At {steps} transfer learning ({high:.2f}) and training from scratch ({low:.2f}) "
-                "have not separated: nothing here shows a jump-start.")
+        return (f"At {steps} {tl.title} from p1 ({high:.2f}) and {scratch.title} from scratch "
+                f"({low:.2f}) have not separated: nothing here shows a jump-start.")
     middle = (low + high) / 2
     others = done[1:-1]
     near_tl = [a for a in others if first[a.title].success_rate >= middle]
@@ -141,10 +133,11 @@ def conclusion(arms: list[Arm]) -> str:
     def named(group: list[Arm]) -> str:
         return "; ".join(f"{a.title} ({first[a.title].success_rate:.2f})" for a in group)
 
-    text = f"At {steps}, {len(near_tl)} of {len(others)} arms start near TL from p1 ({high:.2f})"
+    text = (f"At {steps}, {len(near_tl)} of {len(others)} arms start near {tl.title} from p1 "
+            f"({high:.2f})")
     text += f": {named(near_tl)}" if near_tl else ""
     if near_scratch:
-        text += f"; near scratch ({low:.2f}): {named(near_scratch)}"
+        text += f"; near {scratch.title} from scratch ({low:.2f}): {named(near_scratch)}"
     critic = {a.title for a in others if a.carries_critic}
     if near_tl and critic == {a.title for a in near_tl}:
         text += ". The arms that start high are exactly those that carry p1's critic"

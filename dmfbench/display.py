@@ -13,8 +13,28 @@ from .envs import TASK_SPECS
 from .methods import TABLE_METHODS
 
 METHOD_TITLES = {"ddpg-her": "DDPG-HER", "ddpg-her-mgr": "DDPG-HER + MGR",
-                 "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "T.L",
-                 "tl-mgr": "T.L + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
+                 "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "TL",
+                 "tl-mgr": "TL + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
+# What an arm's options mean, in the words a legend or the demo's table uses; an option not
+# listed here is shown as it is written.
+OPTION_TITLES = {"dmf_critic_init=primitive": "critic from p1",
+                 "dmf_critic_init=fused": "critic fused",
+                 "dmf_head=primitive": "upper layers from p1",
+                 "dmf_freeze_branches=true": "branches frozen",
+                 "dmf_branch_norm=target": "run's normaliser",
+                 "dmf_terms=sum": "sum term alone", "dmf_terms=product": "product term alone",
+                 "dmf_terms=fc": "FC term alone",
+                 "tl_transfer=critic": "critic only", "tl_transfer=actor": "actor only"}
+
+
+def arm_title(arm: str) -> str:
+    """An arm as a reader names it: ``dmf3-mgr [dmf_critic_init=primitive]`` is "DMF-3 + MGR,
+    critic from p1"; an unknown method or option is shown as written."""
+    method, _, rest = arm.partition(" [")
+    # Options are joined by ", " (a value's own commas have no space: dmf_terms=sum,fc).
+    options = [o.strip() for o in rest.rstrip("]").split(", ") if o.strip()] if rest else []
+    words = [OPTION_TITLES.get(o.replace(" ", ""), o) for o in options]
+    return ", ".join([METHOD_TITLES.get(method, method), *words])
 
 
 def paper_table() -> pd.DataFrame:
@@ -77,6 +97,5 @@ def steps_text(steps: int) -> str:
     return str(steps)
 
 
-__all__ = ["METHOD_TITLES", "fmt", "md_text", "method_order", "p_text", "paper_table",
-           "steps_text",
-           "task_title"]
+__all__ = ["METHOD_TITLES", "OPTION_TITLES", "arm_title", "fmt", "md_text", "method_order",
+           "p_text", "paper_table", "seeds_text", "steps_text", "task_title"]

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .display import METHOD_TITLES, method_order, seeds_text, task_title
+from .display import arm_title, method_order, seeds_text, task_title
 from .envs import TASK_SPECS
 from .stats import mean_ci
 
@@ -66,12 +66,21 @@ def _panel_title(panel: pd.DataFrame, task: str, env: str) -> str:
     return title if low == high else f"{title} ({low}-{high} an arm)"
 
 
+# The 95% bands are faint, so that where several overlap the curves still read apart.
+BAND_ALPHA = 0.06
+
+
 def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
-                 caption: str) -> list[Path]:
+                 caption: str, paper: pd.DataFrame | None = None) -> list[Path]:
+    """A panel per cell, a curve per arm (mean over seeds, 95% band); with ``paper`` (Table I
+    as data), the paper's values as hollow markers in the arm's colour at the same
+    checkpoints."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter
 
     order = list(TASK_SPECS)
     panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
@@ -93,14 +102,27 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
                           for _, g in rows.groupby("label")]
             steps, means, lows, highs = map(np.asarray, zip(*stats_rows))
             style = _style(index)
-            (line,) = ax.plot(steps, means, label=METHOD_TITLES.get(method, method), **style)
+            (line,) = ax.plot(steps, means, label=arm_title(method), **style)
             handles.setdefault(line.get_label(), line)
             ok = np.isfinite(lows) & np.isfinite(highs)
             if ok.any():
-                ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=0.12, color=style["color"])
+                ax.fill_between(steps[ok], lows[ok], highs[ok], alpha=BAND_ALPHA,
+                                color=style["color"], linewidth=0)
+            if paper is not None:
+                at = dict(zip(rows.label.astype(int), rows.env_steps.astype(int)))
+                theirs = paper[(paper.task == task) & (paper.env == env) &
+                               (paper.method == method) & paper.checkpoint.isin(list(at))]
+                if not theirs.empty:
+                    ax.plot([at[int(c)] for c in theirs.checkpoint], theirs.success_rate,
+                            linestyle="none", marker=style["marker"], markersize=7,
+                            markerfacecolor="none", markeredgecolor=style["color"], alpha=0.8)
+                    handles.setdefault("the paper's value (hollow)", Line2D(
+                        [], [], linestyle="none", marker="o", markerfacecolor="none",
+                        markeredgecolor="grey"))
         ax.set_title(_panel_title(frame[(frame.task == task) & (frame.env == env)], task, env),
                      fontsize=10)
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:,.0f}"))
         ax.set_ylabel(ylabel)
         if value == "success_rate":
             ax.set_ylim(-0.02, 1.02)
@@ -139,7 +161,7 @@ def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> 
 
     methods = list(next(iter(tables.values())).method)
     # Wide enough for the longest method label on the y axis (ablation labels are long).
-    longest = max((len(METHOD_TITLES.get(m, m)) for m in methods), default=10)
+    longest = max((len(arm_title(m)) for m in methods), default=10)
     fig, axes = plt.subplots(1, len(tables), sharey=True, squeeze=False, figsize=(
         max(6.5, 1.5 + 0.075 * longest + 2.6 * len(tables)), max(2.6, 1.0 + 0.45 * len(methods))))
     for ax, (label, table) in zip(axes[0], tables.items()):
@@ -152,7 +174,7 @@ def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> 
         ax.set_xlabel(f"IQM success at checkpoint {label}\n(95% stratified bootstrap CI)")
         ax.set_xlim(-0.02, 1.02)
         ax.grid(alpha=0.3, axis="x")
-    axes[0][0].set_yticks(np.arange(len(methods)), [METHOD_TITLES.get(m, m) for m in methods])
+    axes[0][0].set_yticks(np.arange(len(methods)), [arm_title(m) for m in methods])
     axes[0][0].invert_yaxis()
     # Over the whole figure, not the axes: long labels push the axes to the right.
     fig.suptitle("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)

@@ -373,9 +373,23 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _check_report_folder(out: Path) -> None:
+    """A report is never written into a results folder or a run folder (``-o`` once named the
+    folder ``report`` reads: an old command line must not scatter report files among runs)."""
+    from .rundir import CONFIG
+
+    holds_runs = out.is_dir() and ((out / CONFIG).is_file() or (out / "primitives").is_dir()
+                                   or any(out.glob(f"*/{CONFIG}")))
+    if holds_runs:
+        raise ValueError(f"-o {out}: holds runs, not a report; -o names the folder the report is "
+                         f"written into (read a results folder with -r/--results {out})")
+
+
 def write_report(results_dir: Path, out_dir: Path | None = None,
                  profile: str | None = None) -> Report:
     """Write the report files for the runs under ``results_dir`` into ``out_dir``."""
+    if out_dir is not None:
+        _check_report_folder(out_dir)  # before reading: a wrong -o costs nothing
     results = load_results(results_dir)
     frame, profile = select(results, profile)
     out = out_dir or results_dir / "report" / profile
@@ -409,7 +423,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
         f"{budget_line}"
-    files += plot_curves(frame, out, "success_rate", "success rate", caption)
+    files += plot_curves(frame, out, "success_rate", "success rate", caption, paper_table())
     files += plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
     files += plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
     # The first checkpoint shows a jump-start, the last where training ends.
@@ -417,7 +431,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     agg = pd.concat([t.assign(checkpoint=label) for label, t in aggregates.items()],
                     ignore_index=True)[["checkpoint", "method", "cells", "seeds", "iqm", "ci_low",
                                         "ci_high"]]
-    files += plot_aggregate(aggregates, out, caption)
+    pooled = ", ".join(f"{task_title(t)} {e}" for t, e in sorted(set(zip(frame.task, frame.env))))
+    files += plot_aggregate(aggregates, out, f"{caption}\npooled over the cells {pooled}; an arm "
+                                             "over the cells that ran it")
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.md", verdicts_markdown(judged))

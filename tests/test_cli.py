@@ -43,8 +43,12 @@ def test_bad_env_name() -> None:
 
 
 def test_bad_task() -> None:
+    from dmfbench.envs import TASK_SPECS
+
     result = runner.invoke(app, ["envs", "list", "--task", "stack"])
-    assert result.exit_code == 2 and "valid: push, slide" in result.output
+    assert result.exit_code == 2
+    # Every registered task is listed, whole (not a prefix of the list).
+    assert f"valid: {', '.join(TASK_SPECS)}" in result.output.splitlines()[-1]
 
 
 def test_help_has_examples() -> None:
@@ -220,3 +224,36 @@ def test_a_closed_pipe_ends_quietly() -> None:
     proc.stdout.close()  # long before the child has imported anything
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141 and err == ""
+
+
+def test_each_option_name_means_one_thing_in_every_command() -> None:
+    """-o/--out is where output goes and -r/--results the results folder a command reads, in
+    every command; the episode seed is --episode-seed wherever an episode is seeded."""
+    import typer.main
+
+    for path, command in _commands(typer.main.get_command(app)):
+        for param in command.params:
+            if param.param_type_name != "option" or getattr(param, "hidden", False):
+                continue
+            opts = set(param.opts)
+            if "-o" in opts:
+                assert "--out" in opts, (path, param.opts)
+            if "-r" in opts:
+                assert opts == {"-r", "--results"}, (path, param.opts)
+            assert "--seed" not in opts or path == ("run",), (path, param.opts)
+            assert "--report-dir" not in opts and "--to" not in opts, (path, param.opts)
+
+
+def test_old_spellings_work_for_one_release_with_a_warning(tmp_path) -> None:
+    """``status -o X`` (the results folder read) still reads X and says what to type now;
+    ``report -o`` naming a folder of runs (its old meaning) is refused, not written into."""
+    (tmp_path / "push_env-1_x").mkdir()
+    (tmp_path / "push_env-1_x" / "config.json").write_text("{}")
+    old = runner.invoke(app, ["status", "-o", str(tmp_path)])
+    assert old.exit_code == 0 and "-o/--out is deprecated here; use -r/--results" in old.output
+    new = runner.invoke(app, ["status", "-r", str(tmp_path)])
+    assert new.exit_code == 0 and "deprecated" not in new.output
+    report = runner.invoke(app, ["report", "-o", str(tmp_path), "-r", str(tmp_path / "none")])
+    assert report.exit_code == 2
+    report = runner.invoke(app, ["report", "-r", str(tmp_path), "-o", str(tmp_path)])
+    assert report.exit_code == 2 and "holds runs, not a report" in report.output, report.output

@@ -29,7 +29,7 @@ def test_demo_from_shipped_primitives_into_a_relative_folder(
     assert all(RunFolder(a.folder).is_complete() for a in result)
     assert not list(tmp_path.glob("results/demo/*/results"))
     text = table(result)
-    assert "DMF-3 + MGR, critic from p1" in text and "TL from p1 + MGR" in text
+    assert "| DMF-3 + MGR, critic from p1 |" in text and "| TL + MGR, critic only |" in text
     assert text.count("\n") == 2 + len(ARMS)
     assert conclusion(result).startswith("At ")
     # The primitives were copied, not retrained: the library's files, byte for byte.
@@ -62,7 +62,7 @@ def test_the_conclusion_is_computed_from_the_numbers(tmp_path: Path) -> None:
             _arm(tmp_path, "DMF critic", 0.88, True), _arm(tmp_path, "TL", 0.94, True)]
     line = conclusion(arms)
     assert "1 of 2 arms start near TL from p1 (0.94): DMF critic (0.88)" in line
-    assert "near scratch (0.02): paper DMF (0.04)" in line
+    assert "near scratch from scratch (0.02): paper DMF (0.04)" in line
     assert "exactly those that carry p1's critic" in line
     flat = [_arm(tmp_path, "s2", 0.10, False), _arm(tmp_path, "d2", 0.12, True),
             _arm(tmp_path, "t2", 0.20, True)]
