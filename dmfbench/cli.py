@@ -42,7 +42,8 @@ app.add_typer(methods_app, name="methods")
 app.add_typer(primitives_app, name="primitives")
 
 console = Console()
-err_console = Console(stderr=True)
+# Messages are whole lines in a log (a path is never cut in two); a terminal wraps them itself.
+err_console = Console(stderr=True, soft_wrap=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
 def _choice(*decls: str, names: Sequence[str], help: str) -> Any:
@@ -63,13 +64,13 @@ TaskOpt = Annotated[str, _choice("--task", "-t", names=TASK_SPECS, help="the tas
 ProfileOpt = Annotated[str, _choice(
     "--profile", "-p", names=PROFILES,
     help="budget and sizes: smoke (seconds, plumbing only), quick (100k env steps), paper "
-         "(the paper's 1M); README 'Profiles'")]
+         "(the paper's 1M); docs/USAGE.md 'Profiles'")]
 MethodOpt = Annotated[str, typer.Option(
     "--method", "-m", metavar="METHOD", autocompletion=_method_names,
     help="ddpg-her, ddpg-her-mgr, tl, tl-mgr, dmfN, dmfN-mgr (N >= 2); dmfbench methods list")]
 SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", metavar="KEY=VALUE",
-    help="override one config field (repeatable), e.g. --set action_l2=1; README "
+    help="override one config field (repeatable), e.g. --set action_l2=1; docs/USAGE.md "
          "'Hyperparameters'")]
 VariantsOpt = Annotated[Path | None, typer.Option(
     "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
@@ -726,7 +727,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
         log_line = _progress_log(len(jobs), lambda: finished["n"])
 
         def on_progress(done: int, total: int) -> None:
-            progress.update(bar, completed=done)
+            progress.update(bar, completed=done, total=total)
             log_line(done, total)
 
         outcomes = run_grid(jobs, runner, retries=retries, resume=resume, on_event=event,
@@ -1048,8 +1049,8 @@ def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder
     typer.echo(f"wrote {render_rollout(run, output, episodes, seed)}")
 
 
-# What the demo took on idle cores (docs/USAGE.md says where it was measured).
-DEMO_MINUTES = "about 6 minutes"
+# What the demo took on 2 idle cores (the README says on which CPU and commit).
+DEMO_MINUTES = "about 5 minutes"
 
 
 def main() -> None:

@@ -6,7 +6,7 @@ observation space. DMF keeps those layers as branches and fuses their activation
     h_f = (h_1 + ... + h_n) || (h_1 * ... * h_n) || FC(h_1 || ... || h_n)
 
 ``FC`` maps n*d features to d, so h_f has 3d features; h_f feeds the rest of the actor, whose
-layers start from scratch. Choices the paper leaves open are options (see README):
+layers start from scratch. Choices the paper leaves open are options (see docs/USAGE.md):
 
 * ``freeze_branches``: keep the primitives' first layers fixed (True) or fine-tune them (False);
 * ``branch_norm``: each branch normalises the input with its own primitive's statistics

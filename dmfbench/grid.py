@@ -285,7 +285,9 @@ class _Schedule:
                 return
             if job.is_complete():
                 self.pending.remove(job)
-                self.end(job, "skipped" if self.attempts.get(job.key, 0) == 0 else "done")
+                first = self.attempts.get(job.key, 0) == 0
+                self.end(job, "skipped" if first else "done",
+                         detail="copied in" if first and job.copy_from is not None else "")
             elif any(self.outcomes[d].state == "failed" for d in job.depends_on
                      if d in self.outcomes):
                 self.pending.remove(job)
@@ -331,8 +333,9 @@ class _Schedule:
                 self.end(job, "failed", message or last_error(job.folder) or f"exit code {code}")
 
     def env_steps_done(self) -> int:
-        """Env steps of the jobs that ended well plus those of the running ones so far."""
-        done = sum(self.totals[k] for k, o in self.outcomes.items() if o.state != "failed")
+        """Env steps trained by this grid: the jobs it trained to the end, plus the running ones
+        so far (a job found complete, skipped, trained nothing here)."""
+        done = sum(self.totals[k] for k, o in self.outcomes.items() if o.state == "done")
         for key, (job, _) in self.running.items():
             progress = read_progress(job.folder) or {}
             done += min(int(progress.get("env_steps", 0)), self.totals[key])
@@ -353,7 +356,8 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
             copy_primitive(job.copy_from, job.folder)
             on_event("copied", job, f"from {job.copy_from}")
     schedule = _Schedule(jobs, backend, retries, resume, on_event)
-    grand_total = sum(schedule.totals.values())
+    # What this grid will train: the jobs not complete already (a partial one counts whole).
+    grand_total = sum(schedule.totals[j.key] for j in jobs if not j.is_complete())
     try:
         while schedule.pending or schedule.running:
             schedule.launch_ready()

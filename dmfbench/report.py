@@ -15,6 +15,7 @@ import pandas as pd
 from .comparisons import arm_comparisons, arms_markdown
 from .display import (
     METHOD_TITLES,
+    arm_title,
     fmt,
     md_text,
     method_order,
@@ -139,7 +140,7 @@ def beside_paper_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
     """Table I the long way, one table per task: a row per env and arm (Table I's four methods
     first, measured or not, then every other arm measured in that cell), its seeds, and at each
     checkpoint the mean over seeds with the paper's value in brackets where the paper has one.
-    Narrow enough to read, so it is the one the README shows."""
+    Narrow enough to read, so it is the one docs/RESULTS.md shows."""
     paper = paper_table().set_index(["task", "env", "method", "checkpoint"]).success_rate
     labels = sorted(titles)
     out = []
@@ -163,6 +164,40 @@ def beside_paper_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
                     texts.append(measured if reference is None else f"{measured} ({reference:.3f})")
                 seeds = int(have.seeds.min()) if len(have) else 0
                 out.append(f"| {env} | `{arm}` | {seeds} | " + " | ".join(texts) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def first_last_markdown(cells: pd.DataFrame, rows: dict[str, list[str]],
+                        titles: dict[int, str]) -> str:
+    """Table I in brief, one table per task: a row per arm, and for each env its success at the
+    first checkpoint (where a transfer shows) and the last (where training ends), the mean over
+    seeds with the paper's value in brackets where it has one; the seeds behind each row. The
+    README's headline table."""
+    paper = paper_table().set_index(["task", "env", "method", "checkpoint"]).success_rate
+    labels = sorted(titles)
+    first, last = labels[0], labels[-1]
+    out = []
+    for task, envs in rows.items():
+        in_task = cells[cells.task == task]
+        if in_task.empty:
+            continue
+        heads = [f"{env} {titles[label]}" for env in envs for label in (first, last)]
+        out += [f"| {task_title(task)} | " + " | ".join(heads) + " | seeds |",
+                "|" + "---|" * (2 + len(heads))]
+        for arm in method_order(sorted(set(in_task.method))):
+            texts, seeds = [], []
+            for env in envs:
+                have = in_task[(in_task.env == env) & (in_task.method == arm)].set_index(
+                    "checkpoint")
+                for label in (first, last):
+                    measured = fmt(float(have.loc[label, "mean"]), 2) if label in have.index \
+                        else "–"
+                    reference = paper.get((task, env, arm, label))
+                    texts.append(measured if reference is None else f"{measured} ({reference:.2f})")
+                seeds += [int(have.seeds.min())] if len(have) else []
+            spread = f"{min(seeds)}" if min(seeds) == max(seeds) else f"{min(seeds)}-{max(seeds)}"
+            out.append(f"| {arm_title(arm)} | " + " | ".join(texts) + f" | {spread} |")
         out.append("")
     return "\n".join(out)
 
@@ -413,6 +448,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     beside_paper = beside_paper_markdown(cells, rows, titles)
     write("table_beside_paper.md", beside_paper)
     write("table_per_seed.md", per_seed_markdown(frame, rows, titles))
+    write("table_first_last.md", first_last_markdown(cells, rows, titles))
     write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format=_float_text))
     comparison = compare_with_paper(cells)

@@ -49,7 +49,7 @@ NON_INFERIORITY_MARGIN = 0.05
 # Fig. 5's panel: the cells claim (4) names, per task.
 FIG5_CELLS = {"push": ("env-1",)}
 # dmfbench's variant B, as reports label the arm: the paper's DMF-3 + MGR with the first
-# primitive's critic (the screen of README's answer found that the critic carries the transfer).
+# primitive's critic (the screen in docs/RESULTS.md found that the critic carries the transfer).
 VARIANT_B = "dmf3-mgr [dmf_critic_init=primitive]"
 
 SUPPORTED, NOT_SUPPORTED, NO_DATA = "supported", "not supported", "not enough data"

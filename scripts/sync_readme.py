@@ -1,9 +1,9 @@
-"""Copy the report files the README quotes into it: every block between
+"""Copy the report files the README and docs quote into them: every block between
 ``<!-- begin: PATH -->`` and ``<!-- end: PATH -->`` becomes the text of PATH (relative to the
 repository root). ``tests/test_readme.py`` fails while a block differs from its file, so the
-README's measured table cannot go stale; run this after ``dmfbench report``.
+measured tables cannot go stale; run this after ``dmfbench report``.
 
-    python scripts/sync_readme.py          # rewrite README.md in place
+    python scripts/sync_readme.py          # rewrite README.md and docs/*.md in place
     python scripts/sync_readme.py --check  # exit 1 naming each stale block
     python scripts/sync_readme.py --check --readme OTHER.md
 """
@@ -34,19 +34,22 @@ def synced(text: str) -> str:
 
 
 def main(argv: list[str]) -> int:
-    readme = Path(argv[argv.index("--readme") + 1]) if "--readme" in argv else ROOT / "README.md"
-    text = readme.read_text()
-    new = synced(text)
-    if "--check" in argv:
-        stale = [path for (path, body), (_, fresh) in
-                 zip(quoted_blocks(text), quoted_blocks(new)) if body != fresh]
-        for path in stale:
-            print(f"{readme.name}: the block quoting {path} differs from the file; run "
-                  "python scripts/sync_readme.py", file=sys.stderr)
-        return 1 if stale else 0
-    if new != text:
-        readme.write_text(new)
-    return 0
+    files = ([Path(argv[argv.index("--readme") + 1])] if "--readme" in argv else
+             [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))])
+    stale_files = 0
+    for readme in files:
+        text = readme.read_text()
+        new = synced(text)
+        if "--check" in argv:
+            stale = [path for (path, body), (_, fresh) in
+                     zip(quoted_blocks(text), quoted_blocks(new)) if body != fresh]
+            for path in stale:
+                print(f"{readme.name}: the block quoting {path} differs from the file; run "
+                      "python scripts/sync_readme.py", file=sys.stderr)
+            stale_files += bool(stale)
+        elif new != text:
+            readme.write_text(new)
+    return 1 if stale_files else 0
 
 
 if __name__ == "__main__":

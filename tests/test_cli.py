@@ -126,7 +126,7 @@ def test_user_text_is_never_rich_markup(tmp_path) -> None:
                       "env": "env-1", "method": "dmf2-mgr", "label": "dmf2-mgr [dmf_head=primitive]",
                       "seed": 0, "total_env_steps": 10}]}
     (tmp_path / "grid.json").write_text(json.dumps(plan))
-    result = runner.invoke(app, ["status", "-o", str(tmp_path)], terminal_width=200)
+    result = runner.invoke(app, ["status", "-r", str(tmp_path)], terminal_width=200)
     assert result.exit_code == 0, result.output
     assert "[dmf_head=" in result.output and "…" not in result.output
 
@@ -142,7 +142,7 @@ def test_status_names_each_job_on_one_line_in_80_columns(tmp_path) -> None:
                       "env": "p1", "method": "ddpg-her-mgr", "seed": 2,
                       "total_env_steps": 300000}]}
     (tmp_path / "grid.json").write_text(json.dumps(plan))
-    result = runner.invoke(app, ["status", "-o", str(tmp_path)], terminal_width=80)
+    result = runner.invoke(app, ["status", "-r", str(tmp_path)], terminal_width=80)
     assert result.exit_code == 0, result.output
     assert "push/env-1 dmf3-mgr [dmf_critic_init=primitive] s2" in result.output, result.output
     assert "primitive push/p1 s2" in result.output

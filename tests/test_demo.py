@@ -29,7 +29,9 @@ def test_demo_from_shipped_primitives_into_a_relative_folder(
     assert all(RunFolder(a.folder).is_complete() for a in result)
     assert not list(tmp_path.glob("results/demo/*/results"))
     text = table(result)
-    assert "| DMF-3 + MGR, critic from p1 |" in text and "| TL + MGR, critic only |" in text
+    # Titles a reader understands (here with the tiny budget's options after them).
+    assert "| DMF-3 + MGR, " in text and "critic from p1" in text and "critic only" in text
+    assert "dmf_critic_init" not in text and "tl_transfer" not in text
     assert text.count("\n") == 2 + len(ARMS)
     assert conclusion(result).startswith("At ")
     # The primitives were copied, not retrained: the library's files, byte for byte.

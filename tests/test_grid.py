@@ -136,16 +136,17 @@ def test_dry_run_prints_plan_and_cost_and_trains_nothing(tmp_path: Path) -> None
     from dmfbench.cli import app
 
     result = CliRunner().invoke(app, ["grid", "--methods", "ddpg-her,dmf2-mgr", "--tasks", "push",
-                                      "--envs", "env-1", "--seeds", "0,2", "--profile", "quick",
+                                      "--envs", "env-1", "--seeds", "0,7", "--profile", "quick",
                                       "-o", str(tmp_path), "--dry-run", "--workers", "2"])
     assert result.exit_code == 0, result.output
     first = result.output.splitlines()[0]
-    # 2 seeds x (ddpg-her + dmf2-mgr) runs of 100k and 2 seeds x 2 primitives of 150k to 300k
-    # (quick's competence rule).
-    assert first.startswith("plan: 8 jobs (4 primitives), 1,600,000 env steps (at most: 4 "
-                            "stop once competent): ~")
+    # 2 seeds x (ddpg-her + dmf2-mgr) runs of 100k; seed 0's two primitives are copied from the
+    # shipped results/quick, seed 7's trained: 150k to 300k each (quick's competence rule).
+    assert first.startswith("plan: 6 jobs (2 primitives), 1,000,000 env steps (at most: 2 "
+                            "stop once competent): ~"), first
     assert "core-hours" in first and "on 2 workers" in first
-    assert " s2: " in result.output and " s1: " not in result.output
+    assert " s7: " in result.output and " s1: " not in result.output
+    assert result.output.count("copied from") == 2 and result.output.count("to train") == 6
     assert not any(tmp_path.iterdir())
 
 

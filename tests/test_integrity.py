@@ -443,7 +443,7 @@ def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) ->
     # Exported onto itself: a one-line error before anything is written (it once copied each
     # run's records onto themselves, then failed on the first primitive with shutil's message).
     before = {p: p.read_bytes() for p in shipped.rglob("*") if p.is_file()}
-    same = runner.invoke(app, ["export", "--results", str(shipped), "--to",
+    same = runner.invoke(app, ["export", "--results", str(shipped), "-o",
                                str(shipped / ".." / "shipped")])
     assert same.exit_code == 2 and "is the results folder itself" in same.output, same.output
     assert len(same.output.strip().splitlines()) == 1

@@ -20,6 +20,10 @@ from .conftest import TINY
 from .test_render import HAVE_GL
 
 README = Path(__file__).parent.parent / "README.md"
+# Where the commands and results the README points to now live.
+USAGE = README.parent / "docs" / "USAGE.md"
+RESULTS = README.parent / "docs" / "RESULTS.md"
+DOCS = (README, USAGE, RESULTS)
 # Commands a test cannot run as they are: minutes of training or a GUI window.
 LEFT_TO_A_PERSON = ("dmfbench demo",)
 # Grids of many runs: their plan is checked, not trained.
@@ -27,8 +31,10 @@ PLANNED_ONLY = ("dmfbench grid", "dmfbench reproduce")
 
 
 def readme_commands() -> list[str]:
-    """The `dmfbench ...` commands of the README's bash blocks, comments dropped."""
-    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    """The `dmfbench ...` commands of the bash blocks of the README and of the docs it sends a
+    user to (usage, results), comments dropped."""
+    blocks = [b for doc in DOCS for b in re.findall(r"```bash\n(.*?)```", doc.read_text(),
+                                                   flags=re.S)]
     commands = []
     for block in blocks:
         for line in block.splitlines():
@@ -54,23 +60,21 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _as_test(command: str, workspace: Path) -> list[str]:
     args = shlex.split(command)[1:]
     results = str(workspace / "results")
+    reads_shipped = args[0] in ("report", "compare") and any(a.startswith("results/")
+                                                            for a in args)
     out: list[str] = []
     for i, arg in enumerate(args):
-        reads_shipped = args[0] in ("report", "compare") and any(
-            a.startswith("results/") for a in args)
-        if args[i - 1] in ("--profile", "-p") and arg == "quick" and i > 0 and not reads_shipped:
+        before = args[i - 1] if i > 0 else ""
+        if before in ("--profile", "-p") and arg == "quick" and not reads_shipped:
             arg = "smoke"  # a tiny budget for what trains; shipped records keep their profile
-        if arg == "results" and args[i - 1] in ("-o", "--results", "--out"):
+        if arg == "results" and before in ("-o", "--out", "-r", "--results"):
             arg = results
-        if arg.startswith("results/") and args[0] == "compare":
-            arg = str(README.parent / arg)  # read-only: the shipped records themselves
-        if arg.startswith("results/") and args[0] == "report" and args[i - 1] == "--results":
-            arg = str(README.parent / arg)  # the shipped records, read ...
-        if arg.startswith("results/") and args[i - 1] == "--report-dir":
-            arg = str(workspace / arg)  # ... and their report written elsewhere
-        if arg.startswith("results/") and args[i - 1] == "--to":
-            arg = str(workspace / arg)
-        if args[i - 1] in ("-o", "--output") and arg.endswith((".png", ".gif")):
+        elif arg.startswith("results/") and (args[0] == "compare" or (
+                args[0] == "report" and before in ("-r", "--results"))):
+            arg = str(README.parent / arg)  # read-only: the shipped records themselves ...
+        elif arg.startswith("results/") and before in ("-o", "--out"):
+            arg = str(workspace / arg)  # ... and what is written from them goes elsewhere
+        if before in ("-o", "--out") and arg.endswith((".png", ".gif")):
             arg = str(workspace / arg)
         out.append(arg)
     if "<run-folder>" in command:
@@ -81,10 +85,11 @@ def _as_test(command: str, workspace: Path) -> list[str]:
         out += [x for item in TINY for x in ("--set", item)]
     if command.startswith(PLANNED_ONLY):
         out.append("--dry-run")
-    if out[0] in ("run", "grid", "reproduce", "status", "report", "primitives", "export") \
-            and not any(a in ("-o", "--results", "--out") for a in out) \
-            and out[:2] not in (["export", "--results"],):
-        out += ["--results", results]
+    given = any(a in ("-o", "--out", "-r", "--results") for a in out)
+    if trains and not given:
+        out += ["-o", results]
+    elif out[0] in ("status", "report", "primitives", "export") and not given:
+        out += ["-r", results]
     return out
 
 
@@ -113,7 +118,7 @@ def test_every_readme_command_runs(workspace: Path) -> None:
 def _answer_tables() -> list[list[str]]:
     """The Markdown tables of the README's answer section, each a list of its lines; those quoted
     from report files (checked whole, below) left out."""
-    section = README.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
+    section = RESULTS.read_text().split("## The answer so far", 1)[1].split("\n## ", 1)[0]
     section = re.sub(r"<!-- begin: (\S+) -->\n.*?<!-- end: \1 -->", "", section, flags=re.S)
     tables: list[list[str]] = [[]]
     for line in section.splitlines():
@@ -157,9 +162,10 @@ def test_the_readmes_quoted_report_files_are_current() -> None:
     """The README's measured Table I is `results/report/quick/table_beside_paper.md` quoted
     verbatim (between `<!-- begin: PATH -->` and `<!-- end: PATH -->`); a block that differs from
     its file, which the shipped-results test regenerates from the records, fails here."""
-    text = README.read_text()
+    text = RESULTS.read_text()
     for name in ("table_beside_paper.md", "table_per_seed.md"):
         assert f"<!-- begin: results/report/quick/{name} -->" in text, name
+    assert "<!-- begin: results/report/quick/table_first_last.md -->" in README.read_text()
     script = str(README.parent / "scripts" / "sync_readme.py")
     check = subprocess.run([sys.executable, script, "--check"], capture_output=True, text=True)
     assert check.returncode == 0, check.stderr
@@ -168,7 +174,7 @@ def test_the_readmes_quoted_report_files_are_current() -> None:
 def test_a_stale_quoted_block_is_named(tmp_path: Path) -> None:
     stale = tmp_path / "README.md"
     begin = "<!-- begin: results/report/quick/table_beside_paper.md -->\n"
-    stale.write_text(README.read_text().replace(begin, begin + "| a row the report lacks |\n"))
+    stale.write_text(RESULTS.read_text().replace(begin, begin + "| a row the report lacks |\n"))
     check = subprocess.run([sys.executable, str(README.parent / "scripts" / "sync_readme.py"),
                             "--check", "--readme", str(stale)], capture_output=True, text=True)
     assert check.returncode == 1

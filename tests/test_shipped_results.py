@@ -15,7 +15,9 @@ ROOT = Path(__file__).parent.parent / "results"
 # profile of their runs: a profile's table, and the seventh session's ablations of DMF.
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
-              "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md", "verdicts.json",
+              "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
+              "table_first_last.md",
+              "verdicts.json",
               "verdicts.md", "compute.md", "report.md")
 
 
