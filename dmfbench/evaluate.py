@@ -133,9 +133,10 @@ def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
         raise ValueError(f"--episodes {episodes}: need at least 1")
     if video is not None and video.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"--video {video}: give a .gif or .mp4 file")
-    if video is not None:
+    if video is not None:  # every part the video needs, before any episode runs
         from .render import choose_gl_backend
 
+        check_video_writer(video)
         choose_gl_backend()
     model, env, record = load_trained(folder, env_name, render=video is not None)
     frames: list[Any] = []
@@ -148,6 +149,19 @@ def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
         write_video(video, frames)
     return Evaluation(folder.name, record["task"], env_name or record["env"], deterministic,
                       results)
+
+
+def check_video_writer(path: Path) -> None:
+    """A one-line error, before any episode runs, when the writer ``path``'s suffix needs is
+    missing: imageio (the render extra) for both, imageio-ffmpeg too for MP4."""
+    import importlib.util
+
+    needed = ["imageio", *(["imageio_ffmpeg"] if path.suffix.lower() == ".mp4" else [])]
+    missing = [name for name in needed if importlib.util.find_spec(name) is None]
+    if missing:
+        package = ", ".join(m.replace("_", "-") for m in missing)
+        raise ValueError(f"--video {path}: needs {package} (pip install -e \".[render]\"); a "
+                         ".gif needs imageio alone")
 
 
 def write_video(path: Path, frames: list[Any], fps: int = VIDEO_FPS) -> Path:

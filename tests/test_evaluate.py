@@ -58,3 +58,21 @@ def test_evaluate_cli_other_variant_csv_and_errors(library: Path, tmp_path: Path
     assert runner.invoke(app, ["evaluate", "--run", str(folder), "--video", "x.avi"]
                          ).exit_code == 2
     assert RunFolder(folder).rows()  # untouched
+
+
+def test_a_missing_video_writer_is_named_before_any_episode(tmp_path, monkeypatch) -> None:
+    """Without imageio-ffmpeg an MP4 is refused up front (the run folder is not even read),
+    saying what to install; a GIF does not need it."""
+    import importlib.util
+
+    import pytest
+
+    from dmfbench.evaluate import check_video_writer, evaluate_run
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a))
+    with pytest.raises(ValueError, match="needs imageio-ffmpeg"):
+        evaluate_run(tmp_path / "no-such-run", video=tmp_path / "out.mp4")
+    if real("imageio") is not None:
+        check_video_writer(tmp_path / "out.gif")  # imageio alone suffices
