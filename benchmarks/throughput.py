@@ -12,7 +12,11 @@ is stock FetchPush-v4) for the same number of env steps after the same warm-up:
 2. plain SB3: ``DDPG("MultiInputPolicy")`` + ``HerReplayBuffer`` on gymnasium-robotics'
    FetchPush-v4 with the profile's updates per env step, batch, networks, buffer, HER settings and
    Gaussian noise;
-3. dmfbench's own training path for ``ddpg-her``, ``ddpg-her-mgr`` and ``dmf3-mgr``.
+3. dmfbench's own training path for ``ddpg-her``, ``ddpg-her-mgr`` and ``dmf3-mgr``, with the
+   learner a run gets by default (``learner=auto``: compiled at these budgets) and with the eager
+   reference (``learner=eager``);
+4. the roofline (``roofline.py``): the update's GEMMs and FLOPs, the single-thread GEMM speed at
+   their shapes, and the share of it the eager and the compiled update reach.
 """
 
 from __future__ import annotations
@@ -101,12 +105,15 @@ def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
 def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str, float]:
     cycle = config.episodes_per_cycle * 50
     warmup = ((config.learning_starts + cycle) // cycle + 1) * cycle
-    model.learn(warmup, callback=callback)
+    start = time.perf_counter()
+    model.learn(warmup, callback=callback)  # a compiled learner compiles here
+    warmup_s = time.perf_counter() - start
     steps = max(cycle, steps // cycle * cycle)
     start = time.perf_counter()
     model.learn(steps, callback=callback, reset_num_timesteps=False)
     elapsed = time.perf_counter() - start
-    return {"steps_per_s": steps / elapsed, "seconds": elapsed, "peak_rss_mb": _peak_rss_mb()}
+    return {"steps_per_s": steps / elapsed, "seconds": elapsed, "warmup_s": warmup_s,
+            "peak_rss_mb": _peak_rss_mb()}
 
 
 def measure_dmfbench(profile: str, steps: int, method: str,
@@ -121,7 +128,7 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     from dmfbench.methods import parse_method
     from dmfbench.models import save_policy
     from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import build_model, make_env
+    from dmfbench.training import build_model, compile_cache, make_env, resolve_learner
 
     torch.set_num_threads(1)
     config = apply_overrides(_settings(profile), overrides or {})
@@ -137,12 +144,27 @@ def measure_dmfbench(profile: str, steps: int, method: str,
         save_policy(donor.policy, tmp / f"p{i}", {"variant": f"p{i}", "first_layer": "actor.mu.0"})
         folders.append(tmp / f"p{i}")
     model = build_model(parsed, config, env, 0, folders)
-    return _timed_learn(model, config, steps, callback=NormalizerCallback())
+    learner = resolve_learner(config, "cpu")
+    if learner == "compiled":  # as training.train_run does
+        import os
+
+        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
+        model.use_compiled_update()
+    return {**_timed_learn(model, config, steps, callback=NormalizerCallback()),
+            "learner": learner}
+
+
+def measure_roofline(profile: str, method: str, learner: str) -> dict[str, Any]:
+    """``roofline.measure`` for one method and learner (in its own process, one thread)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    import roofline
+
+    return roofline.measure(profile, method, overrides={"learner": learner})
 
 
 def _child(queue: Any, name: str, args: tuple) -> None:
     functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3,
-                 "dmfbench": measure_dmfbench}
+                 "dmfbench": measure_dmfbench, "roofline": measure_roofline}
     try:
         queue.put((name, functions[args[0]](*args[1:])))
     except Exception as exc:  # report, do not hang the parent
@@ -174,8 +196,11 @@ def versions() -> dict[str, str]:
                 break
     except OSError:
         pass
+    from dmfbench.training import isa_flags
+
     return {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__,
-            "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu}
+            "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu,
+            "isa": ", ".join(isa_flags()) or "not reported"}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -191,11 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
         rows[f"dmfbench {method}"] = run_isolated(method, "dmfbench", args.profile, args.steps,
                                                   method)
-    if not config.adam_fused:
-        rows["dmfbench ddpg-her, adam_fused=true"] = run_isolated(
-            "fused", "dmfbench", args.profile, args.steps, "ddpg-her", {"adam_fused": True})
+        rows[f"dmfbench {method}, learner=eager"] = run_isolated(
+            method, "dmfbench", args.profile, args.steps, method, {"learner": "eager"})
+    roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
+                                             learner)
+             for method in ("ddpg-her", "dmf3-mgr") for learner in ("eager", "compiled")}
     plain = rows["plain SB3 DDPG+HER"].get("steps_per_s", float("nan"))
-    base = rows["dmfbench ddpg-her"].get("steps_per_s", float("nan"))
+    base = rows["dmfbench ddpg-her, learner=eager"].get("steps_per_s", float("nan"))
     info = versions()
     lines = [
         f"### {args.profile} profile, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
@@ -205,24 +232,42 @@ def main(argv: list[str] | None = None) -> int:
         f"({limit['updates_per_step']:.2f} per env step), buffer {config.buffer_size}, "
         f"{args.steps} timed env steps after warm-up, 1 torch thread. torch {info['torch']}, "
         f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
-        f"CPU: {info['cpu']}.",
+        f"CPU: {info['cpu']} ({info['isa']}).",
         "",
         f"Limit: t_env {limit['t_env_ms']:.2f} ms, t_update {limit['t_update_ms']:.2f} ms -> "
         f"{limit['steps_per_s']:.0f} env steps/s.",
         "",
-        "| path | env steps/s | vs plain SB3 | vs limit | vs dmfbench ddpg-her | peak RSS (MB) |",
-        "|---|---|---|---|---|---|",
-        f"| limit | {limit['steps_per_s']:.0f} | {limit['steps_per_s'] / plain:.2f}x | 1.00 | – "
-        f"| {limit['peak_rss_mb']:.0f} |",
+        "| path | env steps/s | vs plain SB3 | vs limit | vs eager ddpg-her | warm-up (s) | "
+        "peak RSS (MB) |",
+        "|---|---|---|---|---|---|---|",
+        f"| limit (eager update) | {limit['steps_per_s']:.0f} | "
+        f"{limit['steps_per_s'] / plain:.2f}x | 1.00 | – | – | {limit['peak_rss_mb']:.0f} |",
     ]
     for name, row in rows.items():
         if "error" in row:
             lines.append(f"| {name} | error: {row['error']} | | | | |")
             continue
         sps = row["steps_per_s"]
-        lines.append(f"| {name} | {sps:.0f} | {sps / plain:.2f}x | "
+        learner = f" ({row['learner']})" if "learner" in row and "learner=" not in name else ""
+        lines.append(f"| {name}{learner} | {sps:.0f} | {sps / plain:.2f}x | "
                      f"{sps / limit['steps_per_s']:.2f} | {sps / base:.2f} | "
-                     f"{row['peak_rss_mb']:.0f} |")
+                     f"{row.get('warmup_s', float('nan')):.1f} | {row['peak_rss_mb']:.0f} |")
+    lines += ["", "The update against the roofline (single-thread GEMM speed at the update's own "
+              "shapes, the better of torch and numpy for each; fixed batch, median of 100):", "",
+              "| method | learner | GEMMs | MFLOP | update (ms) | GFLOP/s | roofline (ms) | "
+              "of roofline |", "|---|---|---|---|---|---|---|---|"]
+    for (method, learner), roof in roofs.items():
+        if "error" in roof:
+            lines.append(f"| {method} | {learner} | error: {roof['error']} | | | | | |")
+            continue
+        lines.append(f"| {method} | {learner} | {roof['gemms']} | {roof['mflop']:.1f} | "
+                     f"{roof['t_update_ms']:.2f} | {roof['achieved_gflops']:.0f} | "
+                     f"{roof['roofline_ms']:.2f} | {roof['of_roofline']:.2f} |")
+    first = next(iter(roofs.values()))
+    if "error" not in first:
+        lines += ["", f"Single-thread fp32 GEMM 256x256x256: torch "
+                      f"{first['gemm256_torch_gflops']:.0f} GFLOP/s, numpy "
+                      f"{first['gemm256_numpy_gflops']:.0f} GFLOP/s."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.append:

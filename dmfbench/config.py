@@ -122,6 +122,11 @@ class TrainConfig:
     adam_fused: bool = _in("compute", False)
     device: str = _in("compute", "auto")
     torch_threads: int = _in("compute", 1)
+    # How DDPG's update runs: ``eager`` (the reference: SB3's modules and optimisers, op by op),
+    # ``compiled`` (the same update as one torch.compile graph on the same tensors; equal up to
+    # float rounding) or ``auto`` (compiled for a DDPG run long enough to repay the compile, on
+    # a CPU with a C compiler; eager otherwise). docs/PERFORMANCE.md has what each costs.
+    learner: str = _in("compute", "auto", added_later=True)
 
     def checkpoint_steps(self) -> list[int]:
         """Env steps behind each checkpoint label."""
@@ -220,6 +225,7 @@ _CHOICES = {
     "tl_transfer": ("all", "actor", "critic"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
+    "learner": ("auto", "eager", "compiled"),
 }
 _FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
 _POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_steps", "batch_size", "buffer_size",

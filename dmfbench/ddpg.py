@@ -42,7 +42,16 @@ class HerDDPG(DDPG):
         self.action_l2 = float(action_l2)
         self.clip_return = bool(clip_return)
         self.target_update = target_update
+        # Set by use_compiled_update: the same update as one compiled graph (learner=compiled).
+        self.compiled_update: Any = None
         super().__init__(*args, **kwargs)
+
+    def use_compiled_update(self) -> None:
+        """Run every later update as one ``torch.compile`` graph on the same tensors
+        (:mod:`dmfbench.compiled_update`); the eager path stays the reference."""
+        from .compiled_update import CompiledUpdate
+
+        self.compiled_update = CompiledUpdate(self)
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -104,6 +113,13 @@ class HerDDPG(DDPG):
         Returns the critic loss and the actor loss (None when the actor did not step).
         """
         features = _BatchFeatures(self, replay_data)
+        if self.compiled_update is not None:
+            critic_loss_t, actor_loss_t = self.compiled_update(features, replay_data)
+            critic_value = critic_loss_t.item()
+            if not np.isfinite(critic_value):
+                raise TrainingDiverged(f"critic loss is {critic_value} at env step "
+                                       f"{self.num_timesteps} (update {self._n_updates})")
+            return critic_value, actor_loss_t.item()
         target_q = self._targets(replay_data, features)
         critic_input = th.cat([features.critic_obs, replay_data.actions], dim=1)
         current_q = [q_net(critic_input) for q_net in self.critic.q_networks]

@@ -73,6 +73,53 @@ def resolve_device(name: str) -> str:
     return name
 
 
+# A DDPG run shorter than this trains eagerly under learner=auto: compiling the update costs
+# 5-30 s per process (warm or cold inductor cache, docs/PERFORMANCE.md) and saves ~0.6 ms an env
+# step, so a run of fewer env steps would not repay it (the smoke profile and the tests).
+COMPILE_FROM_ENV_STEPS = 50_000
+
+
+def resolve_learner(config: TrainConfig, device: str) -> str:
+    """``eager`` or ``compiled``: what ``config.learner`` means for this run here. ``compiled``
+    needs DDPG on the CPU and a C compiler (inductor builds its kernels with it); ``auto`` takes
+    it when those hold and the run is at least :data:`COMPILE_FROM_ENV_STEPS` long."""
+    if config.learner == "eager":
+        return "eager"
+    possible = config.algo == "ddpg" and device == "cpu"
+    compiler = any(shutil.which(cc) for cc in ("g++", "c++", "clang++"))
+    if config.learner == "compiled":
+        if not possible:
+            raise ValueError(f"learner=compiled runs DDPG on the CPU (here algo={config.algo}, "
+                             f"device {device}); use learner=eager or auto")
+        if not compiler:
+            raise ValueError("learner=compiled needs a C++ compiler (g++ or clang++) to build its "
+                             "kernels; install one or use learner=eager")
+        return "compiled"
+    long_enough = config.checkpoint_steps()[-1] >= COMPILE_FROM_ENV_STEPS
+    return "compiled" if possible and compiler and long_enough else "eager"
+
+
+def compile_cache() -> Path:
+    """Where inductor keeps compiled kernels between processes (``$DMFBENCH_CACHE/inductor``,
+    default ``~/.cache/dmfbench/inductor``), so a machine compiles each update graph once."""
+    import os
+
+    root = Path(os.environ.get("DMFBENCH_CACHE", Path.home() / ".cache" / "dmfbench"))
+    return root / "inductor"
+
+
+def isa_flags() -> list[str]:
+    """The vector instruction sets of this CPU that change float results and speed (AVX2,
+    AVX-512, AMX), as /proc/cpuinfo names them; empty where the system does not say."""
+    wanted = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16")
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                return [f for f in wanted if f in flags]
+    return []
+
+
 @functools.cache
 def code_version() -> str:
     """Package version plus the git commit of the source tree when there is one.
@@ -281,7 +328,9 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
                      "stable_baselines3": stable_baselines3.__version__,
                      "mujoco": mujoco.__version__},
         "host": {"machine": platform.machine(), "processor": platform.processor(),
-                 "cpu": cpu_model(), "node": platform.node()},
+                 "cpu": cpu_model(), "isa": isa_flags(), "node": platform.node(),
+                 "torch_threads": torch.get_num_threads()},
+        "learner": resolve_learner(run.config, device),
     }
     if reached_stop(run.config, rows) and rows[-1].label != run.config.checkpoints[-1]:
         record["stopped_at"] = rows[-1].label  # the stopping rule ended training here
@@ -419,6 +468,11 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
     assert isinstance(eval_env, MGRWrapper)
     model = build_model(method, config, env, run.seed, primitive_dirs, device)
+    if resolve_learner(config, device) == "compiled":
+        import os
+
+        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
+        model.use_compiled_update()  # type: ignore[attr-defined]
     total = config.checkpoint_steps()[-1]
     callbacks: list[BaseCallback] = [NormalizerCallback()]
     if on_progress is not None:

@@ -58,8 +58,10 @@ def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Pa
     ("ddpg-her-mgr", ()), ("dmf2", ()),
     # The other algorithms' own state (TD3's delayed updates, SAC's entropy coefficient and its
     # optimiser) must survive a kill too.
-    ("ddpg-her-mgr", ("algo=td3",)), ("ddpg-her", ("algo=sac",))],
-    ids=["ddpg-her-mgr", "dmf2", "td3", "sac"])
+    ("ddpg-her-mgr", ("algo=td3",)), ("ddpg-her", ("algo=sac",)),
+    # The compiled learner updates the optimisers' own state in place: a resume continues it.
+    ("ddpg-her-mgr", ("learner=compiled",))],
+    ids=["ddpg-her-mgr", "dmf2", "td3", "sac", "compiled"])
 def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[str, ...],
                                                   library: Path, tmp_path: Path) -> None:
     reference = _job(library, method, tmp_path / "reference", options=options)
