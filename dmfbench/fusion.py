@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.sac.policies import SACPolicy
@@ -203,6 +204,30 @@ class GoalTD3Policy(_CheapModeSwitch, TD3Policy):
         normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
         self.obs_normalizer = normalizer
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> tuple[Any, Any]:
+        """SB3's ``predict`` for a dict observation, without its per-call checks and copies
+        (a third of the cost: it runs at every env step and every evaluation step). The same
+        tensors reach the same ``_predict``, so the actions are the same; anything else (a
+        recurrent state, another observation type) goes to SB3's own."""
+        space = self.observation_space
+        if state is not None or not isinstance(observation, dict) or \
+                not isinstance(space, spaces.Dict) or set(observation) != set(space.spaces):
+            return super().predict(observation, state, episode_start, deterministic)
+        self.set_training_mode(False)
+        first = next(iter(space.spaces))
+        vectorized = np.ndim(observation[first]) > len(space[first].shape or ())
+        with torch.no_grad():
+            obs = {k: torch.as_tensor(v, device=self.device).reshape((-1, *(space[k].shape or ())))
+                   for k, v in observation.items()}
+            actions = self._predict(obs, deterministic=deterministic)
+        shape = self.action_space.shape or ()
+        out = actions.cpu().numpy().reshape((-1, *shape))
+        assert isinstance(self.action_space, spaces.Box)
+        out = self.unscale_action(out) if self.squash_output else \
+            np.clip(out, self.action_space.low, self.action_space.high)
+        return (out if vectorized else out.squeeze(axis=0)), None
 
 
 class GoalSACPolicy(_CheapModeSwitch, SACPolicy):

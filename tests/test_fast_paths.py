@@ -1,0 +1,44 @@
+"""The speed-ups that fork library code give the library's numbers: ``GoalTD3Policy.predict``
+returns exactly the actions SB3's own ``predict`` returns, for one env's observation and for a
+batch, deterministic or not, plain and fused (DMF) actors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3.common.policies import BasePolicy
+
+from dmfbench.config import apply_overrides, get_profile
+from dmfbench.methods import parse_method
+from dmfbench.models import save_policy
+from dmfbench.normalize import NormalizerCallback
+from dmfbench.training import build_model, make_env
+
+from .conftest import TINY
+
+
+@pytest.mark.parametrize("method", ["ddpg-her", "dmf2"])
+def test_predict_equals_sb3s(method: str, tmp_path: Path) -> None:
+    config = apply_overrides(get_profile("smoke"), TINY)
+    parsed = parse_method(method)
+    folders = []
+    for i in range(parsed.n_primitives):
+        donor = build_model(parse_method("ddpg-her"), config,
+                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
+        save_policy(donor.policy, tmp_path / f"p{i}", {"variant": f"p{i}",
+                                                       "first_layer": "actor.mu.0"})
+        folders.append(tmp_path / f"p{i}")
+    model = build_model(parsed, config, make_env("push", "env-1", config, mgr=False,
+                                                 noise_std=0.0, seed=0), 0, folders)
+    model.learn(200, callback=NormalizerCallback())  # a normaliser that is not the identity
+    policy = model.policy
+    batch = model.env.reset()  # (1, dim) per key, as SB3's VecEnv gives
+    single = {k: v[0] for k, v in batch.items()}
+    for obs in (batch, single, {k: np.repeat(v, 3, axis=0) for k, v in batch.items()}):
+        for deterministic in (True, False):
+            ours, _ = policy.predict(obs, deterministic=deterministic)
+            theirs, _ = BasePolicy.predict(policy, obs, deterministic=deterministic)
+            assert ours.shape == theirs.shape and ours.dtype == theirs.dtype
+            assert np.array_equal(ours, theirs)
