@@ -171,7 +171,13 @@ def _child(queue: Any, name: str, args: tuple) -> None:
         queue.put((name, {"error": f"{type(exc).__name__}: {exc}"}))
 
 
-def run_isolated(name: str, *args: Any) -> dict[str, float]:
+def _median_round(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The round whose env steps/s is the median (an error if every round failed)."""
+    ok = sorted((r for r in results if "error" not in r), key=lambda r: r["steps_per_s"])
+    return ok[(len(ok) - 1) // 2] if ok else results[0]
+
+
+def run_isolated(name: str, *args: Any) -> dict[str, Any]:
     """Run one measurement in a fresh process (spawned: clean memory, one thread)."""
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
@@ -209,15 +215,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", default="quick", choices=["smoke", "quick", "paper"])
     parser.add_argument("--steps", type=int, default=3000, help="timed env steps per path")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="rounds over every path, in turn; each row is the median round (a "
+                             "shared or virtual machine's speed drifts: rounds interleave it)")
     args = parser.parse_args(argv)
     config = _settings(args.profile)
     limit = run_isolated("limit", "limit", args.profile, args.steps)
-    rows = {"plain SB3 DDPG+HER": run_isolated("plain", "plain-sb3", args.profile, args.steps)}
+    paths: dict[str, tuple[Any, ...]] = {"plain SB3 DDPG+HER": ("plain-sb3", args.profile,
+                                                                args.steps)}
     for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
-        rows[f"dmfbench {method}"] = run_isolated(method, "dmfbench", args.profile, args.steps,
-                                                  method)
-        rows[f"dmfbench {method}, learner=eager"] = run_isolated(
-            method, "dmfbench", args.profile, args.steps, method, {"learner": "eager"})
+        paths[f"dmfbench {method}"] = ("dmfbench", args.profile, args.steps, method)
+        paths[f"dmfbench {method}, learner=eager"] = ("dmfbench", args.profile, args.steps,
+                                                      method, {"learner": "eager"})
+    rounds = [{name: run_isolated(name, *spec) for name, spec in paths.items()}
+              for _ in range(max(1, args.repeat))]
+    rows = {name: _median_round([r[name] for r in rounds]) for name in paths}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
                                              learner)
              for method in ("ddpg-her", "dmf3-mgr") for learner in ("eager", "compiled")}
@@ -230,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         f"net_arch {list(config.net_arch)}, batch {config.batch_size}, "
         f"{config.updates_per_cycle} updates per {config.episodes_per_cycle} episodes "
         f"({limit['updates_per_step']:.2f} per env step), buffer {config.buffer_size}, "
-        f"{args.steps} timed env steps after warm-up, 1 torch thread. torch {info['torch']}, "
+        f"{args.steps} timed env steps after warm-up, 1 torch thread, median of {args.repeat} "
+        f"interleaved round(s). torch {info['torch']}, "
         f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
         f"CPU: {info['cpu']} ({info['isa']}).",
         "",
