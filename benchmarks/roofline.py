@@ -107,20 +107,15 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     import dmfbench  # noqa: F401
     from dmfbench.config import apply_overrides, get_profile
     from dmfbench.methods import parse_method
-    from dmfbench.models import save_policy
     from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import build_model, make_env
+    from dmfbench.training import build_model, make_env, untrained_primitives
 
     torch.set_num_threads(1)
     config = apply_overrides(get_profile(profile), overrides or {})
     parsed = parse_method(method)
-    folders = []
-    tmp = Path(tempfile.mkdtemp(prefix="dmfbench-roofline-"))
-    for i in range(parsed.n_primitives):  # untrained primitives: the cost is the same
-        donor = build_model(parse_method("ddpg-her"), config,
-                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
-        save_policy(donor.policy, tmp / f"p{i}", {"variant": f"p{i}", "first_layer": "actor.mu.0"})
-        folders.append(tmp / f"p{i}")
+    # Untrained primitives: the cost is the same.
+    folders = untrained_primitives(config, Path(tempfile.mkdtemp(prefix="dmfbench-roofline-")),
+                                   parsed.n_primitives)
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
     model = build_model(parsed, config, env, 0, folders)

@@ -126,23 +126,23 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     import dmfbench  # noqa: F401
     from dmfbench.config import apply_overrides
     from dmfbench.methods import parse_method
-    from dmfbench.models import save_policy
     from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import build_model, compile_cache, make_env, resolve_learner
+    from dmfbench.training import (
+        build_model,
+        compile_cache,
+        make_env,
+        resolve_learner,
+        untrained_primitives,
+    )
 
     torch.set_num_threads(1)
     config = apply_overrides(_settings(profile), overrides or {})
     parsed = parse_method(method)
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
-    folders = []
     # Throughput does not depend on what primitives learned: untrained ones will do.
-    tmp = Path(tempfile.mkdtemp(prefix="dmfbench-bench-"))
-    for i in range(parsed.n_primitives):
-        donor = build_model(parse_method("ddpg-her"), config,
-                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
-        save_policy(donor.policy, tmp / f"p{i}", {"variant": f"p{i}", "first_layer": "actor.mu.0"})
-        folders.append(tmp / f"p{i}")
+    folders = untrained_primitives(config, Path(tempfile.mkdtemp(prefix="dmfbench-bench-")),
+                                   parsed.n_primitives)
     model = build_model(parsed, config, env, 0, folders)
     learner = resolve_learner(config, "cpu")
     if learner == "compiled":  # as training.train_run does

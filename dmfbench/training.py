@@ -337,6 +337,20 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
     return record
 
 
+def untrained_primitives(config: TrainConfig, folder: Path, n: int) -> list[Path]:
+    """``n`` primitive folders of untrained DDPG-HER models on push p1 (weights and metadata, as
+    DMF and TL load them): for measuring a cost or checking a code path, where what the
+    primitives learned does not matter."""
+    folders = []
+    for i in range(n):
+        donor = build_model(parse_method("ddpg-her"), config,
+                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
+        save_policy(donor.policy, folder / f"p{i}", {"variant": f"p{i}",
+                                                     "first_layer": "actor.mu.0"})
+        folders.append(folder / f"p{i}")
+    return folders
+
+
 def _check_finite(model: BaseAlgorithm) -> None:
     for name, tensor in model.policy.state_dict().items():
         if tensor.is_floating_point() and not torch.isfinite(tensor).all():

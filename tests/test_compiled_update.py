@@ -12,9 +12,14 @@ import torch
 
 from dmfbench.config import apply_overrides, get_profile
 from dmfbench.methods import parse_method
-from dmfbench.models import save_policy
 from dmfbench.normalize import NormalizerCallback
-from dmfbench.training import COMPILE_FROM_ENV_STEPS, build_model, make_env, resolve_learner
+from dmfbench.training import (
+    COMPILE_FROM_ENV_STEPS,
+    build_model,
+    make_env,
+    resolve_learner,
+    untrained_primitives,
+)
 
 from .conftest import TINY
 
@@ -29,13 +34,7 @@ def _pair(method: str, tmp_path: Path):
     """Two identical models of ``method`` (smoke networks, a filled buffer) and one batch."""
     config = apply_overrides(get_profile("smoke"), [*TINY, "net_arch=64,64", "batch_size=64"])
     parsed = parse_method(method)
-    folders = []
-    for i in range(parsed.n_primitives):
-        donor = build_model(parse_method("ddpg-her"), config,
-                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
-        save_policy(donor.policy, tmp_path / f"p{i}", {"variant": f"p{i}",
-                                                       "first_layer": "actor.mu.0"})
-        folders.append(tmp_path / f"p{i}")
+    folders = untrained_primitives(config, tmp_path, parsed.n_primitives)
 
     def make():
         env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=0.0, seed=0)

@@ -12,9 +12,8 @@ from stable_baselines3.common.policies import BasePolicy
 
 from dmfbench.config import apply_overrides, get_profile
 from dmfbench.methods import parse_method
-from dmfbench.models import save_policy
 from dmfbench.normalize import NormalizerCallback
-from dmfbench.training import build_model, make_env
+from dmfbench.training import build_model, make_env, untrained_primitives
 
 from .conftest import TINY
 
@@ -23,13 +22,7 @@ from .conftest import TINY
 def test_predict_equals_sb3s(method: str, tmp_path: Path) -> None:
     config = apply_overrides(get_profile("smoke"), TINY)
     parsed = parse_method(method)
-    folders = []
-    for i in range(parsed.n_primitives):
-        donor = build_model(parse_method("ddpg-her"), config,
-                            make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
-        save_policy(donor.policy, tmp_path / f"p{i}", {"variant": f"p{i}",
-                                                       "first_layer": "actor.mu.0"})
-        folders.append(tmp_path / f"p{i}")
+    folders = untrained_primitives(config, tmp_path, parsed.n_primitives)
     model = build_model(parsed, config, make_env("push", "env-1", config, mgr=False,
                                                  noise_std=0.0, seed=0), 0, folders)
     model.learn(200, callback=NormalizerCallback())  # a normaliser that is not the identity
