@@ -22,10 +22,13 @@ from .methods import Method
 from .rundir import RunFolder
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
-# budget, TL's and DMF's options, and the primitives' own budget and recipe (applied by
-# primitive_config). primitive_reward stays: it is the primitive's own method.
+# budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
+# primitive_config), and the run's learner. primitive_reward stays: it is the primitive's own method.
 _USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set",
-                     "primitive_min_success", "primitive_max_steps")
+                     "primitive_min_success", "primitive_max_steps",
+                     # How the run's own updates are computed (equal up to rounding), not what
+                     # its primitives learn: they train with the default learner.
+                     "learner")
 # A primitive is evaluated at this many evenly spaced checkpoints up to ``primitive_steps`` (its
 # learning curve), and at as many more of the same spacing as the competence rule allows.
 PRIMITIVE_CHECKPOINTS = 4

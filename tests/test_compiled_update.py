@@ -91,3 +91,12 @@ def test_auto_compiles_only_runs_long_enough_to_repay_it() -> None:
     if shutil.which("g++") or shutil.which("c++") or shutil.which("clang++"):
         assert resolve_learner(quick, "cpu") == "compiled"
     assert resolve_learner(quick, "cuda") == "eager"
+
+
+def test_a_runs_learner_never_rekeys_its_primitives() -> None:
+    from dmfbench.primitives import primitive_key
+
+    quick = get_profile("quick")
+    keys = {primitive_key("push", "p1", "quick", 0, apply_overrides(quick, [f"learner={name}"]))
+            for name in ("auto", "eager", "compiled")}
+    assert keys == {primitive_key("push", "p1", "quick", 0, quick)}
