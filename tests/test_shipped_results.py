@@ -12,8 +12,9 @@ from dmfbench.rundir import RunFolder
 
 ROOT = Path(__file__).parent.parent / "results"
 # The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
-# profile of their runs: a profile's table, and the seventh session's ablations of DMF.
-SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick"}
+# profile of their runs: a profile's table, the DMF screen's ablations and the compiled
+# learner's learning check.
+SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md",
