@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import random
+import re
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -164,7 +165,9 @@ def _optimisers(model: OffPolicy) -> dict[str, Any]:
 def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     """Write a snapshot of ``model`` (and its env) after checkpoint ``label``."""
     folder = run_folder / f"state-{label}"
-    if folder.exists():
+    if folder.is_symlink() or folder.is_file():
+        folder.unlink()  # a link is removed, never followed: nothing outside the run is written
+    elif folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     policy = {k: v.detach().cpu().clone().contiguous() for k, v in model.policy.state_dict().items()}
@@ -195,7 +198,7 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     state = {"label": label, **{part.name: part.get(model) for part in PARTS}}
     atomic_write_text(folder / "state.json", json.dumps(state))
     files = {p.name: _sha256(p) for p in sorted(folder.iterdir())}
-    previous = read_pointer(run_folder)
+    previous = read_pointer(run_folder)  # a valid pointer names a folder inside the run
     atomic_write_text(run_folder / POINTER, json.dumps({"folder": folder.name, "label": label,
                                                         "sha256": files}))
     if previous and previous["folder"] != folder.name:
@@ -203,13 +206,33 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     return folder
 
 
+# The only folder a pointer may name: this run's own snapshot folder of a checkpoint label.
+_SNAPSHOT_NAME = re.compile(r"state-[0-9]{1,9}")
+# The files a snapshot holds: plain names, no path.
+_SNAPSHOT_FILE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
 def read_pointer(run_folder: Path) -> dict | None:
-    """The current snapshot's pointer record, or None when there is no (readable) one."""
+    """The current snapshot's pointer record, or None when there is no readable, valid one. A
+    results folder can come from anyone: a pointer is valid only when it names this run's own
+    ``state-<label>`` folder (a real folder inside it, not a link) and plain file names, so
+    that resuming never reads, and replacing a snapshot never deletes, outside the run."""
     try:
         pointer = json.loads((run_folder / POINTER).read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         return None
-    return pointer if isinstance(pointer, dict) and "folder" in pointer else None
+    if not isinstance(pointer, dict):
+        return None
+    name, files = pointer.get("folder"), pointer.get("sha256", {})
+    if not isinstance(name, str) or not _SNAPSHOT_NAME.fullmatch(name) or \
+            not isinstance(files, dict) or \
+            not all(isinstance(f, str) and _SNAPSHOT_FILE.fullmatch(f) and f not in (".", "..")
+                    for f in files):
+        return None
+    folder = run_folder / name
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        return None
+    return pointer
 
 
 def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
@@ -217,7 +240,9 @@ def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
     checkpoint label it was taken at. Every file's hash is checked first."""
     pointer = read_pointer(run_folder)
     if pointer is None:
-        raise ModelFileError(f"{run_folder / POINTER}: no snapshot to resume from")
+        raise ModelFileError(f"{run_folder / POINTER}: no valid snapshot pointer to resume from "
+                             "(it must name this run's own state-<label> folder); run again "
+                             "with --restart")
     folder = run_folder / pointer["folder"]
     for name, digest in pointer["sha256"].items():
         path = folder / name
