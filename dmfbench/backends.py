@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job
+from .models import append_text
 from .rundir import CONFIG, MANIFEST, MODEL_FILES
 
 if TYPE_CHECKING:
@@ -206,8 +207,7 @@ class RayBackend:
             if code in (ExitCode.LOCKED, ExitCode.COMPLETE):
                 return int(code), text
             job.folder.mkdir(parents=True, exist_ok=True)
-            with open(job.folder / ERRORS, "a") as handle_:
-                handle_.write(f"{text}\n")
+            append_text(job.folder / ERRORS, f"{text}\n")
             return 1, text
         # The manifest last: the run only counts as complete once everything else is in place.
         for name in sorted(files, key=lambda n: n == MANIFEST):

@@ -1002,7 +1002,8 @@ def evaluate_command(
                                  "policy")] = False,
         seed: EpisodeSeedOpt = 10_000,
         old_seed: OldSeedOpt = None,
-        csv_out: Annotated[Path | None, typer.Option("--csv", help="per-episode CSV")] = None,
+        csv_out: Annotated[Path | None, typer.Option(
+            "--csv", help="per-episode CSV (- for standard output)")] = None,
         video: Annotated[Path | None, typer.Option("--video", help=".gif or .mp4 of the "
                                                    "episodes (render extra)")] = None,
         variants: VariantsOpt = None) -> None:
@@ -1016,6 +1017,9 @@ def evaluate_command(
     seed = _renamed(seed, old_seed, "--seed", "--episode-seed")
     _load_variants(variants)
     result = evaluate_run(run, env, episodes, not stochastic, seed, video)
+    if csv_out == Path("-"):
+        typer.echo(result.to_csv(), nl=False)
+        return
     if csv_out is not None:
         atomic_write_text(csv_out, result.to_csv())
     typer.echo(f"{result.run} on {result.task}/{result.env}, {len(result.episodes)} "

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from .config import RunSpec, config_from_dict
 from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
-from .models import atomic_write_text
+from .models import append_text, atomic_write_text, open_no_follow
 
 if TYPE_CHECKING:
     from .rundir import CheckpointResult
@@ -134,7 +134,8 @@ def folder_lock(folder: Path) -> Iterator[None]:
     before writing anything) is removed, so a bad input never leaves an empty run folder."""
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
-    handle = open(folder / LOCK, "a+")  # noqa: SIM115 - held for the duration of the block
+    # Held for the duration of the block; a planted link is refused, never truncated through.
+    handle = os.fdopen(open_no_follow(folder / LOCK, os.O_RDWR | os.O_CREAT), "a+")
     try:
         try:
             fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -219,8 +220,7 @@ def execute_job(job: Job, resume: bool = False,
             return train_run(job.spec, job.folder, job.primitive_dirs, on_progress=progress,
                              log=log, resume=resume)
         except Exception:
-            with open(job.folder / ERRORS, "a") as handle:
-                handle.write(traceback.format_exc() + "\n")
+            append_text(job.folder / ERRORS, traceback.format_exc() + "\n")
             raise
 
 

@@ -25,12 +25,28 @@ class ModelFileError(ValueError):
     """A model file is missing, truncated, corrupted or not what dmfbench writes."""
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Write text to ``path`` via a temporary file and rename, so readers never see half a file.
-    An ``OSError`` (a full disk, say) names the path it could not write."""
+    An ``OSError`` (a full disk, say) names the path it could not write. A path that is a device
+    or a pipe (``/dev/stdout``, ``/dev/null``) is written as it is, never replaced by a file; a
+    link is replaced, never written through. The file gets the umask's permissions."""
+    if path.exists() and not path.is_symlink() and not path.is_file() and not path.is_dir():
+        try:
+            with open(path, "w") as handle:
+                handle.write(text)
+            return
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from a group
     except OSError as exc:
         raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
     try:
@@ -45,6 +61,25 @@ def atomic_write_text(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def open_no_follow(path: Path, flags: int) -> int:
+    """``os.open`` that refuses a symbolic link (a results folder may come from anyone: a link
+    planted where a lock or a log belongs must not make dmfbench write through it); a link is
+    a one-line error naming the path."""
+    try:
+        return os.open(path, flags | os.O_NOFOLLOW, 0o666)
+    except OSError as exc:
+        if path.is_symlink():
+            raise OSError(exc.errno, f"{path} is a link; the files of a results folder must be "
+                                     "plain files (remove the link)") from None
+        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def append_text(path: Path, text: str) -> None:
+    """Append to a plain file (a log), never through a link."""
+    with os.fdopen(open_no_follow(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT), "a") as handle:
+        handle.write(text)
 
 
 def ensure_writable(folder: Path) -> Path:

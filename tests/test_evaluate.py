@@ -53,6 +53,10 @@ def test_evaluate_cli_other_variant_csv_and_errors(library: Path, tmp_path: Path
     rows = list(csv.DictReader(out.open()))
     assert [r["seed"] for r in rows] == ["10000", "10001", "10002"]
     assert all(r["length"] == "50" for r in rows)
+    # "-" is standard output: the CSV alone, nothing else on it.
+    piped = runner.invoke(app, ["evaluate", "--run", str(folder), "--env", "env-3", "-n", "3",
+                                "--stochastic", "--csv", "-"])
+    assert piped.exit_code == 0 and piped.output == out.read_text(), piped.output
     bad = runner.invoke(app, ["evaluate", "--run", str(tmp_path / "nope")])
     assert bad.exit_code == 2 and "cannot evaluate" in bad.output
     assert runner.invoke(app, ["evaluate", "--run", str(folder), "--video", "x.avi"]

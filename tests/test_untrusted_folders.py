@@ -69,3 +69,43 @@ def test_a_snapshot_folder_that_is_a_link_is_replaced_not_written_through(
     save_snapshot(model, run, 3)
     assert not (run / "state-3").is_symlink() and (run / "state-3" / "policy.safetensors").is_file()
     assert all(p.read_text() == "precious" for p in outside.iterdir())
+
+
+def test_writing_to_a_device_never_replaces_it(tmp_path: Path) -> None:
+    """``--csv /dev/full`` once renamed a regular file over the device node: a device is written
+    as it is (here the error names it), and an ordinary result gets the umask's permissions."""
+    import os
+    import stat
+
+    from dmfbench.models import atomic_write_text
+
+    with pytest.raises(OSError, match="cannot write /dev/full"):
+        atomic_write_text(Path("/dev/full"), "x")
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+    atomic_write_text(Path("/dev/null"), "x")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    mask = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "r.csv", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(os.stat(tmp_path / "r.csv").st_mode) == 0o644
+
+
+def test_a_lock_or_log_that_is_a_link_is_refused_not_written_through(tmp_path: Path) -> None:
+    """A ``.lock`` link once truncated its target and wrote a PID into it; an ``errors.log``
+    link received a traceback."""
+    from dmfbench.jobs import ERRORS, LOCK, folder_lock
+    from dmfbench.models import append_text
+
+    target = tmp_path / "precious.txt"
+    target.write_text("precious")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / LOCK).symlink_to(target)
+    with pytest.raises(OSError, match="is a link"), folder_lock(run):
+        pass
+    (run / ERRORS).symlink_to(target)
+    with pytest.raises(OSError, match="is a link"):
+        append_text(run / ERRORS, "Traceback ...")
+    assert target.read_text() == "precious"
