@@ -85,15 +85,32 @@ def _describe(job: Job) -> str:
 _SEEDS_USAGE = "give N (seeds 0..N-1), a list such as 0,2,5 or a range such as 3-4"
 
 
+# More seeds than this in one command is a typo (a grid of 1,000 seeds is weeks of 2 cores).
+MAX_SEEDS = 1000
+_SEED_LIMIT = 2 ** 31
+
+
+def _seed_number(text: str, part: str, digits: str) -> int:
+    """One seed of ``--seeds``, checked before any list is built from it."""
+    if not digits.isdigit() or len(digits) > 10:
+        raise ValueError(f"--seeds {text!r}: {part!r} is not a seed (0..{_SEED_LIMIT - 1}); "
+                         f"{_SEEDS_USAGE}")
+    value = int(digits)
+    if value >= _SEED_LIMIT:
+        raise ValueError(f"--seeds {text!r}: {value} is not a seed (0..{_SEED_LIMIT - 1})")
+    return value
+
+
 def _seed_part(text: str, part: str) -> list[int]:
     """One comma-separated part of ``--seeds``: a seed, or an inclusive range ``A-B``."""
     first, dash, last = part.partition("-")
-    try:
-        low, high = int(first), int(last if dash else first)
-    except ValueError:
-        raise ValueError(f"--seeds {text!r}: {part!r} is not a seed; {_SEEDS_USAGE}") from None
+    low = _seed_number(text, part, first)
+    high = _seed_number(text, part, last) if dash else low
     if high < low:
         raise ValueError(f"--seeds {text!r}: range {part!r} runs backwards; {_SEEDS_USAGE}")
+    if high - low + 1 > MAX_SEEDS:
+        raise ValueError(f"--seeds {text!r}: {high - low + 1:,} seeds; at most {MAX_SEEDS:,} "
+                         "in one command")
     return list(range(low, high + 1))
 
 
@@ -105,13 +122,18 @@ def parse_seeds(value: str | int) -> list[int]:
         seeds = [s for part in text.split(",") if part.strip()
                  for s in _seed_part(text, part.strip())]
     else:
-        try:
-            seeds = list(range(int(text)))
-        except ValueError:
-            raise ValueError(f"--seeds {text!r}: {_SEEDS_USAGE}") from None
+        if not text.isdigit() or len(text) > 10:
+            raise ValueError(f"--seeds {text!r}: {_SEEDS_USAGE}")
+        if int(text) > MAX_SEEDS:
+            raise ValueError(f"--seeds {text}: at most {MAX_SEEDS:,} seeds in one command "
+                             "(N counts seeds 0..N-1)")
+        seeds = list(range(int(text)))
         if not seeds:
             raise ValueError(f"--seeds {text!r}: N counts seeds (0..N-1) and must be at least 1; "
                              "to name seeds, give a list such as 0, (seed 0 alone), 0,2,5 or 3-4")
+    if len(seeds) > MAX_SEEDS:
+        raise ValueError(f"--seeds {text!r}: {len(seeds):,} seeds; at most {MAX_SEEDS:,} in one "
+                         "command")
     if not seeds or any(s < 0 or s >= 2 ** 31 for s in seeds) or len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r}: need at least one seed, each in 0..2**31-1, "
                          "no repeats")

@@ -109,3 +109,18 @@ def test_a_lock_or_log_that_is_a_link_is_refused_not_written_through(tmp_path: P
     with pytest.raises(OSError, match="is a link"):
         append_text(run / ERRORS, "Traceback ...")
     assert target.read_text() == "precious"
+
+
+@pytest.mark.parametrize("seeds", ["99999999999", "0-99999999999", "2147483648", "0-5000",
+                                   "1e9", "-3", "3-"])
+def test_seed_lists_are_bounded_before_they_are_built(seeds: str) -> None:
+    """``--seeds 99999999999`` once raised MemoryError and ``2147483648`` ran on for minutes: a
+    one-line error names the input, at once."""
+    import time
+
+    from dmfbench.runs import parse_seeds
+
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match="--seeds"):
+        parse_seeds(seeds)
+    assert time.perf_counter() - start < 1.0
