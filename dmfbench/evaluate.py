@@ -124,13 +124,17 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     return model, env, record
 
 
+# More episodes than this in one evaluation is a typo (10,000 episodes: an hour of one core).
+MAX_EPISODES = 10_000
+
+
 def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
                  deterministic: bool = True, seed: int = 10_000,
                  video: Path | None = None) -> Evaluation:
     """Run the trained policy for ``episodes`` episodes; with ``video``, record them (GIF or
     MP4, by suffix; needs the render extra and an OpenGL backend)."""
-    if episodes < 1:
-        raise ValueError(f"--episodes {episodes}: need at least 1")
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ValueError(f"--episodes {episodes}: give 1 to {MAX_EPISODES:,}")
     if video is not None and video.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"--video {video}: give a .gif or .mp4 file")
     if video is not None:  # every part the video needs, before any episode runs

@@ -124,3 +124,11 @@ def test_seed_lists_are_bounded_before_they_are_built(seeds: str) -> None:
     with pytest.raises(ValueError, match="--seeds"):
         parse_seeds(seeds)
     assert time.perf_counter() - start < 1.0
+
+
+def test_episode_counts_are_bounded(tmp_path: Path) -> None:
+    from dmfbench.evaluate import evaluate_run
+
+    for episodes in (0, 10 ** 23):
+        with pytest.raises(ValueError, match="--episodes"):
+            evaluate_run(tmp_path / "no-run", episodes=episodes)
