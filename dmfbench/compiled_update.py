@@ -105,21 +105,43 @@ class CompiledUpdate:
 
     # -- the update ----------------------------------------------------------------------------
 
+    def _views(self) -> tuple[Any, ...]:
+        """The graph's tensor arguments. Built once and reused: parameters are views that a
+        ``load_state_dict`` fills in place; only the optimisers' state tensors are replaced by a
+        resume, which :meth:`__call__` notices."""
+        critic_opt, actor_opt = self.optimizers
+        c_avg, c_avg_sq, c_states = self._adam_state(critic_opt, self.critic)
+        a_avg, a_avg_sq, a_states = self._adam_state(actor_opt, self.actor)
+        return (self._trainable(self.critic), self._fixed(self.critic),
+                self._trainable(self.actor), self._fixed(self.actor),
+                {**self._trainable(self.actor_target), **self._fixed(self.actor_target)},
+                {**self._trainable(self.critic_target), **self._fixed(self.critic_target)},
+                c_avg, c_avg_sq, a_avg, a_avg_sq), (c_states, a_states)
+
+    def _current_views(self) -> tuple[Any, ...]:
+        cached = getattr(self, "_cache", None)
+        if cached is not None:
+            (_, states), first = cached
+            # A resume loads new state tensors into the optimisers: then build anew.
+            if all(opt.state.get(p, {}).get("exp_avg") is s[0]["exp_avg"]
+                   for opt, p, s in zip(self.optimizers, first, states)):
+                return cached[0]
+        views = self._views()
+        firsts = tuple(next(p for p in module.parameters() if p.requires_grad)
+                       for module in (self.critic, self.actor))
+        self._cache = (views, firsts)
+        return views
+
     def __call__(self, features: Any, replay_data: Any) -> tuple[torch.Tensor, torch.Tensor]:
         """One update on a batch (its features as ``HerDDPG`` computes them); returns the critic
         and the actor loss as 0-d tensors."""
         m = self.model
         critic_opt, actor_opt = self.optimizers
-        c_avg, c_avg_sq, c_states = self._adam_state(critic_opt, self.critic)
-        a_avg, a_avg_sq, a_states = self._adam_state(actor_opt, self.actor)
+        tensors, (c_states, a_states) = self._current_views()
         c_scalars = self._scalars(critic_opt, c_states)
         a_scalars = self._scalars(actor_opt, a_states)
         return self.step_fn(
-            self._trainable(self.critic), self._fixed(self.critic),
-            self._trainable(self.actor), self._fixed(self.actor),
-            {**self._trainable(self.actor_target), **self._fixed(self.actor_target)},
-            {**self._trainable(self.critic_target), **self._fixed(self.critic_target)},
-            c_avg, c_avg_sq, a_avg, a_avg_sq, c_scalars[:2], a_scalars[:2],
+            *tensors, c_scalars[:2], a_scalars[:2],
             features.critic_obs, features.actor_obs, features.critic_next, features.actor_next,
             replay_data.actions, replay_data.rewards, replay_data.dones,
             float(m.gamma), bool(m.clip_return), float(m.action_l2), c_scalars[2:], a_scalars[2:])
