@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job
-from .models import append_text
 from .rundir import CONFIG, MANIFEST, MODEL_FILES
+from .safe_io import append_text
 
 if TYPE_CHECKING:
     from .grid import Outcome

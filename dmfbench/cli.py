@@ -1012,7 +1012,7 @@ def evaluate_command(
     Example: dmfbench evaluate --run results/push_env-1_dmf3-mgr_s0_quick_xxxx --env env-2 -n 50
     """
     from .evaluate import evaluate_run
-    from .models import atomic_write_text
+    from .safe_io import atomic_write_text
 
     seed = _renamed(seed, old_seed, "--seed", "--episode-seed")
     _load_variants(variants)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from .config import RunSpec, config_from_dict
 from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
-from .models import append_text, atomic_write_text, open_no_follow
+from .safe_io import append_text, atomic_write_text, open_no_follow
 
 if TYPE_CHECKING:
     from .rundir import CheckpointResult

@@ -17,69 +17,14 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from .safe_io import RecordError, atomic_write_text, load_json_object
+
 WEIGHTS = "model.safetensors"
 META = "model.json"
 
 
 class ModelFileError(ValueError):
     """A model file is missing, truncated, corrupted or not what dmfbench writes."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write text to ``path`` via a temporary file and rename, so readers never see half a file.
-    An ``OSError`` (a full disk, say) names the path it could not write. A path that is a device
-    or a pipe (``/dev/stdout``, ``/dev/null``) is written as it is, never replaced by a file; a
-    link is replaced, never written through. The file gets the umask's permissions."""
-    if path.exists() and not path.is_symlink() and not path.is_file() and not path.is_dir():
-        try:
-            with open(path, "w") as handle:
-                handle.write(text)
-            return
-        except OSError as exc:
-            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from a group
-    except OSError as exc:
-        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def open_no_follow(path: Path, flags: int) -> int:
-    """``os.open`` that refuses a symbolic link (a results folder may come from anyone: a link
-    planted where a lock or a log belongs must not make dmfbench write through it); a link is
-    a one-line error naming the path."""
-    try:
-        return os.open(path, flags | os.O_NOFOLLOW, 0o666)
-    except OSError as exc:
-        if path.is_symlink():
-            raise OSError(exc.errno, f"{path} is a link; the files of a results folder must be "
-                                     "plain files (remove the link)") from None
-        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}") from None
-
-
-def append_text(path: Path, text: str) -> None:
-    """Append to a plain file (a log), never through a link."""
-    with os.fdopen(open_no_follow(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT), "a") as handle:
-        handle.write(text)
 
 
 def ensure_writable(folder: Path) -> Path:
@@ -122,9 +67,7 @@ def load_state(folder: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         raise ModelFileError(f"{weights}: not a valid safetensors file ({exc}); "
                              "dmfbench never unpickles weights") from None
     try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ModelFileError(f"{meta_path}: not valid JSON ({exc})") from None
-    if not isinstance(meta, dict):
-        raise ModelFileError(f"{meta_path}: expected a JSON object")
+        meta = load_json_object(meta_path)
+    except (RecordError, OSError) as exc:
+        raise ModelFileError(str(exc)) from None
     return state, meta

@@ -28,7 +28,6 @@ from .display import (
 from .envs import TASK_SPECS, list_variants
 from .figures import plot_aggregate, plot_curves
 from .methods import TABLE_METHODS
-from .models import atomic_write_text
 from .results import (
     ResultsError,
     ablation_label,
@@ -37,6 +36,7 @@ from .results import (
     primitive_records,
     select,
 )
+from .safe_io import atomic_write_text
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
 from .verdicts import (
     CONTRADICTED,

@@ -18,6 +18,7 @@ import dataclasses
 import hashlib
 import io
 import json
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from .models import META as WEIGHTS_META
-from .models import WEIGHTS, atomic_write_text
+from .models import WEIGHTS
+from .safe_io import RecordError, atomic_write_text, load_json_object, read_text
 
 CONFIG, CHECKPOINTS, TIMING = "config.json", "checkpoints.csv", "timing.csv"
 MANIFEST = "manifest.json"
@@ -52,6 +54,51 @@ class CheckpointResult:
 
 CHECKPOINT_FIELDS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return",
                      "eval_episodes")
+
+
+def _reason(exc: Exception) -> str:
+    """An error's message without the path it starts with (the caller names the file)."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(": ", 1)[1] if text.startswith("/") and ": " in text else text
+
+
+def row_problem(row: CheckpointResult) -> str:
+    """Why a checkpoint row's values are impossible ('' when they are not): every value is
+    finite, success a rate, env steps and labels non-negative, at least one episode; the
+    returns are sums of per-step rewards in [-1, 0] (sparse) and finite (MGR)."""
+    if row.label < 0 or row.env_steps < 0:
+        return f"label {row.label} and env steps {row.env_steps} must be non-negative"
+    if not 0.0 <= row.success_rate <= 1.0:
+        return f"success rate {row.success_rate} is not in [0, 1]"
+    if not 1 <= row.eval_episodes <= 10_000:
+        return f"eval_episodes {row.eval_episodes} is not in 1..10000"
+    if not (math.isfinite(row.sparse_return) and row.sparse_return <= 0.0):
+        return f"sparse return {row.sparse_return} is not a finite value <= 0"
+    if not math.isfinite(row.mgr_return):
+        return f"MGR return {row.mgr_return} is not finite"
+    for name in ("wall_s", "steps_per_s"):
+        value = getattr(row, name)
+        if not (math.isnan(value) or 0.0 <= value < math.inf):
+            return f"{name} {value} is negative or infinite"
+    return ""
+
+
+def checkpoints_text(rows: Sequence[CheckpointResult]) -> str:
+    """``checkpoints.csv`` for ``rows``: the values a result is made of, without wall time."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        values = dataclasses.asdict(row)
+        writer.writerow({k: (round(values[k], 6) if isinstance(values[k], float) else values[k])
+                         for k in CHECKPOINT_FIELDS})
+    return buffer.getvalue()
+
+
+def rows_digest(rows: Sequence[CheckpointResult]) -> str:
+    """The SHA-256 of :func:`checkpoints_text`: a snapshot holds it for the rows it continues
+    from, so a resume can tell them from rows changed since."""
+    return hashlib.sha256(checkpoints_text(rows).encode()).hexdigest()
 
 
 def sha256(path: Path) -> str:
@@ -91,12 +138,12 @@ class RunFolder:
     def read_record(self) -> dict[str, Any]:
         """``config.json`` as a dict; ``ValueError`` naming the file when it is not one."""
         try:
-            record = json.loads(self.config_path.read_text())
+            record = load_json_object(self.config_path)
         except FileNotFoundError:
             raise ValueError(f"{self.config_path}: missing") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{self.config_path}: corrupted ({exc})") from None
-        if not isinstance(record, dict) or "status" not in record:
+        except RecordError as exc:
+            raise ValueError(f"{self.config_path}: corrupted ({_reason(exc)})") from None
+        if "status" not in record:
             raise ValueError(f"{self.config_path}: not a dmfbench run record")
         return record
 
@@ -104,37 +151,35 @@ class RunFolder:
 
     def rows(self) -> list[CheckpointResult]:
         """The checkpoint rows, timing included when recorded; a ``ValueError`` naming the file
-        when one cannot be read."""
+        when one cannot be read or holds a value outside its domain (a success of 1.5, negative
+        env steps, no evaluation episodes)."""
         path = self.checkpoints_path
         try:
-            with path.open() as handle:
-                rows = list(csv.DictReader(handle))
+            rows = list(csv.DictReader(io.StringIO(read_text(path))))
             timing: dict[str, dict[str, str]] = {}
             if self.file(TIMING).is_file():
                 path = self.file(TIMING)
-                with path.open() as handle:
-                    timing = {r["label"]: r for r in csv.DictReader(handle)}
+                timing = {r["label"]: r for r in csv.DictReader(io.StringIO(read_text(path)))}
             path = self.checkpoints_path
-            return [CheckpointResult(int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
-                                     float(r["sparse_return"]), float(r["mgr_return"]),
-                                     int(r["eval_episodes"]),
-                                     float(timing.get(r["label"], {}).get("wall_s", "nan")),
-                                     float(timing.get(r["label"], {}).get("steps_per_s", "nan")))
-                    for r in rows]
-        except (KeyError, TypeError, ValueError, UnicodeDecodeError, csv.Error) as exc:
-            raise ValueError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
+            results = [CheckpointResult(
+                int(r["label"]), int(r["env_steps"]), float(r["success_rate"]),
+                float(r["sparse_return"]), float(r["mgr_return"]), int(r["eval_episodes"]),
+                float(timing.get(r["label"], {}).get("wall_s", "nan")),
+                float(timing.get(r["label"], {}).get("steps_per_s", "nan"))) for r in rows]
+        except FileNotFoundError:
+            raise ValueError(f"{path}: missing") from None
+        except (KeyError, TypeError, ValueError, csv.Error) as exc:
+            raise ValueError(f"{path}: unreadable ({_reason(exc)})") from None
+        for row in results:
+            problem = row_problem(row)
+            if problem:
+                raise ValueError(f"{self.checkpoints_path}: checkpoint {row.label}: {problem}")
+        return results
 
     def write_rows(self, rows: Sequence[CheckpointResult]) -> None:
         """Rewrite ``checkpoints.csv`` (deterministic: the same seed and config give the same
         bytes) and ``timing.csv`` (wall time and throughput, kept apart), each atomically."""
-        buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=CHECKPOINT_FIELDS, lineterminator="\n")
-        writer.writeheader()
-        for row in rows:
-            values = dataclasses.asdict(row)
-            writer.writerow({k: (round(values[k], 6) if isinstance(values[k], float) else values[k])
-                             for k in CHECKPOINT_FIELDS})
-        atomic_write_text(self.checkpoints_path, buffer.getvalue())
+        atomic_write_text(self.checkpoints_path, checkpoints_text(rows))
         lines = ["label,env_steps,wall_s,steps_per_s"] + [
             f"{r.label},{r.env_steps},{r.wall_s:.3f},{r.steps_per_s:.2f}" for r in rows]
         atomic_write_text(self.file(TIMING), "\n".join(lines) + "\n")
@@ -154,13 +199,20 @@ class RunFolder:
 
     def read_manifest(self) -> dict[str, Any]:
         try:
-            data = json.loads(self.file(MANIFEST).read_text())
+            data = load_json_object(self.file(MANIFEST))
         except FileNotFoundError:
             raise ValueError("no manifest (training did not finish)") from None
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise ValueError(f"{MANIFEST} is corrupted") from None
-        if not isinstance(data, dict) or not isinstance(data.get("files"), dict):
+        except RecordError as exc:
+            raise ValueError(f"{MANIFEST} is corrupted ({_reason(exc)})") from None
+        files = data.get("files")
+        if not isinstance(files, dict):
             raise ValueError(f"{MANIFEST} is not a dmfbench manifest")
+        # A manifest lists the files of its own folder, by dmfbench's names: never a path that
+        # would make verifying it read elsewhere.
+        strangers = sorted(set(files) - set(RECORD_FILES + MODEL_FILES))
+        if strangers:
+            raise ValueError(f"{MANIFEST} lists {strangers[0][:80]!r}, not a run file "
+                             f"(one of {', '.join(RECORD_FILES + MODEL_FILES)})")
         return data
 
     def problems(self, need_model: bool = False) -> str:
@@ -190,6 +242,10 @@ class RunFolder:
             return str(exc)
         if record.get("status") != "done":
             return f"status is {record.get('status')!r}"
+        try:
+            self.rows()  # every value in its domain
+        except ValueError as exc:
+            return str(exc)
         return ""
 
     def is_complete(self, need_model: bool = False) -> bool:

@@ -1,11 +1,12 @@
 """Resumable training state: everything a run needs to continue from its last checkpoint.
 
 A snapshot is taken at each checkpoint (an episode boundary) into ``state-<label>/``: the policy
-(safetensors), the optimisers (``torch.load(weights_only=True)``-safe), the replay buffer (``.npz``
+and the optimisers' moments (safetensors; their hyperparameters in JSON), the replay buffer (``.npz``
 of plain numeric arrays, read with ``allow_pickle=False``), every RNG (numpy global, Python,
 torch, the env's, its action space's, MGR's noise, the random-action draw) and the simulator state
 (JSON). ``state.json`` is then switched atomically to the new folder, so a crash at any point leaves
-the previous snapshot intact. Nothing is unpickled on load.
+the previous snapshot intact. Nothing is unpickled on load. The pointer also holds the digest of
+the checkpoint rows the snapshot continues from, so a resume never builds on rows changed since.
 """
 
 from __future__ import annotations
@@ -23,9 +24,11 @@ from typing import Any
 import mujoco
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from .models import ModelFileError, atomic_write_text
+from .models import ModelFileError
+from .safe_io import RecordError, atomic_write_text, load_json_object
 
 POINTER = "state.json"
 
@@ -162,8 +165,46 @@ def _optimisers(model: OffPolicy) -> dict[str, Any]:
     return out
 
 
-def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
-    """Write a snapshot of ``model`` (and its env) after checkpoint ``label``."""
+def _optimiser_parts(model: OffPolicy) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The optimisers' state as safetensors (each moment as ``<optimiser>.<param>.<name>``) and
+    JSON (their parameter groups and any plain numbers): no pickle, as for the weights."""
+    tensors: dict[str, torch.Tensor] = {}
+    meta: dict[str, Any] = {}
+    for name, optimiser in _optimisers(model).items():
+        state = optimiser.state_dict()
+        plain: dict[str, dict[str, Any]] = {}
+        for index, values in state["state"].items():
+            plain[str(index)] = {}
+            for key, value in values.items():
+                if isinstance(value, torch.Tensor):
+                    tensors[f"{name}.{index}.{key}"] = value.detach().cpu().clone().contiguous()
+                else:
+                    plain[str(index)][key] = value
+        meta[name] = {"param_groups": state["param_groups"], "plain": plain}
+    if getattr(model, "ent_coef_optimizer", None) is not None:
+        tensors["log_ent_coef"] = model.log_ent_coef.detach().cpu().clone()
+    return tensors, meta
+
+
+def _restore_optimisers(model: OffPolicy, tensors: dict[str, torch.Tensor],
+                        meta: dict[str, Any]) -> None:
+    for name, optimiser in _optimisers(model).items():
+        state: dict[int, dict[str, Any]] = {}
+        for key, tensor in tensors.items():
+            owner, index, field = [*key.split(".", 2), "", ""][:3]
+            if owner == name:
+                state.setdefault(int(index), {})[field] = tensor
+        for index, values in meta[name]["plain"].items():
+            state.setdefault(int(index), {}).update(values)
+        optimiser.load_state_dict({"state": state, "param_groups": meta[name]["param_groups"]})
+    if "log_ent_coef" in tensors:
+        with torch.no_grad():
+            model.log_ent_coef.copy_(tensors["log_ent_coef"])
+
+
+def save_snapshot(model: OffPolicy, run_folder: Path, label: int, rows_sha256: str) -> Path:
+    """Write a snapshot of ``model`` (and its env) after checkpoint ``label``; ``rows_sha256``
+    is the digest of the checkpoint rows up to it (``rundir.rows_digest``)."""
     folder = run_folder / f"state-{label}"
     if folder.is_symlink() or folder.is_file():
         folder.unlink()  # a link is removed, never followed: nothing outside the run is written
@@ -172,12 +213,9 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     folder.mkdir(parents=True)
     policy = {k: v.detach().cpu().clone().contiguous() for k, v in model.policy.state_dict().items()}
     save_file(policy, str(folder / "policy.safetensors"))
-    optimisers: dict[str, Any] = {name: opt.state_dict()
-                                  for name, opt in _optimisers(model).items()}
-    if "ent_coef" in optimisers:
-        optimisers["log_ent_coef"] = {"value": model.log_ent_coef.detach().clone()}
-    torch.save(optimisers, folder / "optimizers.pt")
-    torch.save({"torch": torch.get_rng_state()}, folder / "torch_rng.pt")
+    tensors, optimisers = _optimiser_parts(model)
+    tensors["torch_rng"] = torch.get_rng_state()
+    save_file(tensors, str(folder / "optimizers.safetensors"))
 
     buffer = model.replay_buffer
     upto = buffer.buffer_size if buffer.full else buffer.pos
@@ -195,12 +233,14 @@ def save_snapshot(model: OffPolicy, run_folder: Path, label: int) -> Path:
     arrays["last_episode_starts"] = model._last_episode_starts
     np.savez(folder / "buffer.npz", **arrays)  # type: ignore[arg-type]  # numpy's stub
 
-    state = {"label": label, **{part.name: part.get(model) for part in PARTS}}
+    state = {"label": label, "optimisers": optimisers,
+             **{part.name: part.get(model) for part in PARTS}}
     atomic_write_text(folder / "state.json", json.dumps(state))
     files = {p.name: _sha256(p) for p in sorted(folder.iterdir())}
     previous = read_pointer(run_folder)  # a valid pointer names a folder inside the run
     atomic_write_text(run_folder / POINTER, json.dumps({"folder": folder.name, "label": label,
-                                                        "sha256": files}))
+                                                        "sha256": files,
+                                                        "rows_sha256": rows_sha256}))
     if previous and previous["folder"] != folder.name:
         shutil.rmtree(run_folder / previous["folder"], ignore_errors=True)
     return folder
@@ -218,12 +258,12 @@ def read_pointer(run_folder: Path) -> dict | None:
     ``state-<label>`` folder (a real folder inside it, not a link) and plain file names, so
     that resuming never reads, and replacing a snapshot never deletes, outside the run."""
     try:
-        pointer = json.loads((run_folder / POINTER).read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError):
-        return None
-    if not isinstance(pointer, dict):
+        pointer = load_json_object(run_folder / POINTER)
+    except (OSError, RecordError):
         return None
     name, files = pointer.get("folder"), pointer.get("sha256", {})
+    if not isinstance(pointer.get("label"), int) or not isinstance(pointer.get("rows_sha256"), str):
+        return None
     if not isinstance(name, str) or not _SNAPSHOT_NAME.fullmatch(name) or \
             not isinstance(files, dict) or \
             not all(isinstance(f, str) and _SNAPSHOT_FILE.fullmatch(f) and f not in (".", "..")
@@ -248,14 +288,19 @@ def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
         path = folder / name
         if not path.is_file() or _sha256(path) != digest:
             raise ModelFileError(f"{path}: snapshot file missing or corrupted")
-    state = json.loads((folder / "state.json").read_text())
+    try:
+        return _restore(model, folder)
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError, OSError,
+            SafetensorError) as exc:
+        raise ModelFileError(f"{folder}: the snapshot cannot be restored ({type(exc).__name__}: "
+                             f"{str(exc)[:200]}); run again with --restart") from None
+
+
+def _restore(model: OffPolicy, folder: Path) -> int:
+    state = load_json_object(folder / "state.json")
     model.policy.load_state_dict(load_file(str(folder / "policy.safetensors")), strict=True)
-    saved = torch.load(folder / "optimizers.pt", weights_only=True)
-    for name, optimiser in _optimisers(model).items():
-        optimiser.load_state_dict(saved[name])
-    if "log_ent_coef" in saved:
-        with torch.no_grad():
-            model.log_ent_coef.copy_(saved["log_ent_coef"]["value"])
+    tensors = load_file(str(folder / "optimizers.safetensors"))
+    _restore_optimisers(model, tensors, state["optimisers"])
 
     buffer = model.replay_buffer
     with np.load(folder / "buffer.npz", allow_pickle=False) as arrays:
@@ -276,5 +321,5 @@ def load_snapshot(model: OffPolicy, run_folder: Path) -> int:
     model.get_env().reset()
     for part in PARTS:
         part.set(model, state[part.name])
-    torch.set_rng_state(torch.load(folder / "torch_rng.pt", weights_only=True)["torch"])
+    torch.set_rng_state(tensors["torch_rng"])
     return int(state["label"])

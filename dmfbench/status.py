@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from .jobs import ERRORS, Job, is_locked, last_error, lock_held, read_progress
-from .models import atomic_write_text
 from .results import ablation_label
 from .rundir import CONFIG, FAILED_MARK, RunFolder
+from .safe_io import atomic_write_text
 
 PLAN = "grid.json"
 GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry

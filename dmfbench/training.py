@@ -46,7 +46,7 @@ from .fusion import (
 )
 from .methods import Method, parse_method
 from .mgr import MGRReplayBuffer, MGRWrapper
-from .models import atomic_write_text, load_state, save_policy
+from .models import load_state, save_policy
 from .normalize import NormalizerCallback
 from .rundir import (
     CHECKPOINTS,
@@ -57,7 +57,9 @@ from .rundir import (
     TIMING,
     CheckpointResult,
     RunFolder,
+    rows_digest,
 )
+from .safe_io import atomic_write_text
 
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
@@ -367,6 +369,24 @@ def _clear_partial(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
 
 
+def _verified_rows(out: Path, pointer: dict[str, Any],
+                   log: Callable[[str], None]) -> list[CheckpointResult] | None:
+    """The checkpoint rows a resume continues from, when they are exactly those the snapshot
+    was taken after (their digest is in its pointer); None, with a line saying why, when they
+    were changed or cannot be read, so the folder trains from the start instead of sealing
+    rows nobody computed."""
+    try:
+        rows = [r for r in RunFolder(out).rows() if r.label <= pointer["label"]]
+    except ValueError as exc:
+        log(f"{out.name}: {exc}; training it from the start")
+        return None
+    if rows_digest(rows) != pointer["rows_sha256"]:
+        log(f"{out.name}: {CHECKPOINTS} no longer holds the rows its snapshot was taken after; "
+            "training it from the start")
+        return None
+    return rows
+
+
 def reached_stop(config: TrainConfig, rows: Sequence[CheckpointResult]) -> bool:
     """Whether the stopping rule ends training after the last of ``rows``: its checkpoint is
     ``stop_from`` or later and its success reached ``stop_success``."""
@@ -404,7 +424,7 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         RunFolder(out).write_rows(rows)
         stop = reached_stop(config, rows)
         if label != config.checkpoints[-1] and not stop:
-            save_snapshot(model, out, label)
+            save_snapshot(model, out, label, rows_digest(rows))
         log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
             f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
             f"{row.steps_per_s:.0f} env steps/s")
@@ -494,12 +514,13 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     rows: list[CheckpointResult] = []
     done_label = 0
     pointer = read_pointer(out)
-    if resume and pointer is not None:
+    verified = _verified_rows(out, pointer, log) if resume and pointer is not None else None
+    if verified is not None:
+        rows = verified
         done_label = load_snapshot(model, out)
-        rows = [r for r in RunFolder(out).rows() if r.label <= done_label]
         log(f"resuming {run.run_id} after checkpoint {done_label} ({model.num_timesteps} env steps)")
     else:
-        if pointer is not None:
+        if pointer is not None and not resume:
             log(f"{run.run_id}: discarding its snapshot (--restart); training from the start")
         _clear_partial(out)
     model.set_logger(run_logger(out / TENSORBOARD, run, model.num_timesteps))

@@ -39,7 +39,8 @@ def test_a_pointer_outside_the_run_is_no_snapshot(tmp_path: Path, name: str) -> 
         name = "state-7"
     elif name == "ABSOLUTE":
         name = str(outside)
-    (run / POINTER).write_text(json.dumps({"folder": name, "label": 1, "sha256": {}}))
+    (run / POINTER).write_text(json.dumps({"folder": name, "label": 1, "sha256": {},
+                                           "rows_sha256": "0" * 64}))
     assert read_pointer(run) is None
     with pytest.raises(ModelFileError, match="--restart"):
         load_snapshot(None, run)  # type: ignore[arg-type]  # refused before the model is used
@@ -49,7 +50,7 @@ def test_a_pointer_outside_the_run_is_no_snapshot(tmp_path: Path, name: str) -> 
     model = build_model(parse_method("ddpg-her"), config,
                         make_env("push", "p1", config, mgr=False, noise_std=0.0, seed=0), 0)
     model.learn(100, callback=NormalizerCallback())
-    save_snapshot(model, run, 2)
+    save_snapshot(model, run, 2, "0" * 64)
     assert sorted(p.name for p in outside.iterdir()) == ["buffer.npz", "policy.safetensors",
                                                          "state.json"]
     assert all(p.read_text() == "precious" for p in outside.iterdir())
@@ -66,7 +67,7 @@ def test_a_snapshot_folder_that_is_a_link_is_replaced_not_written_through(
     model = build_model(parse_method("ddpg-her"), config,
                         make_env("push", "p1", config, mgr=False, noise_std=0.0, seed=0), 0)
     model.learn(100, callback=NormalizerCallback())
-    save_snapshot(model, run, 3)
+    save_snapshot(model, run, 3, "0" * 64)
     assert not (run / "state-3").is_symlink() and (run / "state-3" / "policy.safetensors").is_file()
     assert all(p.read_text() == "precious" for p in outside.iterdir())
 
@@ -77,7 +78,7 @@ def test_writing_to_a_device_never_replaces_it(tmp_path: Path) -> None:
     import os
     import stat
 
-    from dmfbench.models import atomic_write_text
+    from dmfbench.safe_io import atomic_write_text
 
     with pytest.raises(OSError, match="cannot write /dev/full"):
         atomic_write_text(Path("/dev/full"), "x")
@@ -96,7 +97,7 @@ def test_a_lock_or_log_that_is_a_link_is_refused_not_written_through(tmp_path: P
     """A ``.lock`` link once truncated its target and wrote a PID into it; an ``errors.log``
     link received a traceback."""
     from dmfbench.jobs import ERRORS, LOCK, folder_lock
-    from dmfbench.models import append_text
+    from dmfbench.safe_io import append_text
 
     target = tmp_path / "precious.txt"
     target.write_text("precious")
@@ -132,3 +133,85 @@ def test_episode_counts_are_bounded(tmp_path: Path) -> None:
     for episodes in (0, 10 ** 23):
         with pytest.raises(ValueError, match="--episodes"):
             evaluate_run(tmp_path / "no-run", episodes=episodes)
+
+
+class _Stop(Exception):
+    """Raised from the progress hook: a run interrupted after its first snapshot."""
+
+
+def _partial_run(root: Path, spec) -> Path:  # noqa: ANN001  (a RunSpec)
+    from dmfbench.runs import execute
+
+    def stop_after_first_snapshot(_: str, steps: int, total: int) -> None:
+        if list(root.glob("push_env-1_*/state.json")) and steps > total // 2:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        execute(spec, root, progress=stop_after_first_snapshot, log=lambda _: None)
+    folder = next(root.glob("push_env-1_*"))
+    assert read_pointer(folder) is not None
+    return folder
+
+
+@pytest.mark.parametrize("damage", ["garbage", "changed value", "timing garbage"])
+def test_a_resume_never_seals_rows_changed_since_its_snapshot(tmp_path: Path,
+                                                              damage: str) -> None:
+    """A partial run whose ``checkpoints.csv`` was replaced resumes from the start, not on top of
+    rows nobody computed: the sealed run equals an uninterrupted one."""
+    from dmfbench.runs import execute, make_spec
+
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", [*TINY, "epoch_steps=4"])
+    reference, _ = execute(spec, tmp_path / "reference", log=lambda _: None)
+    folder = _partial_run(tmp_path / "victim", spec)
+    csv_path = folder / "checkpoints.csv"
+    if damage == "garbage":
+        csv_path.write_text("label,env_steps\nnot,numbers\n")
+    elif damage == "changed value":
+        lines = csv_path.read_text().splitlines()
+        cells = lines[1].split(",")
+        cells[2] = "0.99"
+        lines[1] = ",".join(cells)
+        csv_path.write_text("\n".join(lines) + "\n")
+    else:
+        (folder / "timing.csv").write_bytes(b"\xff\xfe garbage")
+    said: list[str] = []
+    again, _ = execute(spec, tmp_path / "victim", resume=True, log=said.append)
+    assert (again / "checkpoints.csv").read_text() == (reference / "checkpoints.csv").read_text()
+    if damage != "timing garbage":
+        assert any("training it from the start" in line for line in said), said
+
+
+@pytest.mark.parametrize(("column", "value"), [
+    ("success_rate", "1.5"), ("success_rate", "inf"), ("success_rate", "-3"),
+    ("env_steps", "-100"), ("eval_episodes", "0"), ("sparse_return", "nan"),
+    ("mgr_return", "-inf"), ("sparse_return", "5")])
+def test_impossible_values_make_a_run_corrupt_named_by_the_report(
+        tmp_path: Path, column: str, value: str) -> None:
+    """A record with an impossible value (its manifest recomputed to match) is never published:
+    the report names the run and why."""
+    import csv
+    import io
+
+    from dmfbench.report import write_report
+    from dmfbench.rundir import RunFolder
+    from dmfbench.runs import execute, make_spec
+
+    results = tmp_path / "results"
+    good, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
+                      log=lambda _: None)
+    bad, _ = execute(make_spec("ddpg-her", "push", "env-1", 1, "smoke", TINY), results,
+                     log=lambda _: None)
+    rows = list(csv.DictReader(io.StringIO((bad / "checkpoints.csv").read_text())))
+    rows[-1][column] = value
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    (bad / "checkpoints.csv").write_text(out.getvalue())
+    RunFolder(bad).write_manifest()
+    assert not RunFolder(bad).is_complete()
+    report = write_report(results, tmp_path / "report")
+    skipped = dict(report.skipped)
+    assert bad.name in skipped and column.split("_")[0] in skipped[bad.name].replace(
+        " ", "_").lower(), skipped
+    assert RunFolder(good).is_complete() and good.name not in skipped
