@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from .methods import parse_method
+from .safe_io import RecordError, load_table
 
 PAPER_CHECKPOINTS = (50, 100, 150, 200)
 ALGOS = ("ddpg", "td3", "sac")
@@ -351,22 +352,12 @@ def _split(item: str) -> tuple[str, str]:
 def read_config_file(path: str | Path) -> dict[str, Any]:
     """Overrides from a TOML or YAML file of ``key = value`` lines (the same keys as ``--set``)."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ValueError(f"config file {path} not found")
-    text = path.read_text()
     try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text) or {}
-        else:
-            import tomllib
-
-            data = tomllib.loads(text)
-    except Exception as exc:  # TOML and YAML parsers raise their own error types
-        raise ValueError(f"config file {path}: not valid: {str(exc).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"config file {path}: expected key = value pairs")
+        data = load_table(path)
+    except RecordError as exc:
+        raise ValueError(f"config file {exc}") from None
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     for key in data:
         if key not in fields:

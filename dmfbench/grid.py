@@ -9,7 +9,7 @@ when ``resume``; their errors stay in the folder's ``errors.log``; one failure n
 from __future__ import annotations
 
 import itertools
-import json
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,6 +29,7 @@ from .primitives import (
 )
 from .rundir import CONFIG, TIMING
 from .runs import make_spec
+from .safe_io import load_json_object, read_text
 
 if TYPE_CHECKING:
     from .backends import Backend
@@ -227,13 +228,15 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
     same_cpu: dict[str, list[float]] = {}
     for timing in results.glob(f"*/{TIMING}"):
         try:
-            record = json.loads((timing.parent / CONFIG).read_text())
+            record = load_json_object(timing.parent / CONFIG)
             if record.get("profile") != profile:
                 continue
             init = parse_method(str(record["method"])).init
-            lines = timing.read_text().splitlines()
+            lines = read_text(timing).splitlines()
             rate = float(lines[-1].split(",")[3])
         except (OSError, ValueError, KeyError, IndexError):
+            continue
+        if not math.isfinite(rate):
             continue
         if rate > 0:
             samples.setdefault(init, []).append(rate)

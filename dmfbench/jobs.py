@@ -21,7 +21,15 @@ from typing import TYPE_CHECKING, Any
 
 from .config import RunSpec, config_from_dict
 from .exits import AlreadyComplete, ExitCode, FolderLocked, exit_code
-from .safe_io import append_text, atomic_write_text, open_no_follow
+from .safe_io import (
+    RecordError,
+    append_text,
+    atomic_write_text,
+    load_json_object,
+    open_no_follow,
+    read_text,
+    typed,
+)
 
 if TYPE_CHECKING:
     from .rundir import CheckpointResult
@@ -34,8 +42,8 @@ ERRORS = "errors.log"
 def last_error(folder: Path) -> str:
     """The last line of the folder's ``errors.log`` (why its job failed), or ''."""
     try:
-        lines = [ln for ln in (folder / ERRORS).read_text().splitlines() if ln.strip()]
-    except OSError:
+        lines = [ln for ln in read_text(folder / ERRORS).splitlines() if ln.strip()]
+    except (OSError, RecordError):
         return ""
     return lines[-1] if lines else ""
 
@@ -181,11 +189,18 @@ def write_progress(folder: Path, steps: int, total: int, steps_per_s: float) -> 
 
 
 def read_progress(folder: Path) -> dict[str, Any] | None:
-    """A run's last progress record, if any."""
+    """A run's last progress record, if any: its fields as numbers, or None when it cannot be
+    read or its values are not what :func:`write_progress` writes (it is not in the manifest,
+    so it is read as data, never trusted)."""
     try:
-        return json.loads((folder / PROGRESS).read_text())
-    except (OSError, json.JSONDecodeError):
+        data = load_json_object(folder / PROGRESS)
+    except (OSError, RecordError):
         return None
+    steps, total = typed(data.get("env_steps"), int), typed(data.get("total_env_steps"), int)
+    rate = typed(data.get("steps_per_s"), float)
+    if steps is None or total is None or rate is None or min(steps, total, rate) < 0:
+        return None
+    return {"env_steps": steps, "total_env_steps": total, "steps_per_s": rate}
 
 
 def execute_job(job: Job, resume: bool = False,

@@ -20,6 +20,7 @@ from .config import RunSpec, TrainConfig, apply_overrides, fields_in
 from .envs import get_variant, primitives
 from .methods import Method
 from .rundir import RunFolder
+from .safe_io import typed
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
@@ -178,32 +179,36 @@ def needed_primitives(method: Method, task: str, config: TrainConfig,
 
 
 def list_library(results: Path) -> list[dict[str, Any]]:
-    """Every primitive stored under ``results`` with its task, variant, seed, profile, state."""
+    """Every primitive stored under ``results`` with its task, variant, seed, profile, state. A
+    library can come from anyone: a record that cannot be read, or whose fields have the wrong
+    types, lists its primitive as corrupt (or its fields as unknown), never aborts the list."""
+    from .jobs import read_progress
+
     rows = []
     for meta in sorted((results / "primitives").glob("*/*/*/config.json")):
         if ".corrupt-" in meta.parent.name:
             continue
-        try:
-            record = json.loads(meta.read_text())
-        except (OSError, json.JSONDecodeError):
-            record = {"status": "corrupt"}
-        final = list(record.get("checkpoint_env_steps", {}).values())
         folder = RunFolder(meta.parent)
-        state = folder.state() or str(record.get("status", "incomplete"))
-        success = None
-        if state == "done":
-            success = folder.rows()[-1].success_rate
+        try:
+            record = folder.read_record()
+        except ValueError:
+            record = {"status": "corrupt"}
+        state = folder.state() or typed(record.get("status"), str) or "incomplete"
+        success = folder.rows()[-1].success_rate if state == "done" else None
+        recorded = record.get("checkpoint_env_steps")
+        final = [v for v in (recorded.values() if isinstance(recorded, dict) else ())
+                 if typed(v, int) is not None]
         steps = final[-1] if final else 0
         if state != "done":
-            from .jobs import read_progress
-
-            steps = max(steps, int((read_progress(meta.parent) or {}).get("env_steps", 0)))
-        config = record.get("config") if isinstance(record.get("config"), dict) else {}
+            steps = max(steps, (read_progress(meta.parent) or {}).get("env_steps", 0))
+        config = record.get("config")
+        until = typed(config.get("stop_success"), float) if isinstance(config, dict) else None
         rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
-                     "seed": record.get("seed"), "profile": record.get("profile"),
+                     "seed": typed(record.get("seed"), int),
+                     "profile": typed(record.get("profile"), str),
                      "status": state, "final_success": success,
                      # The competence rule it was trained under (None: a fixed budget).
-                     "until_success": config.get("stop_success") or None,
+                     "until_success": until or None,
                      "env_steps": steps, "path": str(meta.parent)})
     return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 

@@ -10,12 +10,14 @@ silently pooled, and never aborts the report.
 from __future__ import annotations
 
 import contextlib
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
 from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder
+from .safe_io import read_text
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -141,8 +143,8 @@ def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
     if problem:
         return None, record, problem
     try:
-        table = pd.read_csv(run.checkpoints_path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        table = pd.read_csv(io.StringIO(read_text(run.checkpoints_path)))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError, ValueError) as exc:
         return None, record, f"checkpoints.csv is corrupted ({exc})"
     missing = [c for c in VALUE_COLUMNS if c not in table.columns]
     if missing:

@@ -292,7 +292,7 @@ class RunFolder:
         target.mkdir(parents=True, exist_ok=True)
         for name in RECORD_FILES:
             if self.file(name).is_file():
-                atomic_write_text(target / name, self.file(name).read_text())
+                atomic_write_text(target / name, read_text(self.file(name)))
         out = RunFolder(target)
         out.write_manifest(RECORD_FILES, {n: files.get(n, earlier.get(n)) for n in MODEL_FILES
                                           if n in files or n in earlier})

@@ -21,6 +21,7 @@ Every refusal is a :class:`RecordError` (a ``ValueError``) whose message starts 
 from __future__ import annotations
 
 import json
+import math
 import os
 import stat
 import tempfile
@@ -93,6 +94,8 @@ def parse_text(text: str, path: Path | str, parser: Callable[[str], Any], what: 
         data = parser(text)
     except RecursionError:
         raise RecordError(f"{path}: nested more than {MAX_DEPTH} levels deep") from None
+    except RecordError:
+        raise
     except (ValueError, TypeError) as exc:  # JSONDecodeError, TOMLDecodeError, int digit limit
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RecordError(f"{path}: not valid {what} ({first})") from None
@@ -110,6 +113,61 @@ def load_json_object(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any
     data = load_json(path, limit)
     if not isinstance(data, dict):
         raise RecordError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def typed(value: Any, kind: type) -> Any:
+    """``value`` when it is a finite ``kind`` (an int is a float too; a bool is neither), else
+    None: a record's fields are read as data, never trusted to have their types."""
+    if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else kind):
+        return None
+    if (isinstance(value, int) and abs(value) >= 2 ** 63) or \
+            (isinstance(value, float) and not math.isfinite(value)):
+        return None
+    return float(value) if kind is float else value  # type: ignore[arg-type]  # a number here
+
+
+def _yaml(text: str, path: Path | str) -> Any:
+    """``yaml.safe_load`` that refuses anchors and aliases (no alias bombs) and a key given
+    twice in one mapping (YAML would keep the last silently)."""
+    import yaml
+
+    class StrictLoader(yaml.SafeLoader):
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            if self.check_event(yaml.events.AliasEvent) or getattr(
+                    self.peek_event(), "anchor", None):
+                raise RecordError(f"{path}: YAML anchors and aliases (&name, *name) are not "
+                                  "allowed; write each value out")
+            return super().compose_node(parent, index)
+
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if key in seen:
+                    raise RecordError(f"{path}: key {str(key)[:60]!r} appears twice in one "
+                                      f"table (line {key_node.start_mark.line + 1})")
+                seen.add(key)
+            return super().construct_mapping(node, deep=deep)
+
+    try:
+        return yaml.load(text, Loader=StrictLoader)  # a SafeLoader: no Python objects
+    except yaml.YAMLError as exc:
+        raise ValueError(str(exc).splitlines()[0]) from None
+
+
+def load_table(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
+    """A TOML (or, by its suffix, YAML) file of tables, read by the rules above (TOML itself
+    refuses a key given twice; the YAML reader here does too)."""
+    import tomllib
+
+    text = read_text(path, limit)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        data = parse_text(text, path, lambda t: _yaml(t, path), "YAML") if text.strip() else {}
+    else:
+        data = parse_text(text, path, tomllib.loads, "TOML")
+    if not isinstance(data, dict):
+        raise RecordError(f"{path}: expected tables of key = value pairs at the top level")
     return data
 
 

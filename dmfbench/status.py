@@ -21,7 +21,7 @@ from typing import Any
 from .jobs import ERRORS, Job, is_locked, last_error, lock_held, read_progress
 from .results import ablation_label
 from .rundir import CONFIG, FAILED_MARK, RunFolder
-from .safe_io import atomic_write_text
+from .safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
 
 PLAN = "grid.json"
 GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry
@@ -90,10 +90,10 @@ def plan_folder(results: Path, name: str) -> Path:
 def _recorded_status(folder: Path) -> str:
     """The status ``config.json`` records, or '' when it cannot be read."""
     try:
-        record = json.loads((folder / CONFIG).read_text())
+        record = load_json_object(folder / CONFIG)
     except (OSError, ValueError):
         return ""
-    return str(record.get("status", "")) if isinstance(record, dict) else ""
+    return typed(record.get("status"), str) or ""
 
 
 def folder_state(folder: Path) -> str:
@@ -122,19 +122,25 @@ def read_plan(results: Path) -> list[dict[str, Any]] | None:
     """The jobs ``grid.json`` lists, or None when there is none; an unreadable or malformed one is
     a one-line error naming it."""
     path = results / PLAN
-    if not path.is_file():
+    if not path.exists():
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a grid plan ({type(exc).__name__}); delete it or run the "
-                         "grid again") from None
+        data = load_json(path)
+    except RecordError as exc:
+        raise ValueError(f"{exc}; not a grid plan: delete it or run the grid again") from None
     jobs = data.get("jobs") if isinstance(data, dict) else None
     if not isinstance(jobs, list) or not all(
             isinstance(j, dict) and all(isinstance(j.get(k), t) for k, t in PLAN_FIELDS.items())
             for j in jobs):
         raise ValueError(f"{path}: not a grid plan (expected jobs with "
                          f"{', '.join(PLAN_FIELDS)}); delete it or run the grid again")
+    for job in jobs:
+        # A plan names folders inside its results folder; one naming any other place is not
+        # one dmfbench wrote, and status never reads or locks through it.
+        folder = Path(job["folder"])
+        if folder.is_absolute() or ".." in folder.parts or not folder.parts:
+            raise ValueError(f"{path}: job folder {job['folder'][:80]!r} is outside the results "
+                             "folder; delete the plan or run the grid again")
     return jobs
 
 
@@ -183,17 +189,24 @@ def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dic
 
 def _live_rate(folder: Path) -> float | None:
     """A running job's env steps per second since its process started, from ``progress.json``."""
-    rate = (read_progress(folder) or {}).get("steps_per_s")
-    return float(rate) if isinstance(rate, (int, float)) and rate > 0 else None
+    rate = (read_progress(folder) or {}).get("steps_per_s", 0.0)
+    return rate if rate > 0 else None
 
 
 def _entry_from_record(folder: Path) -> dict[str, Any]:
     record = _read_record_or_none(folder) or {}
-    planned = record.get("planned_env_steps") or {}
-    total = max((int(v) for v in planned.values()), default=0) if isinstance(planned, dict) else 0
-    return {"kind": "run", "folder": str(folder), "task": record.get("task", "?"),
-            "env": record.get("env", "?"), "method": record.get("method", "?"),
-            "seed": record.get("seed", "?"), "total_env_steps": total}
+    return {"kind": "run", "folder": str(folder), "task": typed(record.get("task"), str) or "?",
+            "env": typed(record.get("env"), str) or "?",
+            "method": typed(record.get("method"), str) or "?",
+            "seed": typed(record.get("seed"), int) or "?",
+            "total_env_steps": _largest(record.get("planned_env_steps"))}
+
+
+def _largest(steps: object) -> int:
+    """The largest env-step count of a record's ``{label: env steps}`` map; 0 when it is not
+    one (a record is read as data: ``null``, ``[1]`` or ``1e400`` there are nothing)."""
+    values = [typed(v, int) for v in steps.values()] if isinstance(steps, dict) else []
+    return max((v for v in values if v is not None and v >= 0), default=0)
 
 
 def _read_record_or_none(folder: Path) -> dict[str, Any] | None:
@@ -214,10 +227,9 @@ def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
     """Env steps trained: the live progress, else the record's last checkpoint (an exported or
     copied folder keeps no ``progress.json``)."""
     progress = read_progress(folder)
-    if progress and "env_steps" in progress:
+    if progress:
         return int(progress["env_steps"])
-    steps = (record or {}).get("checkpoint_env_steps") or {}
-    return max((int(v) for v in steps.values()), default=0) if isinstance(steps, dict) else 0
+    return _largest((record or {}).get("checkpoint_env_steps"))
 
 
 __all__ = ["GRIDS", "PLAN", "folder_state", "grid_running", "read_plan", "running_grid",

@@ -142,11 +142,11 @@ def test_yaml_alias_bomb_binary_and_oversized_files(tmp_path: Path) -> None:
     assert time.monotonic() - start < 2
     binary = tmp_path / "blob.toml"
     binary.write_bytes(bytes(range(256)) * 4)
-    with pytest.raises(VariantError, match=f"{binary}: not a text file"):
+    with pytest.raises(VariantError, match=f"{binary}: not UTF-8 text"):
         load_variants_file(binary)
     big = tmp_path / "big.toml"
     big.write_text("# " + "x" * (2 << 20))
-    with pytest.raises(VariantError, match="at most 1048576 bytes"):
+    with pytest.raises(VariantError, match="larger than 1,048,576 bytes"):
         load_variants_file(big)
 
 
@@ -354,7 +354,8 @@ def test_status_and_grid_plan_errors(tmp_path: Path) -> None:
     for content in (b"\x00\xff binary", b'{"jobs": [{"folder": 3}]}', b"[1, 2]"):
         (tmp_path / "grid.json").write_bytes(content)
         result = runner.invoke(app, ["status", "--results", str(tmp_path)])
-        assert result.exit_code == 2 and "grid.json: not a grid plan" in result.output
+        assert result.exit_code == 2 and "grid.json: " in result.output, result.output
+        assert "not a grid plan" in result.output
 
 
 def test_grid_exit_codes(tmp_path: Path) -> None:

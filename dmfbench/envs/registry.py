@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import tomllib
 
+from ..safe_io import RecordError, load_table
 from .layout import validate_layout
 from .spec import ROLES, TASKS, VariantError, VariantSpec, variant_from_dict
 from .suite import builtin_variants
@@ -70,54 +70,17 @@ def primitives(task: str) -> list[VariantSpec]:
 MAX_FILE_BYTES = 1 << 20
 
 
-def _safe_yaml(text: str, path: Path) -> Any:
-    """``yaml.safe_load`` that refuses anchors and aliases (no alias bombs)."""
-    import yaml
-
-    class NoAliasLoader(yaml.SafeLoader):
-        def compose_node(self, parent: Any, index: Any) -> Any:
-            if self.check_event(yaml.events.AliasEvent):
-                raise VariantError(f"{path}: YAML aliases (*name) are not allowed in a variants "
-                                   "file; write each value out")
-            event = self.peek_event()
-            if getattr(event, "anchor", None):
-                raise VariantError(f"{path}: YAML anchors (&name) are not allowed in a variants "
-                                   "file; write each value out")
-            return super().compose_node(parent, index)
-
-    return yaml.load(text, Loader=NoAliasLoader)  # a SafeLoader: no Python objects
-
-
 def _read_table(path: Path) -> dict[str, Any]:
-    size = path.stat().st_size
-    if size > MAX_FILE_BYTES:
-        raise VariantError(f"{path}: {size} bytes; a variants file may be at most "
-                           f"{MAX_FILE_BYTES} bytes")
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise VariantError(f"{path}: not a text file (not UTF-8); expected TOML or YAML") from None
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        try:
-            data = _safe_yaml(text, path)
-        except yaml.YAMLError as exc:
-            raise VariantError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    else:
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise VariantError(f"{path}: not valid TOML: {exc}") from None
-    if not isinstance(data, dict):
-        raise VariantError(f"{path}: expected a table with a 'variant' list at the top level")
-    return data
+        return load_table(path, MAX_FILE_BYTES)
+    except RecordError as exc:
+        raise VariantError(str(exc)) from None
 
 
 def load_variants_file(path: str | Path) -> list[VariantSpec]:
     """Validate and register the variants of a TOML/YAML file (``[[variant]]`` tables)."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise VariantError(f"{path}: variants file not found")
     data = _read_table(path)
     unknown = sorted(set(data) - {"variant"})
