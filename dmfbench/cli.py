@@ -877,8 +877,13 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
     target = _renamed(target, old_to, "--to", "-o/--out")
     if target is None:
         raise ValueError("export: give the folder to write with -o/--out, e.g. -o results/quick")
-    written = export_results(source, target, profile, primitives=with_primitives)
-    typer.echo(f"exported {len(written)} folders from {source} to {target}")
+    written, left_out = export_results(source, target, profile, primitives=with_primitives)
+    for name, why in left_out:
+        err_console.print(escape(f"left out {name}: {why}"), highlight=False)
+    typer.echo(f"exported {len(written)} folders from {source} to {target}"
+               + (f"; {len(left_out)} left out (see above)" if left_out else ""))
+    if _any_unreadable(source, [name for name, _ in left_out]):
+        raise typer.Exit(int(ExitCode.SKIPPED))
 
 
 @app.command("report")
@@ -902,6 +907,17 @@ def report_command(results: ReadOpt = Path("results"),
     report = write_report(results, report_dir, profile)
     _print_report(report)
     typer.echo(f"report in {report.files[-1].parent}")
+    if _any_unreadable(results, [name for name, _ in report.skipped]):
+        raise typer.Exit(int(ExitCode.SKIPPED))
+
+
+def _any_unreadable(results: Path, names: Sequence[str]) -> bool:
+    """Whether any of the folders a command skipped is damaged, not merely unfinished (a run
+    still training, failed or interrupted is left out without changing the exit status)."""
+    from .status import folder_state
+
+    return any(folder_state(results / name) not in ("running", "failed", "interrupted", "missing")
+               for name in names)
 
 
 @app.command("compare")
@@ -1012,7 +1028,7 @@ def evaluate_command(
     Example: dmfbench evaluate --run results/push_env-1_dmf3-mgr_s0_quick_xxxx --env env-2 -n 50
     """
     from .evaluate import evaluate_run
-    from .safe_io import atomic_write_text
+    from .safe_io import write_output
 
     seed = _renamed(seed, old_seed, "--seed", "--episode-seed")
     _load_variants(variants)
@@ -1021,7 +1037,7 @@ def evaluate_command(
         typer.echo(result.to_csv(), nl=False)
         return
     if csv_out is not None:
-        atomic_write_text(csv_out, result.to_csv())
+        write_output(csv_out, result.to_csv())
     typer.echo(f"{result.run} on {result.task}/{result.env}, {len(result.episodes)} "
                f"{'deterministic' if result.deterministic else 'stochastic'} episodes: "
                f"success {result.success_rate:.3f}, return {result.mean('sparse_return'):.2f} "

@@ -17,6 +17,7 @@ class ExitCode(IntEnum):
     OK = 0
     FAILED = 1  # a run, job or grid failed; its folder's errors.log has the traceback
     USAGE = 2  # bad input or an unusable file: a one-line error names it, nothing was changed
+    SKIPPED = 3  # done, but some folders could not be read and were skipped (each named)
     LOCKED = 75  # EX_TEMPFAIL: another process is training that folder; try again later
     COMPLETE = 76  # the folder was completed by another process: nothing left to do
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder
-from .safe_io import read_text
+from .safe_io import read_text, refuse_links
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -273,13 +273,14 @@ def primitive_records(root: Path, profile: str) -> list[dict]:
 
 
 def export_results(source: Path, target: Path, profile: str | None = None,
-                   primitives: bool = True) -> list[Path]:
+                   primitives: bool = True) -> tuple[list[Path], list[tuple[str, str]]]:
     """Copy what a shipped results folder needs from ``source`` into ``target``: each complete
     run's records (``RunFolder.export_records``: config, checkpoints, timing, a manifest of its
     own; weights listed as not shipped) and each complete primitive whole (weights included:
     DMF and TL runs need them; ``primitives=False`` leaves them out, e.g. when another shipped
-    folder holds them). Only ``profile``'s runs when given; incomplete ones are left out.
-    Returns the folders written."""
+    folder holds them). Only ``profile``'s runs when given (a profile no run has is an error
+    naming those present). Returns the folders written and those left out, each with why (not
+    finished, or corrupt)."""
     from .primitives import copy_primitive
 
     if not source.is_dir():
@@ -287,20 +288,29 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     if target.resolve() == source.resolve():
         raise ResultsError(f"-o {target} is the results folder itself (--results {source}); "
                            "export into another folder")
-    written = []
-    for folder in sorted(p for p in source.iterdir() if p.is_dir() and p.name != "primitives"):
-        run = RunFolder(folder)
-        if not run.is_complete():
+    runs = [(RunFolder(p), False) for p in sorted(source.iterdir())
+            if p.is_dir() and not p.is_symlink() and p.name != "primitives"
+            and ".corrupt-" not in p.name and any((p / n).exists() for n in (CONFIG, MANIFEST))]
+    if primitives:
+        runs += [(RunFolder(meta.parent), True)
+                 for meta in sorted((source / "primitives").glob("*/*/*/config.json"))
+                 if ".corrupt-" not in meta.parent.name]
+    complete = [(run, is_primitive) for run, is_primitive in runs
+                if run.is_complete(need_model=is_primitive)]
+    if profile is not None:
+        present = sorted({str(run.read_record().get("profile")) for run, _ in complete})
+        if complete and profile not in present:
+            raise ResultsError(f"--profile {profile!r}: no complete run in {source} has it; "
+                               f"present: {', '.join(present)}")
+    written, left_out = [], []
+    for run, is_primitive in runs:
+        problem = run.problems(need_model=is_primitive)
+        if problem:
+            left_out.append((str(run.path.relative_to(source)), problem))
             continue
         if profile is not None and run.read_record().get("profile") != profile:
             continue
-        written.append(run.export_records(target / folder.name).path)
-    for meta in sorted((source / "primitives").glob("*/*/*/config.json") if primitives else []):
-        primitive = RunFolder(meta.parent)
-        if not primitive.is_complete(need_model=True):
-            continue
-        if profile is not None and primitive.read_record().get("profile") != profile:
-            continue
-        written.append(copy_primitive(meta.parent, target / meta.parent.relative_to(source)))
-    return written
-
+        refuse_links(target / run.path.relative_to(source), target)
+        written.append(copy_primitive(run.path, target / run.path.relative_to(source))
+                       if is_primitive else run.export_records(target / run.name).path)
+    return written, left_out

@@ -12,8 +12,8 @@ ones archive extractors now keep (Python's ``tarfile`` ``data`` filter, PEP 706)
 - **Writes** never follow a link: a file is written to a temporary file and renamed over the
   old name (a link there is replaced, not written through); a log or lock is opened with
   ``O_NOFOLLOW``; a folder under a results folder that is a link is refused
-  (:func:`refuse_links`). A device or a pipe named as an output (``/dev/stdout``) is written as
-  it is, never replaced by a file.
+  (:func:`refuse_links`). A device or a pipe the user names as an output (``--csv /dev/stdout``)
+  is written as it is, never replaced by a file (:func:`write_output`).
 
 Every refusal is a :class:`RecordError` (a ``ValueError``) whose message starts with the path.
 """
@@ -24,6 +24,7 @@ import json
 import math
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -51,12 +52,15 @@ def read_bytes(path: Path, limit: int = MAX_RECORD_BYTES) -> bytes:
         raise
     except OSError as exc:
         raise RecordError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    with os.fdopen(fd, "rb") as handle:
+    try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
             kind = "a folder" if stat.S_ISDIR(mode) else "a device, pipe or socket"
             raise RecordError(f"{path}: is {kind}, not a regular file")
-        data = handle.read(limit + 1)
+        with os.fdopen(fd, "rb", closefd=False) as handle:
+            data = handle.read(limit + 1)
+    finally:
+        os.close(fd)
     if len(data) > limit:
         raise RecordError(f"{path}: larger than {limit:,} bytes; no dmfbench record is")
     return data
@@ -184,18 +188,29 @@ def _write_error(path: Path, exc: OSError) -> OSError:
     return OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}")
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write text to ``path`` via a temporary file and rename, so readers never see half a file.
-    An ``OSError`` (a full disk, say) names the path it could not write. A path that is a device
-    or a pipe (``/dev/stdout``, ``/dev/null``) is written as it is, never replaced by a file; a
-    link is replaced, never written through. The file gets the umask's permissions."""
-    if path.exists() and not path.is_symlink() and not path.is_file() and not path.is_dir():
+def write_output(path: Path, text: str) -> None:
+    """Write a file the user named (``--csv FILE``): ``-`` is standard output; a device or a
+    pipe (``/dev/stdout``, ``/dev/null``, a shell's ``>(...)``) is written as it is, never
+    replaced by a file; anything else as :func:`atomic_write_text`."""
+    if str(path) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    if path.exists() and not path.is_file() and not path.is_dir():
         try:
             with open(path, "w") as handle:
                 handle.write(text)
             return
         except OSError as exc:
             raise _write_error(path, exc) from None
+    atomic_write_text(path, text)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a record: text to ``path`` via a temporary file and rename, so readers never see
+    half a file. Whatever was at ``path`` (a link, a pipe planted where a record belongs) is
+    replaced, never written through. An ``OSError`` (a full disk, say) names the path it could
+    not write. The file gets the umask's permissions."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -433,7 +433,7 @@ def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) ->
     outcomes = run_grid(plan(grid, results), LocalBackend(2))
     assert all(o.state in ("done", "skipped") for o in outcomes)
     shipped = tmp_path / "shipped"
-    written = export_results(results, shipped, "smoke")
+    written, _ = export_results(results, shipped, "smoke")
     assert len([w for w in written if "primitives" not in str(w)]) == 4
     assert not list(shipped.glob("*/model.safetensors")) and not list(shipped.glob("*/tb"))
     assert list(shipped.glob("primitives/push/p1/*/model.safetensors"))

@@ -74,17 +74,21 @@ def test_a_snapshot_folder_that_is_a_link_is_replaced_not_written_through(
 
 def test_writing_to_a_device_never_replaces_it(tmp_path: Path) -> None:
     """``--csv /dev/full`` once renamed a regular file over the device node: a device is written
-    as it is (here the error names it), and an ordinary result gets the umask's permissions."""
+    as it is (here the error names it), and an ordinary result gets the umask's permissions.
+    A pipe planted where a record belongs is replaced, never written to (that would hang)."""
     import os
     import stat
 
-    from dmfbench.safe_io import atomic_write_text
+    from dmfbench.safe_io import atomic_write_text, write_output
 
     with pytest.raises(OSError, match="cannot write /dev/full"):
-        atomic_write_text(Path("/dev/full"), "x")
+        write_output(Path("/dev/full"), "x")
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
-    atomic_write_text(Path("/dev/null"), "x")
+    write_output(Path("/dev/null"), "x")
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    os.mkfifo(tmp_path / "config.json")
+    atomic_write_text(tmp_path / "config.json", "{}")
+    assert (tmp_path / "config.json").read_text() == "{}"
     mask = os.umask(0o022)
     try:
         atomic_write_text(tmp_path / "r.csv", "x")
@@ -139,7 +143,7 @@ class _Stop(Exception):
     """Raised from the progress hook: a run interrupted after its first snapshot."""
 
 
-def _partial_run(root: Path, spec) -> Path:  # noqa: ANN001  (a RunSpec)
+def _partial_run(root: Path, spec) -> Path:  # spec: a RunSpec
     from dmfbench.runs import execute
 
     def stop_after_first_snapshot(_: str, steps: int, total: int) -> None:
