@@ -16,7 +16,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -24,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from .exits import ExitCode, exit_code
 from .jobs import ERRORS, Job
 from .rundir import CONFIG, MANIFEST, MODEL_FILES
-from .safe_io import append_text
+from .safe_io import append_text, atomic_write_bytes, make_dir
 
 if TYPE_CHECKING:
     from .grid import Outcome
@@ -99,19 +98,21 @@ class LocalBackend:
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
-        self._tmp = tempfile.TemporaryDirectory(prefix="dmfbench-grid-")
         self._processes: list[subprocess.Popen[str]] = []
 
     def start(self, job: Job, resume: bool) -> Any:
         """Launch a worker process for ``job``."""
-        path = Path(self._tmp.name) / f"{abs(hash(job.key))}-{time.monotonic_ns()}.json"
         job = job.absolute()  # the worker starts in the run folder, not here
-        path.write_text(job.to_json())
-        args = [sys.executable, "-m", "dmfbench.jobs", str(path)] + (["--resume"] if resume else [])
-        job.folder.mkdir(parents=True, exist_ok=True)
+        # The job goes to the worker on its standard input: no job files to leave behind in the
+        # temporary folder when the grid is killed.
+        args = [sys.executable, "-m", "dmfbench.jobs", "-"] + (["--resume"] if resume else [])
         # cwd: MuJoCo writes MUJOCO_LOG.TXT into the working folder on unstable inputs.
-        process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                   text=True, cwd=job.folder, preexec_fn=_die_with_parent)
+        process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.PIPE, text=True, cwd=job.make_folder(),
+                                   preexec_fn=_die_with_parent)
+        assert process.stdin is not None
+        process.stdin.write(job.to_json())
+        process.stdin.close()
         self._processes.append(process)
         return process
 
@@ -127,12 +128,11 @@ class LocalBackend:
 
     def close(self) -> None:
         """Stop the workers still running (the grid was interrupted: each keeps its last
-        checkpoint) and remove the job files."""
+        checkpoint)."""
         for process in self._processes:
             if process.poll() is None:
                 process.kill()
         self._processes.clear()
-        self._tmp.cleanup()
 
 
 def _ray_task(job_json: str, resume: bool, shared: bool,
@@ -156,7 +156,9 @@ def _ray_task(job_json: str, resume: bool, shared: bool,
             for name in (*MODEL_FILES, CONFIG):
                 (local / name).write_bytes(inputs[f"{folder}/{name}"])
             deps.append(local)
-        job.folder, job.primitive_dirs = root / "run", deps
+        # A primitive keeps its place in a library's layout, as on the driver.
+        job.folder = root / (Path(*job.folder.parts[-4:]) if job.kind == "primitive" else "run")
+        job.primitive_dirs = deps
         execute_job(job, resume=False)
         return {str(p.relative_to(job.folder)): p.read_bytes()
                 for p in sorted(job.folder.rglob("*"))
@@ -206,16 +208,12 @@ class RayBackend:
             code = exit_code(cause)
             if code in (ExitCode.LOCKED, ExitCode.COMPLETE):
                 return int(code), text
-            job.folder.mkdir(parents=True, exist_ok=True)
-            append_text(job.folder / ERRORS, f"{text}\n")
+            append_text(job.make_folder() / ERRORS, f"{text}\n")
             return 1, text
         # The manifest last: the run only counts as complete once everything else is in place.
         for name in sorted(files, key=lambda n: n == MANIFEST):
-            path = job.folder / name
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_bytes(files[name])
-            tmp.replace(path)
+            path = job.make_folder() / name
+            atomic_write_bytes(make_dir(path.parent, job.folder) / path.name, files[name])
         return 0, ""
 
     def close(self) -> None:

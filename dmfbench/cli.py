@@ -379,6 +379,7 @@ def envs_xml(write: Annotated[bool, typer.Option(help="regenerate envs_xml/*.xml
     from .envs import load_variants_file
     from .envs.mjcf import link_assets, variant_xml, xml_filename
     from .envs.suite import builtin_variants
+    from .safe_io import atomic_write_text, read_text
 
     specs = builtin_variants() + (load_variants_file(variants) if variants else [])
     stale = []
@@ -386,9 +387,8 @@ def envs_xml(write: Annotated[bool, typer.Option(help="regenerate envs_xml/*.xml
         path = folder / xml_filename(spec)
         text = variant_xml(spec)
         if write:
-            folder.mkdir(parents=True, exist_ok=True)
-            path.write_text(text)
-        elif not path.is_file() or path.read_text() != text:
+            atomic_write_text(path, text)  # a link there is replaced, never written through
+        elif not path.is_file() or read_text(path) != text:
             stale.append(str(path))
     if link:
         typer.echo(f"linked {link_assets(folder)}")
@@ -697,9 +697,11 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
 
     from .backends import make_backend
     from .grid import run_grid
-    from .models import ensure_writable
+    from .rundir import refuse_inside_run
+    from .safe_io import ensure_writable
     from .status import running_grid
 
+    refuse_inside_run(out, "-o")
     ensure_writable(out)
     runner = make_backend(backend, workers, address, gpus_per_run, storage)
     err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "

@@ -26,8 +26,10 @@ from .safe_io import (
     append_text,
     atomic_write_text,
     load_json_object,
+    make_dir,
     open_no_follow,
     read_text,
+    refuse_links,
     typed,
 )
 
@@ -127,6 +129,17 @@ class Job:
                    [Path(p) for p in data["primitive_dirs"]], list(data["depends_on"]),
                    list(data.get("variants_files", [])))
 
+    @property
+    def results_root(self) -> Path:
+        """The results folder the job's folder belongs to: a run's parent, a primitive's
+        library three levels up (``primitives/<task>/<variant>/<key>``)."""
+        return self.folder.parents[3 if self.kind == "primitive" else 0]
+
+    def make_folder(self) -> Path:
+        """Create the job's folder, refusing any link between the results folder and it
+        (a planted link would receive the run's files)."""
+        return make_dir(self.folder, self.results_root)
+
     def load_variants(self) -> None:
         """Register the user variants this job's env may come from (in a fresh worker)."""
         from .envs import load_variants_file
@@ -140,6 +153,9 @@ def folder_lock(folder: Path) -> Iterator[None]:
     """Hold an exclusive lock on a run folder; :class:`FolderLocked` if another process has it.
     A folder this call created and that holds nothing but the lock afterwards (the run failed
     before writing anything) is removed, so a bad input never leaves an empty run folder."""
+    if folder.is_symlink():
+        raise ValueError(f"{folder} is a link; dmfbench never trains through a link inside a "
+                         "results folder (remove it, or name the real folder)")
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     # Held for the duration of the block; a planted link is refused, never truncated through.
@@ -215,6 +231,7 @@ def execute_job(job: Job, resume: bool = False,
     from .rundir import RunFolder
     from .training import train_run
 
+    refuse_links(job.folder, job.results_root)  # no folder on the way may be a link
     aside = RunFolder(job.folder).set_aside_if_corrupt()
     if aside is not None:
         log(f"{job.folder.name}: its files fail their manifest; moved to {aside}, training again")
@@ -240,11 +257,12 @@ def execute_job(job: Job, resume: bool = False,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m dmfbench.jobs JOB.json [--resume]``: run one job in this process."""
+    """``python -m dmfbench.jobs JOB.json [--resume]``: run one job in this process (``-``:
+    the job's JSON on standard input, as the local backend passes it)."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    job = Job.from_json(Path(args[0]).read_text())
+    job = Job.from_json(sys.stdin.read() if args[0] == "-" else Path(args[0]).read_text())
     try:
         job.load_variants()
         execute_job(job, resume="--resume" in args)

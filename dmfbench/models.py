@@ -27,17 +27,6 @@ class ModelFileError(ValueError):
     """A model file is missing, truncated, corrupted or not what dmfbench writes."""
 
 
-def ensure_writable(folder: Path) -> Path:
-    """Create ``folder`` if needed and prove a file can be written there; a one-line error if not."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test."):
-            pass
-    except OSError as exc:
-        raise ValueError(f"results folder {folder} is not writable: {exc.strerror or exc}") from None
-    return folder
-
-
 def save_policy(policy: torch.nn.Module, folder: Path, meta: dict[str, Any]) -> None:
     """Write ``folder/model.safetensors`` and ``folder/model.json`` atomically."""
     folder.mkdir(parents=True, exist_ok=True)

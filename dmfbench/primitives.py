@@ -20,7 +20,7 @@ from .config import RunSpec, TrainConfig, apply_overrides, fields_in
 from .envs import get_variant, primitives
 from .methods import Method
 from .rundir import RunFolder
-from .safe_io import typed
+from .safe_io import copy_file, typed
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
@@ -131,14 +131,15 @@ def libraries(results: Path, named: Sequence[Path] = ()) -> list[Path]:
 def copy_primitive(source: Path, destination: Path) -> Path:
     """Copy a complete primitive (its records, weights and manifest, nothing else: no snapshot,
     logs or lock) into ``destination``, where it verifies as it did in ``source``."""
-    import shutil
-
     from .rundir import MANIFEST, MODEL_FILES, RECORD_FILES
 
+    if destination.is_symlink():
+        raise ValueError(f"{destination} is a link; dmfbench never writes through a link "
+                         "inside a results folder (remove it)")
     destination.mkdir(parents=True, exist_ok=True)
     for name in (*RECORD_FILES, *MODEL_FILES, MANIFEST):  # the manifest last: it seals the copy
         if (source / name).is_file():
-            shutil.copy2(source / name, destination / name)
+            copy_file(source / name, destination / name)
     return destination
 
 

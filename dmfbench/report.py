@@ -36,7 +36,7 @@ from .results import (
     primitive_records,
     select,
 )
-from .safe_io import atomic_write_text
+from .safe_io import atomic_write_text, make_dir
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
 from .verdicts import (
     CONTRADICTED,
@@ -411,13 +411,14 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
 def _check_report_folder(out: Path) -> None:
     """A report is never written into a results folder or a run folder (``-o`` once named the
     folder ``report`` reads: an old command line must not scatter report files among runs)."""
-    from .rundir import CONFIG
+    from .rundir import CONFIG, refuse_inside_run
 
     holds_runs = out.is_dir() and ((out / CONFIG).is_file() or (out / "primitives").is_dir()
                                    or any(out.glob(f"*/{CONFIG}")))
     if holds_runs:
         raise ValueError(f"-o {out}: holds runs, not a report; -o names the folder the report is "
                          f"written into (read a results folder with -r/--results {out})")
+    refuse_inside_run(out, "-o")
 
 
 def write_report(results_dir: Path, out_dir: Path | None = None,
@@ -428,7 +429,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     results = load_results(results_dir)
     frame, profile = select(results, profile)
     out = out_dir or results_dir / "report" / profile
-    out.mkdir(parents=True, exist_ok=True)
+    make_dir(out, results_dir)  # a `report` link planted in the results folder is refused
     cells = cell_statistics(frame)
     labels = sorted(int(c) for c in cells.checkpoint.unique())
     methods = [m for m in method_order(sorted(frame.method.unique()))]

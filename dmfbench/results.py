@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder
+from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder, refuse_inside_run
 from .safe_io import read_text, refuse_links
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
@@ -288,6 +288,7 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     if target.resolve() == source.resolve():
         raise ResultsError(f"-o {target} is the results folder itself (--results {source}); "
                            "export into another folder")
+    refuse_inside_run(target, "-o")
     runs = [(RunFolder(p), False) for p in sorted(source.iterdir())
             if p.is_dir() and not p.is_symlink() and p.name != "primitives"
             and ".corrupt-" not in p.name and any((p / n).exists() for n in (CONFIG, MANIFEST))]

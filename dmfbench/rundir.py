@@ -83,6 +83,15 @@ def row_problem(row: CheckpointResult) -> str:
     return ""
 
 
+def refuse_inside_run(folder: Path, option: str) -> None:
+    """A one-line error when ``folder`` lies inside a run or primitive folder (one holding a
+    ``config.json``): an output named there would mix into that run's files and manifest."""
+    for parent in [folder.absolute(), *folder.absolute().parents]:
+        if (parent / CONFIG).is_file() and (parent / CHECKPOINTS).exists():
+            raise ValueError(f"{option} {folder}: inside the run folder {parent}; name a folder "
+                             "of its own")
+
+
 def checkpoints_text(rows: Sequence[CheckpointResult]) -> str:
     """``checkpoints.csv`` for ``rows``: the values a result is made of, without wall time."""
     buffer = io.StringIO()

@@ -10,9 +10,9 @@ from .config import RunSpec, apply_overrides, get_profile
 from .envs import get_task, get_variant, primitives
 from .jobs import Job
 from .methods import parse_method
-from .models import ensure_writable
 from .primitives import needed_primitives
-from .rundir import CheckpointResult, RunFolder
+from .rundir import CheckpointResult, RunFolder, refuse_inside_run
+from .safe_io import ensure_writable
 
 ProgressHook = Callable[[str, int, int], None]
 
@@ -50,6 +50,7 @@ def execute(spec: RunSpec, results: Path, progress: ProgressHook | None = None,
     from .backends import InProcessBackend
     from .grid import plan_run, run_grid  # grid plans with make_spec above
 
+    refuse_inside_run(results, "-o")
     ensure_writable(results)
     jobs = jobs if jobs is not None else plan_run(spec, results)
 

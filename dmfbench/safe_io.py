@@ -20,6 +20,7 @@ Every refusal is a :class:`RecordError` (a ``ValueError``) whose message starts 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -211,6 +212,11 @@ def atomic_write_text(path: Path, text: str) -> None:
     half a file. Whatever was at ``path`` (a link, a pipe planted where a record belongs) is
     replaced, never written through. An ``OSError`` (a full disk, say) names the path it could
     not write. The file gets the umask's permissions."""
+    atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """:func:`atomic_write_text` for bytes."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -218,8 +224,8 @@ def atomic_write_text(path: Path, text: str) -> None:
     except OSError as exc:
         raise _write_error(path, exc) from None
     try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
@@ -247,6 +253,56 @@ def append_text(path: Path, text: str) -> None:
     """Append to a plain file (a log), never through a link."""
     with os.fdopen(open_no_follow(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT), "a") as handle:
         handle.write(text)
+
+
+# Weights of the largest network a profile builds are a few MB; a snapshot's buffer is larger but
+# never copied.
+MAX_COPY_BYTES = 1 << 30
+
+
+def copy_file(source: Path, destination: Path, limit: int = MAX_COPY_BYTES) -> None:
+    """Copy a regular file (never a pipe, device or folder: :class:`RecordError`) to
+    ``destination`` through a temporary file and a rename, so a link at the destination is
+    replaced, never written through; the copy keeps the source's modification time."""
+    try:
+        fd = os.open(source, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise RecordError(f"{source}: cannot be read ({exc.strerror or exc})") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise RecordError(f"{source}: not a regular file")
+        if info.st_size > limit:
+            raise RecordError(f"{source}: larger than {limit:,} bytes")
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        out, tmp = tempfile.mkstemp(dir=destination.parent, prefix=f".{destination.name}.",
+                                    suffix=".tmp")
+        try:
+            os.fchmod(out, 0o666 & ~_umask())
+            while block := os.read(fd, 1 << 20):
+                os.write(out, block)
+            os.fsync(out)
+            os.close(out)
+            os.utime(tmp, ns=(info.st_atime_ns, info.st_mtime_ns))
+            os.replace(tmp, destination)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.close(out)
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    finally:
+        os.close(fd)
+
+
+def ensure_writable(folder: Path) -> Path:
+    """Create ``folder`` if needed and prove a file can be written there; a one-line error if not."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test."):
+            pass
+    except OSError as exc:
+        raise ValueError(f"results folder {folder} is not writable: {exc.strerror or exc}") from None
+    return folder
 
 
 def refuse_links(path: Path, root: Path) -> Path:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import os
 import platform
 import shutil
 import subprocess
@@ -59,7 +60,7 @@ from .rundir import (
     RunFolder,
     rows_digest,
 )
-from .safe_io import atomic_write_text
+from .safe_io import append_text, atomic_write_text, make_dir, open_no_follow
 
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
@@ -104,7 +105,6 @@ def resolve_learner(config: TrainConfig, device: str) -> str:
 def compile_cache() -> Path:
     """Where inductor keeps compiled kernels between processes (``$DMFBENCH_CACHE/inductor``,
     default ``~/.cache/dmfbench/inductor``), so a machine compiles each update graph once."""
-    import os
 
     root = Path(os.environ.get("DMFBENCH_CACHE", Path.home() / ".cache" / "dmfbench"))
     return root / "inductor"
@@ -473,8 +473,7 @@ def _log_mujoco_warnings(path: Path) -> None:
     import mujoco
 
     def warn(message: str) -> None:
-        with path.open("a") as handle:
-            handle.write(f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} {message}\n")
+        append_text(path, f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} {message}\n")
 
     mujoco.set_mju_user_warning(warn)
 
@@ -503,8 +502,6 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     assert isinstance(eval_env, MGRWrapper)
     model = build_model(method, config, env, run.seed, primitive_dirs, device)
     if resolve_learner(config, device) == "compiled":
-        import os
-
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()  # type: ignore[attr-defined]
     total = config.checkpoint_steps()[-1]
@@ -523,7 +520,8 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         if pointer is not None and not resume:
             log(f"{run.run_id}: discarding its snapshot (--restart); training from the start")
         _clear_partial(out)
-    model.set_logger(run_logger(out / TENSORBOARD, run, model.num_timesteps))
+    # TensorBoard writes event files itself: a `tb` link planted in the folder is refused.
+    model.set_logger(run_logger(make_dir(out / TENSORBOARD, out), run, model.num_timesteps))
     previous_wall = rows[-1].wall_s if rows and np.isfinite(rows[-1].wall_s) else 0.0
     previous_train = (rows[-1].env_steps / rows[-1].steps_per_s
                       if rows and np.isfinite(rows[-1].steps_per_s) else 0.0)
@@ -545,7 +543,8 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         except OSError:
             # The disk is full: a status written in place (a few bytes, no temporary file)
             # still tells `status` and the report that this run failed, not that it runs.
-            with contextlib.suppress(OSError), (out / FAILED_MARK).open("w") as handle:
+            with contextlib.suppress(OSError), os.fdopen(open_no_follow(
+                    out / FAILED_MARK, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "w") as handle:
                 handle.write(record["error"][:200])
         raise
     finally:

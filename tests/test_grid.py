@@ -35,7 +35,7 @@ def local_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     jobs = plan(GRID, results)
     write_plan(jobs, results)
     outcomes = run_grid(jobs, LocalBackend(2))
-    assert [o.state for o in outcomes] == ["done"] * 6
+    assert [o.state for o in outcomes] == ["done"] * 6, [o.reason for o in outcomes]
     return results
 
 
@@ -97,7 +97,7 @@ def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) 
     on_ray = tmp_path / "ray"
     # Driver storage: tasks train in temporary folders and return the files.
     outcomes = run_grid(plan(GRID, on_ray), RayBackend(None, storage="driver"))
-    assert [o.state for o in outcomes] == ["done"] * 6
+    assert [o.state for o in outcomes] == ["done"] * 6, [o.reason for o in outcomes]
     assert _checkpoints(on_ray) == _checkpoints(local_results)
     record = json.loads(next(on_ray.glob("push_env-1_dmf2-mgr*/config.json")).read_text())
     assert record["status"] == "done"

@@ -372,11 +372,16 @@ def test_grid_exit_codes(tmp_path: Path) -> None:
 
 
 def test_killing_the_grid_stops_its_workers(tmp_path: Path) -> None:
+    """Its workers die with it, and it leaves nothing in the temporary folder (the jobs go to
+    the workers on their standard input)."""
     sets = [x for item in [*TINY, "epoch_steps=400"] for x in ("--set", item)]
+    temp = tmp_path / "temp"
+    temp.mkdir()
     grid = subprocess.Popen([sys.executable, "-m", "dmfbench.cli", "grid", "--methods",
                              "ddpg-her", "--tasks", "push", "--envs", "env-1", "--seeds", "1",
-                             "-o", str(tmp_path), "--workers", "1", *sets],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "-o", str(tmp_path / "results"), "--workers", "1", *sets],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "TMPDIR": str(temp)})
     deadline = time.monotonic() + 120
     workers: list[int] = []
     while not workers and time.monotonic() < deadline:
@@ -391,6 +396,7 @@ def test_killing_the_grid_stops_its_workers(tmp_path: Path) -> None:
     while time.monotonic() < deadline and any(_alive(p) for p in workers):
         time.sleep(0.2)
     assert not any(_alive(p) for p in workers), "a worker outlived its grid"
+    assert not [p.name for p in temp.iterdir() if p.name.startswith("dmfbench")]
 
 
 def _alive(pid: int) -> bool:

@@ -219,3 +219,145 @@ def test_impossible_values_make_a_run_corrupt_named_by_the_report(
     assert bad.name in skipped and column.split("_")[0] in skipped[bad.name].replace(
         " ", "_").lower(), skipped
     assert RunFolder(good).is_complete() and good.name not in skipped
+
+
+def _precious(tmp_path: Path) -> Path:
+    outside = tmp_path / "outside"
+    outside.mkdir(exist_ok=True)
+    (outside / "precious.txt").write_text("precious")
+    return outside
+
+
+def _untouched(outside: Path) -> bool:
+    return [p.name for p in outside.iterdir()] == ["precious.txt"] and \
+        (outside / "precious.txt").read_text() == "precious"
+
+
+def _invoke(*args: str):  # -> a typer Result
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+
+    return CliRunner().invoke(app, list(args))
+
+
+def test_links_inside_a_results_folder_are_never_written_through(tmp_path: Path) -> None:
+    """A planted ``tb``, ``report`` or run-folder link: the command refuses,
+    naming the link, and nothing outside the results folder is written."""
+    from dmfbench.runs import make_spec
+
+    outside = _precious(tmp_path)
+    results = tmp_path / "results"
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
+    sets = [x for item in TINY for x in ("--set", item)]
+    run = ["run", "-m", "ddpg-her", "-t", "push", "-e", "env-1", "--profile", "smoke",
+           "-o", str(results), *sets]
+    # The run folder itself a link.
+    results.mkdir()
+    (results / spec.run_id).symlink_to(outside, target_is_directory=True)
+    result = _invoke(*run)
+    assert result.exit_code == 2 and "is a link" in result.output, result.output
+    assert _untouched(outside)
+    (results / spec.run_id).unlink()
+    # Its tb/ and mujoco.log links.
+    folder = results / spec.run_id
+    folder.mkdir()
+    (folder / "tb").symlink_to(outside, target_is_directory=True)
+    result = _invoke(*run)
+    assert result.exit_code == 2 and "tb is a link" in result.output, result.output
+    assert _untouched(outside)
+    (folder / "tb").unlink()
+    assert _invoke(*run).exit_code == 0
+    assert _untouched(outside)
+    # A `report` link in the results folder receives nothing.
+    (results / "report").symlink_to(outside, target_is_directory=True)
+    result = _invoke("report", "-r", str(results))
+    assert result.exit_code == 2 and "is a link" in result.output, result.output
+    assert _untouched(outside)
+    # export -o: a run folder there that is a link.
+    ship = tmp_path / "ship"
+    ship.mkdir()
+    (ship / spec.run_id).symlink_to(outside, target_is_directory=True)
+    result = _invoke("export", "-r", str(results), "-o", str(ship))
+    assert result.exit_code == 2 and "is a link" in result.output, result.output
+    assert _untouched(outside)
+
+
+def test_envs_xml_write_replaces_a_link_instead_of_writing_through_it(tmp_path: Path) -> None:
+    outside = _precious(tmp_path)
+    folder = tmp_path / "envs_xml"
+    folder.mkdir()
+    (folder / "push-env-1.xml").symlink_to(outside / "precious.txt")
+    result = _invoke("envs", "xml", "--write", "--folder", str(folder))
+    assert result.exit_code == 0, result.output
+    assert not (folder / "push-env-1.xml").is_symlink()
+    assert "<mujoco" in (folder / "push-env-1.xml").read_text()
+    assert _untouched(outside)
+
+
+@pytest.mark.parametrize("damage", ["extra geom", "truncated", "link"])
+def test_the_mjcf_cache_is_verified_and_rebuilt(tmp_path: Path, damage: str) -> None:
+    """A cached XML edited (one more geom), cut short or replaced by a link is written again
+    from its spec, so every env is built from exactly the physics its variant names."""
+    import gymnasium as gym
+
+    from dmfbench.envs import get_variant
+    from dmfbench.envs.mjcf import materialise
+
+    path = materialise(get_variant("push", "env-1"))
+    good = path.read_text()
+    ngeom = gym.make("dmfbench/Push-env-1-v0").unwrapped.model.ngeom
+    if damage == "extra geom":
+        path.write_text(good.replace("</worldbody>", '<geom type="sphere" size="0.1"/>'
+                                     "</worldbody>", 1))
+    elif damage == "truncated":
+        path.write_text(good[: len(good) // 2])
+    else:
+        (tmp_path / "other.xml").write_text(good.replace("</worldbody>", '<geom type="sphere" '
+                                                          'size="0.1"/></worldbody>', 1))
+        path.unlink()
+        path.symlink_to(tmp_path / "other.xml")
+    env = gym.make("dmfbench/Push-env-1-v0")
+    assert env.unwrapped.model.ngeom == ngeom
+    assert path.read_text() == good and not path.is_symlink()
+    env.close()
+
+
+def test_outputs_inside_a_run_folder_are_refused(tmp_path: Path) -> None:
+    from dmfbench.runs import execute, make_spec
+
+    results = tmp_path / "results"
+    folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
+                        log=lambda _: None)
+    for args in (["report", "-r", str(results), "-o", str(folder / "report")],
+                 ["export", "-r", str(results), "-o", str(folder / "ship")],
+                 ["grid", "--profile", "smoke", "--tasks", "push", "--envs", "env-1",
+                  "--methods", "ddpg-her", "--seeds", "1", "-o", str(folder / "more")],
+                 ["run", "-m", "ddpg-her", "--profile", "smoke", "-o", str(folder)]):
+        result = _invoke(*args)
+        assert result.exit_code == 2 and "inside the run folder" in result.output, (args,
+                                                                                   result.output)
+    assert not (folder / "report").exists() and not (folder / "ship").exists() and \
+        not (folder / "more").exists()
+
+
+def test_a_primitive_library_folder_that_is_a_link_is_refused(tmp_path: Path,
+                                                              library: Path) -> None:
+    """``primitives/<task>`` planted as a link: training a primitive there is refused, and
+    copying a primitive onto a link refuses too."""
+    from dmfbench.primitives import copy_primitive
+
+    outside = _precious(tmp_path)
+    results = tmp_path / "results"
+    (results / "primitives").mkdir(parents=True)
+    (results / "primitives" / "push").symlink_to(outside, target_is_directory=True)
+    sets = [x for item in TINY for x in ("--set", item)]
+    result = _invoke("primitives", "train", "-t", "push", "--profile", "smoke",
+                     "-o", str(results), *sets)
+    assert result.exit_code in (1, 2) and "is a link" in result.output, result.output
+    assert _untouched(outside)
+    source = next(library.glob("primitives/push/p1/*"))
+    (tmp_path / "dest").symlink_to(outside, target_is_directory=True)
+    with pytest.raises(ValueError, match="is a link"):
+        copy_primitive(source, tmp_path / "dest")
+    assert _untouched(outside)

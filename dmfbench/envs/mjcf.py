@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from pathlib import Path
 
+from ..safe_io import RecordError, atomic_write_text, read_text
 from .spec import ObjectSpec, ObstacleSpec, VariantSpec
 from .tasks import TaskSpec, get_task
 
@@ -197,11 +197,14 @@ def materialise(variant: VariantSpec) -> Path:
     folder = cache_dir()
     link_assets(folder)
     path = folder / f"{variant.task}-{variant.name}-{digest}.xml"
-    if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".xml.tmp")
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
+    # The cache is verified, not trusted: an entry edited, truncated or replaced since it was
+    # written (by another tool, a full disk, anyone) is written again from the spec.
+    try:
+        current = read_text(path) if path.is_file() and not path.is_symlink() else None
+    except (OSError, RecordError):
+        current = None
+    if current != text:
+        atomic_write_text(path, text)
     return path
 
 
