@@ -65,20 +65,32 @@ BACKENDS = ("local", "ray")
 STORAGES = ("driver", "shared")
 
 
+# More GPUs than any machine holds: a typo, not a request.
+MAX_GPUS_PER_RUN = 64
+
+
 def check_backend_options(kind: str, workers: int | None = None, gpus_per_run: float = 0.0,
-                          storage: str = "driver", retries: int = 0) -> None:
+                          storage: str = "driver", retries: int = 0,
+                          address: str | None = None) -> None:
     """A one-line error (named as the command line names it) for an option no grid can run
-    with; the grid calls it before it plans, so that a dry run rejects what a run would."""
+    with, or one the chosen backend would ignore; the grid calls it before it plans, so that a
+    dry run rejects what a run would."""
     if kind not in BACKENDS:
         raise ValueError(f"--backend {kind!r}; valid: {', '.join(BACKENDS)}")
     if storage not in STORAGES:
         raise ValueError(f"--ray-storage {storage!r}; valid: {', '.join(STORAGES)}")
-    if workers is not None and workers < 1:
-        raise ValueError(f"--workers {workers}: give 1 or more (default: every core)")
-    if not gpus_per_run >= 0:  # NaN too
-        raise ValueError(f"--gpus-per-run {gpus_per_run}: give 0 or more (a fraction shares one)")
-    if retries < 0:
-        raise ValueError(f"--retries {retries}: give 0 (no retry) or more")
+    if workers is not None and not 1 <= workers <= 4096:
+        raise ValueError(f"--workers {workers}: give 1 to 4096 (default: every core)")
+    if not 0 <= gpus_per_run <= MAX_GPUS_PER_RUN:  # NaN and inf too
+        raise ValueError(f"--gpus-per-run {gpus_per_run}: give 0 to {MAX_GPUS_PER_RUN} (a "
+                         "fraction shares one GPU)")
+    if not 0 <= retries <= 100:
+        raise ValueError(f"--retries {retries}: give 0 (no retry) to 100")
+    if kind == "local" and (address is not None or gpus_per_run > 0 or storage != "driver"):
+        given = ("--address" if address is not None else
+                 "--gpus-per-run" if gpus_per_run > 0 else "--ray-storage")
+        raise ValueError(f"{given} is an option of --backend ray; the local backend would "
+                         "ignore it (add --backend ray, or leave it out)")
 
 
 def make_backend(kind: str, workers: int | None = None, address: str | None = None,

@@ -46,6 +46,21 @@ console = Console()
 err_console = Console(stderr=True, soft_wrap=True)
 F = TypeVar("F", bound=Callable[..., Any])
 
+
+def _path(value: str | Path) -> Path:
+    """A file or folder option: an empty value is an error, never the working folder (``-o ''``
+    once trained into whatever folder the user stood in)."""
+    if isinstance(value, Path):  # a default
+        return value
+    if not value.strip():
+        raise typer.BadParameter("empty; name a file or folder")
+    return Path(value)
+
+
+def _path_option(*decls: str, **options: Any) -> Any:
+    """``typer.Option`` for a file or folder (:func:`_path`)."""
+    return typer.Option(*decls, parser=_path, **options)
+
 def _choice(*decls: str, names: Sequence[str], help: str) -> Any:
     """An option whose value is one of ``names``: listed in --help and completed by shells; the
     library validates it (a one-line error naming the valid ones)."""
@@ -72,19 +87,19 @@ SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", metavar="KEY=VALUE",
     help="override one config field (repeatable), e.g. --set action_l2=1; docs/USAGE.md "
          "'Hyperparameters'")]
-VariantsOpt = Annotated[Path | None, typer.Option(
+VariantsOpt = Annotated[Path | None, _path_option(
     "--variants", help="TOML/YAML file of extra variants ([[variant]] tables)")]
 # One meaning per option name, in every command: -o/--out is where output goes (the results
 # folder a training command writes, the file or folder a report, render or export writes);
 # -r/--results is the results folder a command reads.
-OutOpt = Annotated[Path, typer.Option(
+OutOpt = Annotated[Path, _path_option(
     "--out", "-o", help="results folder to train into (complete runs and primitives in it are "
                         "reused)")]
-ReadOpt = Annotated[Path, typer.Option("--results", "-r", help="results folder to read")]
+ReadOpt = Annotated[Path, _path_option("--results", "-r", help="results folder to read")]
 # The spellings these options had before, kept hidden for one release with a warning.
-OldResultsOpt = Annotated[Path | None, typer.Option(
+OldResultsOpt = Annotated[Path | None, _path_option(
     "--results", hidden=True, help="deprecated spelling of -o/--out")]
-OldOutOpt = Annotated[Path | None, typer.Option(
+OldOutOpt = Annotated[Path | None, _path_option(
     "--out", "-o", hidden=True, help="deprecated spelling of -r/--results")]
 OldSeedOpt = Annotated[int | None, typer.Option(
     "--seed", hidden=True, help="deprecated spelling of --episode-seed")]
@@ -100,7 +115,7 @@ def _renamed(value: Any, old_value: Any, old: str, new: str) -> Any:
     err_console.print(f"warning: {old} is deprecated here; use {new} (the old spelling is "
                       "removed in the next release)", highlight=False)
     return old_value
-ConfigOpt = Annotated[Path | None, typer.Option(
+ConfigOpt = Annotated[Path | None, _path_option(
     "--config", help="TOML/YAML file of config overrides (key = value); --set wins")]
 OnlyProfileOpt = Annotated[str | None, _choice(
     "--profile", "-p", names=PROFILES, help="only runs of this profile (default: the one profile "
@@ -150,7 +165,7 @@ OrderOpt = Annotated[str, _choice(
     help="cell: each cell's seeds in turn, every primitive first; seed: the whole grid at one "
          "seed before the next, so an interrupted grid leaves every cell with the seeds it "
          "reached")]
-PrimitivesFromOpt = Annotated[list[Path] | None, typer.Option(
+PrimitivesFromOpt = Annotated[list[Path] | None, _path_option(
     "--primitives-from", metavar="FOLDER",
     help="another results folder whose complete primitives are copied instead of trained "
          "(repeatable; the checkout's shipped results/quick is always searched last)")]
@@ -345,7 +360,7 @@ def _flatten(data: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
 @user_errors
 def envs_render(name: Annotated[str, typer.Argument(help="variant name, e.g. env-1")],
                 task: TaskOpt = "push",
-                output: Annotated[Path, typer.Option(
+                output: Annotated[Path, _path_option(
                     "--out", "-o", "--output", help="the PNG to write")] = Path("variant.png"),
                 width: Annotated[int, typer.Option(help="image width in pixels (16-4096)")] = 640,
                 height: Annotated[int, typer.Option(help="image height in pixels (16-4096)")] = 480,
@@ -370,7 +385,7 @@ def envs_render(name: Annotated[str, typer.Argument(help="variant name, e.g. env
 def envs_xml(write: Annotated[bool, typer.Option(help="regenerate envs_xml/*.xml")] = False,
              link: Annotated[bool, typer.Option(
                  help="link envs_xml/fetch_assets to gymnasium-robotics' robot assets")] = False,
-             folder: Annotated[Path, typer.Option(help="the envs_xml folder")] = Path("envs_xml"),
+             folder: Annotated[Path, _path_option(help="the envs_xml folder")] = Path("envs_xml"),
              variants: VariantsOpt = None) -> None:
     """Check (default), regenerate or make viewable the variants' MuJoCo XML files.
 
@@ -488,9 +503,7 @@ def run_command(
 
     out = _renamed(out, old_results, "--results", "-o/--out")
     _load_variants(variants)
-    names = _split_list(primitives, []) if primitives is not None else None
-    if primitives is not None and not names:
-        raise ValueError("--primitives: names nothing; give one or more, e.g. p1,p3")
+    names = _split_list(primitives, [], "--primitives") if primitives is not None else None
     options = [*([f"algo={algo}"] if algo else []), *_overrides(config_file, overrides)]
     spec = make_spec(method, task, env, seed, profile, options, names)
     found = libraries(out, primitives_from or [])
@@ -581,10 +594,15 @@ def _parse_seeds(value: str) -> list[int]:
     return parse_seeds(value)
 
 
-def _split_list(value: str | None, default: list[str]) -> list[str]:
-    if not value:
+def _split_list(value: str | None, default: list[str], option: str) -> list[str]:
+    """A comma-separated option: its default when not given; given, it must name something
+    (``--tasks ''`` once planned every task)."""
+    if value is None:
         return default
-    return [v.strip() for v in value.split(",") if v.strip()]
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise ValueError(f"{option}: names nothing; give one or more, comma-separated")
+    return names
 
 
 def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
@@ -597,11 +615,11 @@ def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: 
     from .primitives import libraries
 
     _load_variants(variants)
-    return GridSpec(methods=split_arms(methods) if methods else list(TABLE_METHODS),
-                    algos=_split_list(algos, []),
-                    primitives=_split_list(primitives, []) or None,
-                    tasks=_split_list(tasks, paper_tasks()),
-                    envs=_split_list(envs, ["env-1", "env-2", "env-3"]),
+    return GridSpec(methods=split_arms(methods) if methods is not None else list(TABLE_METHODS),
+                    algos=_split_list(algos, [], "--algos"),
+                    primitives=_split_list(primitives, [], "--primitives") or None,
+                    tasks=_split_list(tasks, paper_tasks(), "--tasks"),
+                    envs=_split_list(envs, ["env-1", "env-2", "env-3"], "--envs"),
                     seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
                     variants_files=[str(variants.resolve())] if variants else [], order=order,
                     libraries=libraries(out, primitives_from))
@@ -616,7 +634,7 @@ def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, 
     from .grid import plan
 
     # Before any plan is printed, dry run or not.
-    check_backend_options(backend, workers, gpus_per_run, storage, retries)
+    check_backend_options(backend, workers, gpus_per_run, storage, retries, address)
     jobs = plan(grid, out)
     if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run, grid.libraries):
         return []
@@ -858,11 +876,11 @@ def demo_command(out: OutOpt = Path("results/demo"), old_results: OldResultsOpt 
 
 @app.command("export")
 @user_errors
-def export_command(source: Annotated[Path, typer.Option("--results", "-r",
+def export_command(source: Annotated[Path, _path_option("--results", "-r",
                                                         help="results folder to read")],
-                   target: Annotated[Path | None, typer.Option(
+                   target: Annotated[Path | None, _path_option(
                        "--out", "-o", help="folder to write, e.g. results/quick")] = None,
-                   old_to: Annotated[Path | None, typer.Option(
+                   old_to: Annotated[Path | None, _path_option(
                        "--to", hidden=True, help="deprecated spelling of -o/--out")] = None,
                    profile: OnlyProfileOpt = None,
                    with_primitives: Annotated[bool, typer.Option(
@@ -891,10 +909,10 @@ def export_command(source: Annotated[Path, typer.Option("--results", "-r",
 @app.command("report")
 @user_errors
 def report_command(results: ReadOpt = Path("results"),
-                   report_dir: Annotated[Path | None, typer.Option(
+                   report_dir: Annotated[Path | None, _path_option(
                        "--out", "-o", help="the folder to write the report into (default "
                                            "RESULTS/report/PROFILE)")] = None,
-                   old_report_dir: Annotated[Path | None, typer.Option(
+                   old_report_dir: Annotated[Path | None, _path_option(
                        "--report-dir", hidden=True,
                        help="deprecated spelling of -o/--out")] = None,
                    profile: OnlyProfileOpt = None) -> None:
@@ -1011,7 +1029,7 @@ def reproduce_command(profile: ProfileOpt = "smoke",
 @app.command("evaluate")
 @user_errors
 def evaluate_command(
-        run: Annotated[Path, typer.Option("--run", help="a complete run folder")],
+        run: Annotated[Path, _path_option("--run", help="a complete run folder")],
         env: Annotated[str | None, typer.Option(
             "--env", "-e", help="another variant of the run's task (default: its own)")] = None,
         episodes: Annotated[int, typer.Option("--episodes", "-n", help="episodes")] = 20,
@@ -1020,9 +1038,9 @@ def evaluate_command(
                                  "policy")] = False,
         seed: EpisodeSeedOpt = 10_000,
         old_seed: OldSeedOpt = None,
-        csv_out: Annotated[Path | None, typer.Option(
+        csv_out: Annotated[Path | None, _path_option(
             "--csv", help="per-episode CSV (- for standard output)")] = None,
-        video: Annotated[Path | None, typer.Option("--video", help=".gif or .mp4 of the "
+        video: Annotated[Path | None, _path_option("--video", help=".gif or .mp4 of the "
                                                    "episodes (render extra)")] = None,
         variants: VariantsOpt = None) -> None:
     """Evaluate a trained policy: success and returns over N episodes, on its variant or another.
@@ -1052,8 +1070,8 @@ def evaluate_command(
 
 @app.command("render")
 @user_errors
-def render_command(run: Annotated[Path, typer.Option("--run", help="a run folder")],
-                   output: Annotated[Path, typer.Option(
+def render_command(run: Annotated[Path, _path_option("--run", help="a run folder")],
+                   output: Annotated[Path, _path_option(
                        "--out", "-o", "--output", help="the GIF to write")] = Path("rollout.gif"),
                    episodes: Annotated[int, typer.Option(
                        "--episodes", "-n", help="episodes to record")] = 1,

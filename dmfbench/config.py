@@ -299,6 +299,10 @@ def validate(config: TrainConfig) -> TrainConfig:
     if config.primitive_max_steps < 0:
         raise ValueError(f"primitive_max_steps={config.primitive_max_steps}: must be >= 0 "
                          "(0: primitive_steps exactly)")
+    if 0 < config.primitive_max_steps < config.primitive_steps:
+        raise ValueError(f"primitive_max_steps={config.primitive_max_steps}: below "
+                         f"primitive_steps={config.primitive_steps}; the cap must be at least "
+                         "the budget (0: primitive_steps exactly)")
     if config.primitive_max_steps > MAX_ENV_STEPS:
         raise ValueError(f"primitive_max_steps = {config.primitive_max_steps} env steps: at "
                          f"most {MAX_ENV_STEPS:.0e}")

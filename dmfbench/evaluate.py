@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,7 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
 
 # More episodes than this in one evaluation is a typo (10,000 episodes: an hour of one core).
 MAX_EPISODES = 10_000
+MAX_EPISODE_SEED = 2**32 - 1
 
 
 def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
@@ -135,6 +137,9 @@ def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
     MP4, by suffix; needs the render extra and an OpenGL backend)."""
     if not 1 <= episodes <= MAX_EPISODES:
         raise ValueError(f"--episodes {episodes}: give 1 to {MAX_EPISODES:,}")
+    if not 0 <= seed <= MAX_EPISODE_SEED - episodes:  # episode i resets with seed + i
+        raise ValueError(f"--episode-seed {seed}: give 0 to {MAX_EPISODE_SEED - episodes:,} "
+                         "(gymnasium's seeds are 32-bit and unsigned)")
     if video is not None and video.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"--video {video}: give a .gif or .mp4 file")
     if video is not None:  # every part the video needs, before any episode runs
@@ -144,11 +149,23 @@ def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
         choose_gl_backend()
     model, env, record = load_trained(folder, env_name, render=video is not None)
     frames: list[Any] = []
+
+    def frame() -> None:
+        try:
+            frames.append(env.render())
+        except Exception as exc:  # MuJoCo raises plain errors when the GL context fails
+            from .render import RenderUnavailable
+
+            raise RenderUnavailable(f"--video {video}: rendering failed with MUJOCO_GL="
+                                    f"{os.environ.get('MUJOCO_GL')}: {exc}") from None
+
     try:
         results = rollouts(model, env, episodes, seed_base=seed, deterministic=deterministic,
-                           on_frame=(lambda: frames.append(env.render())) if video else None)
+                           on_frame=frame if video else None)
     finally:
-        env.close()
+        from .render import release
+
+        release(env)
     if video is not None:
         write_video(video, frames)
     return Evaluation(folder.name, record["task"], env_name or record["env"], deterministic,

@@ -154,8 +154,15 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
                           ("--envs", grid.envs), ("--seeds", grid.seeds)):
         if not names:  # "--methods ," would otherwise be a grid of nothing that "finished"
             raise ValueError(f"{option}: names nothing; give one or more, comma-separated")
+        twice = [name for i, name in enumerate(names) if name in names[:i]]
+        if twice:  # each job would be planned twice
+            raise ValueError(f"{option}: names {twice[0]} twice; give each once")
+    twice = [a for i, a in enumerate(grid.algos) if a in grid.algos[:i]]
+    if twice:
+        raise ValueError(f"--algos: names {twice[0]} twice; give each once")
     primitives: dict[str, Job] = {}
     runs: list[Job] = []
+    arms: dict[Path, str] = {}  # each run's folder -> the arm that planned it
     algos: Sequence[str | None] = list(grid.algos) or [None]
     for task, env, (arm, algo), seed in itertools.product(
             grid.tasks, grid.envs, itertools.product(grid.methods, algos), grid.seeds):
@@ -166,6 +173,10 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
         *needed, run = plan_run(spec, results, grid.libraries)
         for job in needed:
             primitives.setdefault(job.key, job)
+        if run.folder in arms:  # e.g. an arm whose options are the profile's own values
+            raise ValueError(f"--methods: {arms[run.folder]!r} and {arm!r} are the same run "
+                             f"({run.folder.name}); give each arm once")
+        arms[run.folder] = arm
         runs.append(run)
     # plan_run has left out the primitives nothing needs. For "seed", each seed's jobs keep
     # their relative order: its primitives (in the order runs first need them), then its runs.

@@ -7,15 +7,20 @@ their libraries are installed (``apt-get install libosmesa6`` gives OSMesa).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes.util
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 # A close view of the workspace, the way Fig. 4 shows the object on the table.
 CLOSE_CAMERA = {"distance": 1.1, "azimuth": 150.0, "elevation": -30.0}
+
+
+MIN_PIXELS, MAX_PIXELS = 16, 4096
 
 
 class RenderUnavailable(RuntimeError):
@@ -46,6 +51,22 @@ def choose_gl_backend() -> str:
                             "(apt-get install libosmesa6) or EGL, or set MUJOCO_GL")
 
 
+def release(env: Any) -> None:
+    """Close an env that renders and free its GL context now: left to the interpreter's exit,
+    MuJoCo's OSMesa context frees itself after its library is gone and prints a traceback."""
+    import gc
+
+    if env is None:
+        return
+    renderer = getattr(env.unwrapped, "mujoco_renderer", None)
+    with contextlib.suppress(Exception):  # a renderer that never started cannot close
+        env.close()
+    if renderer is not None:  # drop the viewers, so that their __del__ runs now
+        renderer._viewers.clear()
+        renderer.viewer = None
+    gc.collect()
+
+
 def camera(task: str) -> dict:
     """The close camera on a task's workspace."""
     from .envs import get_task
@@ -60,22 +81,30 @@ def camera(task: str) -> dict:
 def render_variant(task: str, name: str, path: Path, width: int = 640, height: int = 480,
                    seed: int = 0) -> Path:
     """Write a PNG of the variant after a seeded reset (goal marked in red)."""
+    for option, pixels in (("--width", width), ("--height", height)):
+        if not MIN_PIXELS <= pixels <= MAX_PIXELS:  # GLFW aborts the process on -5
+            raise ValueError(f"{option} {pixels}: give {MIN_PIXELS} to {MAX_PIXELS} pixels")
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"--episode-seed {seed}: give 0 to {2**32 - 1:,}")
+    from .envs import get_variant
+
+    variant = get_variant(task, name)  # an unknown name is a one-line error, before any GL
     choose_gl_backend()
     import gymnasium as gym
     from PIL import Image
 
-    from .envs import get_variant
-
-    env = gym.make(get_variant(task, name).gym_id, render_mode="rgb_array", width=width,
-                   height=height, default_camera_config=camera(task))
+    env = None
     try:
+        env = gym.make(variant.gym_id, render_mode="rgb_array", width=width, height=height,
+                       default_camera_config=camera(task))
         env.reset(seed=seed)
         frame = env.render()
     except Exception as exc:  # MuJoCo raises plain errors when the GL context fails
         raise RenderUnavailable(f"rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')}: "
-                                f"{exc}") from None
+                                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                                ) from None
     finally:
-        env.close()
+        release(env)
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(np.asarray(frame)).save(path)
     return path

@@ -138,7 +138,9 @@ def read_plan(results: Path) -> list[dict[str, Any]] | None:
         # A plan names folders inside its results folder; one naming any other place is not
         # one dmfbench wrote, and status never reads or locks through it.
         folder = Path(job["folder"])
-        if folder.is_absolute() or ".." in folder.parts or not folder.parts:
+        if folder.is_absolute():  # plans written before they named folders relatively
+            folder = Path(os.path.relpath(folder, results.absolute()))
+        if ".." in folder.parts or not folder.parts:
             raise ValueError(f"{path}: job folder {job['folder'][:80]!r} is outside the results "
                              "folder; delete the plan or run the grid again")
     return jobs
@@ -195,11 +197,13 @@ def _live_rate(folder: Path) -> float | None:
 
 def _entry_from_record(folder: Path) -> dict[str, Any]:
     record = _read_record_or_none(folder) or {}
-    return {"kind": "run", "folder": str(folder), "task": typed(record.get("task"), str) or "?",
-            "env": typed(record.get("env"), str) or "?",
-            "method": typed(record.get("method"), str) or "?",
-            "seed": typed(record.get("seed"), int) or "?",
-            "total_env_steps": _largest(record.get("planned_env_steps"))}
+    def field(name: str, kind: type) -> Any:
+        value = typed(record.get(name), kind)
+        return "?" if value is None else value
+
+    return {"kind": "run", "folder": str(folder), "task": field("task", str),
+            "env": field("env", str), "method": field("method", str),
+            "seed": field("seed", int), "total_env_steps": _largest(record.get("planned_env_steps"))}
 
 
 def _largest(steps: object) -> int:

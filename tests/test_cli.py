@@ -90,22 +90,35 @@ def test_grid_options_out_of_range_or_empty_are_one_line_errors(tmp_path) -> Non
     a real one, and nothing is written."""
     grid = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--out",
             str(tmp_path)]
-    for extra, message in ((["--workers", "0"], "--workers 0: give 1 or more"),
-                           (["--retries", "-1"], "--retries -1: give 0 (no retry) or more"),
-                           (["--gpus-per-run", "-0.5"], "--gpus-per-run -0.5: give 0 or more"),
+    for extra, message in ((["--workers", "0"], "--workers 0: give 1 to 4096"),
+                           (["--retries", "-1"], "--retries -1: give 0 (no retry) to 100"),
+                           (["--gpus-per-run", "-0.5"], "--gpus-per-run -0.5: give 0 to 64"),
+                           (["--gpus-per-run", "inf"], "--gpus-per-run inf: give 0 to 64"),
+                           (["--address", "auto"], "--address is an option of --backend ray"),
                            (["--ray-storage", "nfs"], "--ray-storage 'nfs'; valid: driver, shared"),
                            (["--backend", "slurm"], "--backend 'slurm'; valid: local, ray")):
         for dry in ([], ["--dry-run"]):
             result = runner.invoke(app, [*grid, *extra, *dry])
             assert result.exit_code == 2 and message in result.output, (extra, result.output)
             assert len(result.output.strip().splitlines()) == 1, result.output
-    for option in ("--methods", "--tasks", "--envs"):
-        result = runner.invoke(app, [*grid, option, ",", "--dry-run"])
-        assert result.exit_code == 2 and f"{option}: names nothing" in result.output
+    for option in ("--methods", "--tasks", "--envs", "--algos"):
+        for empty in (",", ""):
+            result = runner.invoke(app, [*grid, option, empty, "--dry-run"])
+            assert result.exit_code == 2 and f"{option}: names nothing" in result.output
+    for twice in (["--methods", "ddpg-her,ddpg-her"], ["--seeds", "0,0"]):
+        result = runner.invoke(app, [*grid, *twice, "--dry-run"])
+        assert result.exit_code == 2 and ("twice" in result.output or "no repeats" in result.output), \
+            result.output
+    for command in (["run", "-m", "ddpg-her", "-o", ""], ["report", "-o", ""],
+                    ["status", "-r", ""], ["grid", "-o", "", "--dry-run"],
+                    ["evaluate", "--run", ""]):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 2 and "empty; name a file or folder" in result.output, \
+            (command, result.output)
     for command in (["demo", "--out", str(tmp_path / "demo")],
                     ["primitives", "train", "--out", str(tmp_path)]):
         result = runner.invoke(app, [*command, "--workers", "-2"])
-        assert result.exit_code == 2 and "--workers -2: give 1 or more" in result.output
+        assert result.exit_code == 2 and "--workers -2: give 1 to 4096" in result.output
     assert list(tmp_path.iterdir()) == []
 
 
