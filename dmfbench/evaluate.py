@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,6 +111,13 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     config = config_from_dict(record["config"])
     method = parse_method(record["method"])
     spec = get_variant(record["task"], env_name or record["env"])
+    if (env_name is None or env_name == record["env"]) and isinstance(record.get("variant"), dict):
+        changed = _first_difference(record["variant"], json.loads(json.dumps(spec.to_dict())))
+        if changed:  # --variants redefined the run's own variant: other physics, same name
+            raise ValueError(
+                f"{folder}: trained on {record['task']}/{record['env']} as its record defines it; "
+                f"the {record['env']} registered now differs ({changed}); give the new "
+                "definition another name and evaluate on it with --env NAME")
     kwargs: dict[str, Any] = {}
     if render:
         kwargs = {"render_mode": "rgb_array", "width": size[0], "height": size[1],
@@ -123,6 +131,23 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     model = build_model(method, config, env, 0, (), "cpu", fused=fused)
     model.policy.load_state_dict(state, strict=True)
     return model, env, record
+
+
+def _first_difference(a: Any, b: Any, where: str = "") -> str:
+    """The first field where two JSON values differ, as ``object.mass 0.4 -> 0.8``; '' if none."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            found = _first_difference(a.get(key), b.get(key), f"{where}.{key}" if where else key)
+            if found:
+                return found
+        return ""
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            found = _first_difference(x, y, f"{where}[{i}]")
+            if found:
+                return found
+        return ""
+    return "" if a == b else f"{where} {a} -> {b}"
 
 
 # More episodes than this in one evaluation is a typo (10,000 episodes: an hour of one core).

@@ -204,7 +204,20 @@ def _restore_optimisers(model: OffPolicy, tensors: dict[str, torch.Tensor],
 
 def save_snapshot(model: OffPolicy, run_folder: Path, label: int, rows_sha256: str) -> Path:
     """Write a snapshot of ``model`` (and its env) after checkpoint ``label``; ``rows_sha256``
-    is the digest of the checkpoint rows up to it (``rundir.rows_digest``)."""
+    is the digest of the checkpoint rows up to it (``rundir.rows_digest``). A write that fails
+    (a full disk) is an ``OSError`` naming the snapshot's folder."""
+    try:
+        return _save_snapshot(model, run_folder, label, rows_sha256)
+    except SafetensorError as exc:
+        raise OSError(None, f"cannot write a snapshot into {run_folder}: {exc}") from None
+    except OSError as exc:
+        if str(run_folder) in str(exc):
+            raise
+        raise OSError(exc.errno, f"cannot write a snapshot into {run_folder}: "
+                                 f"{exc.strerror or exc}") from None
+
+
+def _save_snapshot(model: OffPolicy, run_folder: Path, label: int, rows_sha256: str) -> Path:
     folder = run_folder / f"state-{label}"
     if folder.is_symlink() or folder.is_file():
         folder.unlink()  # a link is removed, never followed: nothing outside the run is written

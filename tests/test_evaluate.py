@@ -80,3 +80,28 @@ def test_a_missing_video_writer_is_named_before_any_episode(tmp_path, monkeypatc
         evaluate_run(tmp_path / "no-such-run", video=tmp_path / "out.mp4")
     if real("imageio") is not None:
         check_video_writer(tmp_path / "out.gif")  # imageio alone suffices
+
+
+def test_a_redefined_variant_is_named_not_silently_evaluated(tmp_path: Path) -> None:
+    """A run trained on a user variant, evaluated where another file defines that name anew
+    (mass 0.8 where it trained on 0.4), would meet other physics under the same name: a
+    one-line error says so."""
+    import dataclasses
+
+    from dmfbench.envs import load_variants_file, register_variant
+
+    variants = tmp_path / "v.toml"
+    variants.write_text('[[variant]]\nname = "heavy"\ntask = "push"\nrole = "target"\n'
+                        'description = "a heavy box"\nobject = { mass = 0.4 }\n')
+    (trained,) = load_variants_file(variants)
+    folder, _ = execute(make_spec("ddpg-her", "push", "heavy", 0, "smoke", TINY), tmp_path,
+                        log=lambda _: None)
+    # What loading another file that defines "heavy" in a fresh process leaves registered.
+    register_variant(dataclasses.replace(trained, object=dataclasses.replace(
+        trained.object, mass=0.8)), replace=True)
+    try:
+        with pytest.raises(ValueError, match=r"object.mass 0.4 -> 0.8.*--env NAME"):
+            evaluate_run(folder, episodes=1)
+    finally:
+        register_variant(trained, replace=True)
+    assert evaluate_run(folder, episodes=1).episodes

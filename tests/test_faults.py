@@ -175,6 +175,22 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
     assert folder_state(tmp_path / other.run_id) == "failed"
 
 
+def test_a_full_disk_while_snapshotting_names_the_folder(tmp_path: Path, monkeypatch) -> None:
+    """numpy and safetensors report a full disk without a path: the error names the run."""
+    import errno
+
+    import dmfbench.snapshot as snapshot
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(snapshot.np, "savez", full_disk)
+    spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", LONGER)
+    with pytest.raises(OSError, match="No space left") as error:
+        execute(spec, tmp_path, log=lambda _: None)
+    assert f"cannot write a snapshot into {tmp_path / spec.run_id}" in str(error.value)
+
+
 def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
     from dmfbench.backends import LocalBackend
     from dmfbench.grid import GridSpec, plan, run_grid
