@@ -63,7 +63,8 @@ def read_bytes(path: Path, limit: int = MAX_RECORD_BYTES) -> bytes:
     finally:
         os.close(fd)
     if len(data) > limit:
-        raise RecordError(f"{path}: larger than {limit:,} bytes; no dmfbench record is")
+        raise RecordError(f"{path}: larger than {limit:,} bytes, the most dmfbench reads from "
+                          "a file of its kind")
     return data
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.envs.registration import EnvSpec
 
 from ..safe_io import RecordError, load_table
 from .layout import validate_layout
@@ -29,10 +30,12 @@ def register_variant(variant: VariantSpec, *, replace: bool = False) -> None:
         raise VariantError(f"variant {variant.name!r} of task {variant.task!r} already exists; "
                            "choose another name")
     _VARIANTS[key] = variant
-    if variant.gym_id in gym.registry:
-        del gym.registry[variant.gym_id]
-    gym.register(id=variant.gym_id, entry_point=ENTRY_POINT, kwargs={"variant": variant},
-                 max_episode_steps=get_task(variant.task).max_episode_steps)
+    # The spec as gym.register builds it, set directly: gym.register scans the whole registry
+    # for version clashes on every call (10,000 variants took 13 s), and an id of ours is
+    # namespaced and versioned once, so it has none.
+    gym.registry[variant.gym_id] = EnvSpec(
+        id=variant.gym_id, entry_point=ENTRY_POINT, kwargs={"variant": variant},
+        max_episode_steps=get_task(variant.task).max_episode_steps)
 
 
 def register_builtin() -> None:
@@ -90,12 +93,15 @@ def load_variants_file(path: str | Path) -> list[VariantSpec]:
     if not isinstance(entries, list) or not entries:
         raise VariantError(f"{path}: 'variant' must be a non-empty list of tables")
     specs: list[VariantSpec] = []
+    seen: set[tuple[str, str]] = set()
+    builtin = {(v.task, v.name) for v in builtin_variants()}
     for i, entry in enumerate(entries):
         spec = variant_from_dict(entry, str(path), f"variant[{i}]")
-        if any((s.task, s.name) == (spec.task, spec.name) for s in specs):
+        if (spec.task, spec.name) in seen:
             raise VariantError(f"{path}: variant[{i}].name: {spec.name!r} is defined twice for "
                                f"task {spec.task!r}; give each variant its own name")
-        if (spec.task, spec.name) in {(v.task, v.name) for v in builtin_variants()}:
+        seen.add((spec.task, spec.name))
+        if (spec.task, spec.name) in builtin:
             raise VariantError(f"{path}: variant {spec.name!r}.name: clashes with a built-in "
                                f"{spec.task} variant; choose another name")
         validate_layout(spec, get_task(spec.task), str(path))
