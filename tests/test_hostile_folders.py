@@ -7,6 +7,7 @@ delete anything outside the folders it was given."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -147,8 +148,8 @@ def _tree_digest(root: Path) -> dict[str, str]:
     return out
 
 
-@pytest.fixture
-def alarm() -> Iterator[None]:
+@contextlib.contextmanager
+def _time_bound() -> Iterator[None]:
     """Fail a command that hangs instead of hanging the suite."""
     def timeout(*_: object) -> None:
         raise TimeoutError(f"a command ran past {TIME_BOUND_S} s")
@@ -160,6 +161,12 @@ def alarm() -> Iterator[None]:
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.fixture
+def alarm() -> Iterator[None]:
+    with _time_bound():
+        yield
 
 
 def _commands(results: Path, out: Path) -> dict[str, list[str]]:
@@ -238,3 +245,144 @@ def test_run_on_a_hostile_partial_folder_finishes_with_the_right_result(
     else:
         lines = [ln for ln in result.output.splitlines() if ln.strip()]
         assert lines[-1].startswith("error:") and _folder(results, 2).name in lines[-1], where
+
+
+# ------------------------------------------------------------------------------ the fuzzer
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+# Every record file of the finished run (seed 1), the partial run (seed 2), the primitive and
+# the plan; the snapshot's parts and the MJCF cache are added where they exist.
+_FUZZ_FILES = [(1, n) for n in ("config.json", "checkpoints.csv", "timing.csv", "manifest.json",
+                                "model.json")] + \
+    [(2, n) for n in ("config.json", "checkpoints.csv", "progress.json", "state.json")] + \
+    [("p1", n) for n in ("config.json", "checkpoints.csv", "manifest.json")] + \
+    [(None, "grid.json")] + [(2, "state-snapshot"), ("cache", "mjcf")]
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**70, 2**70) |
+    st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner,
+                                                                 max_size=3),
+    max_leaves=8)
+
+
+@st.composite
+def _mutations(draw: st.DrawFn) -> tuple[object, str, str, object]:
+    owner, name = draw(st.sampled_from(_FUZZ_FILES))
+    kind = draw(st.sampled_from(["bytes", "truncate", "json value", "csv cell"]))
+    payload: object
+    if kind == "bytes":
+        payload = draw(st.binary(max_size=64))
+    elif kind == "truncate":
+        payload = draw(st.floats(0.0, 1.0))
+    elif kind == "json value":
+        payload = (draw(st.integers(0, 40)), draw(_json_values))
+    else:
+        payload = (draw(st.integers(0, 40)), draw(st.sampled_from(
+            ["", "nan", "inf", "-1", "1.5", "1e400", "x", "2147483648", "0", ",", '"'])))
+    return owner, name, kind, payload
+
+
+def _target_files(results: Path, owner: object, name: str) -> list[Path]:
+    if owner == "cache":
+        from dmfbench.envs.mjcf import cache_dir
+
+        return sorted(cache_dir().glob("push-env-1-*.xml"))
+    base = results if owner is None else _folder(results, owner)  # type: ignore[arg-type]
+    if name == "state-snapshot":
+        return sorted(p for p in base.glob("state-*/*") if p.is_file())
+    return [base / name] if (base / name).is_file() else []
+
+
+def _mutate(path: Path, kind: str, payload: object) -> None:
+    data = path.read_bytes()
+    if kind == "bytes":
+        path.write_bytes(payload)  # type: ignore[arg-type]
+    elif kind == "truncate":
+        path.write_bytes(data[: int(len(data) * payload)])  # type: ignore[operator]
+    elif kind == "json value":
+        index, value = payload  # type: ignore[misc]
+        try:
+            record = json.loads(data)
+        except ValueError:
+            path.write_bytes(json.dumps(value).encode())
+            return
+        slots = _json_slots(record)
+        if slots:
+            container, key = slots[index % len(slots)]
+            container[key] = value
+            path.write_text(json.dumps(record))
+        else:
+            path.write_text(json.dumps(value))
+    else:
+        index, cell = payload  # type: ignore[misc]
+        lines = data.decode("utf-8", "replace").splitlines()
+        if len(lines) > 1:
+            row = 1 + index % (len(lines) - 1)
+            cells = lines[row].split(",")
+            cells[index % len(cells)] = cell
+            lines[row] = ",".join(cells)
+        path.write_text("\n".join(lines) + "\n")
+
+
+def _json_slots(value: object) -> list[tuple[object, object]]:
+    out: list[tuple[object, object]] = []
+    stack = [value]
+    while stack:
+        item = stack.pop()
+        pairs = (item.items() if isinstance(item, dict) else
+                 enumerate(item) if isinstance(item, list) else ())
+        for key, child in pairs:
+            out.append((item, key))
+            stack.append(child)
+    return out
+
+
+def _domain_problems(out: Path) -> list[str]:
+    """Values a report published outside their domain."""
+    import csv
+
+    problems = []
+    for path in out.rglob("table.csv"):
+        for row in csv.DictReader(path.open()):
+            for key, value in row.items():
+                if "success" in (key or "") and value not in ("", None):
+                    number = float(value)
+                    if not 0.0 <= number <= 1.0:
+                        problems.append(f"{path.name}: {key} {value}")
+    return problems
+
+
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(mutation=_mutations())
+def test_fuzzed_records_never_break_a_command(pristine: Path, tmp_path_factory: pytest.TempPathFactory,
+                                              mutation: tuple[object, str, str, object]) -> None:
+    owner, name, kind, payload = mutation
+    tmp = tmp_path_factory.mktemp("fuzz")
+    results = tmp / "results"
+    shutil.copytree(pristine, results, symlinks=True)
+    for path in _target_files(results, owner, name):
+        _mutate(path, kind, payload)
+    sentinel = tmp / "sentinel"
+    sentinel.mkdir()
+    (sentinel / "precious.txt").write_text("precious")
+    before = _tree_digest(sentinel)
+    out = tmp / "out"
+    commands = _commands(results, out)
+    sets = [x for item in [*TINY, "epoch_steps=4"] for x in ("--set", item)]
+    commands["run"] = ["run", "-m", "ddpg-her", "-t", "push", "-e", "env-1", "--profile",
+                       "smoke", "--seed", "2", "-o", str(results), *sets]
+    with _time_bound():
+        for command, args in commands.items():
+            result = runner.invoke(app, args)
+            where = f"{command} after {kind} of {owner}/{name}: exit {result.exit_code}\n" \
+                    f"{result.output}"
+            assert result.exit_code in (0, 2, 3), where + repr(result.exception)
+            assert "Traceback" not in result.output, where
+    assert not _domain_problems(out)
+    assert _tree_digest(sentinel) == before
+    assert sorted(p.name for p in tmp.iterdir()) in (["out", "results", "sentinel"],
+                                                     ["results", "sentinel"])
