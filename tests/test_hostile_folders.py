@@ -355,7 +355,8 @@ def _domain_problems(out: Path) -> list[str]:
     return problems
 
 
-@settings(max_examples=30, deadline=None, derandomize=True,
+@settings(max_examples=int(os.environ.get("DMFBENCH_FUZZ_EXAMPLES", "30")), deadline=None,
+          derandomize=os.environ.get("DMFBENCH_FUZZ_EXAMPLES") is None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(mutation=_mutations())
 def test_fuzzed_records_never_break_a_command(pristine: Path, tmp_path_factory: pytest.TempPathFactory,

@@ -361,3 +361,40 @@ def test_a_primitive_library_folder_that_is_a_link_is_refused(tmp_path: Path,
     with pytest.raises(ValueError, match="is a link"):
         copy_primitive(source, tmp_path / "dest")
     assert _untouched(outside)
+
+
+@pytest.mark.parametrize("content", ["fifo", "binary", "digits", "deep toml", "deep yaml",
+                                     "yaml twice", "folder"])
+@pytest.mark.parametrize("option", ["--variants", "--config"])
+def test_variant_and_config_files_that_are_not_ours_are_one_line_errors(
+        tmp_path: Path, content: str, option: str) -> None:
+    """A pipe (once reported "not found", and a blocking read), a binary file, an integer of
+    5,000 digits, nesting 10,000 deep, a YAML key given twice (the last silently won), a folder:
+    each a one-line error naming the file, exit 2, nothing trained."""
+    import os
+
+    suffix = ".yaml" if "yaml" in content else ".toml"
+    path = tmp_path / f"input{suffix}"
+    if content == "fifo":
+        os.mkfifo(path)
+    elif content == "binary":
+        path.write_bytes(bytes(range(256)))
+    elif content == "digits":
+        path.write_text("[[variant]]\nname = 'x'\ntask = 'push'\nseed = " + "9" * 5000 + "\n"
+                        if option == "--variants" else "seed = " + "9" * 5000 + "\n")
+    elif content == "deep toml":
+        path.write_text("a = " + "[" * 10_000 + "]" * 10_000 + "\n")
+    elif content == "deep yaml":
+        path.write_text("a: " + "[" * 10_000 + "]" * 10_000 + "\n")
+    elif content == "yaml twice":
+        path.write_text("gamma: 0.9\ngamma: 0.5\n" if option == "--config" else
+                        "variant:\n- name: a\n  name: b\n")
+    else:
+        path.mkdir()
+    results = tmp_path / "results"
+    result = _invoke("run", "-m", "ddpg-her", "--profile", "smoke", "-o", str(results),
+                     option, str(path))
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert result.exit_code == 2 and len(lines) == 1, result.output
+    assert lines[0].startswith("error:") and str(path) in lines[0], result.output
+    assert not results.exists() or not any(results.iterdir())
