@@ -398,3 +398,26 @@ def test_variant_and_config_files_that_are_not_ours_are_one_line_errors(
     assert result.exit_code == 2 and len(lines) == 1, result.output
     assert lines[0].startswith("error:") and str(path) in lines[0], result.output
     assert not results.exists() or not any(results.iterdir())
+
+
+def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
+    """Options that were accepted and silently did nothing, or crashed: each a one-line error."""
+    from dmfbench.runs import execute, make_spec
+
+    results = tmp_path / "results"
+    folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
+                        log=lambda _: None)
+    for args, needle in (
+            (["export", "-r", str(results), "-o", str(tmp_path / "x"), "--profile", "quick"],
+             "no complete run"),
+            (["evaluate", "--run", str(folder), "-n", "1", "--episode-seed", "-1"],
+             "--episode-seed -1"),
+            (["envs", "render", "env-1", "--width", "-5", "-o", str(tmp_path / "x.png")],
+             "--width -5"),
+            (["run", "-m", "ddpg-her", "--profile", "smoke", "-o", str(results), "--set",
+              "primitive_max_steps=10"], "primitive_max_steps=10")):
+        result = _invoke(*args)
+        lines = [ln for ln in result.output.splitlines() if ln.strip()]
+        assert result.exit_code == 2 and len(lines) == 1 and needle in lines[0], (args,
+                                                                                 result.output)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.png").exists()
