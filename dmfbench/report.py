@@ -42,6 +42,7 @@ from .verdicts import (
     CONTRADICTED,
     NO_DATA,
     NO_DIFFERENCE,
+    NON_INFERIORITY_MARGIN,
     NOT_SUPPORTED,
     SUPPORTED,
     Verdict,
@@ -390,13 +391,17 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
         if not v.tests or v.status == NO_DATA:  # what is missing, or why it cannot decide
             lines.append(f"{head}: {v.evidence}")
             continue
-        weakest = max(v.tests, key=lambda t: (t.p_value, -t.difference))
+        # The weakest: a comparison that fails before any that holds, then the largest p.
+        weakest = max(v.tests, key=lambda t: (not t.significant, t.p_value, -t.difference))
         won = sum(t.significant for t in v.tests)
         interval = (f" [{weakest.ci_low:+.2f}, {weakest.ci_high:+.2f}]"
                     if np.isfinite(weakest.ci_low) else "")
-        text = (f"{won} of {len(v.tests)} comparisons significant at {v.alpha}; the weakest, "
+        judged = (f"non-inferior by the margin -{NON_INFERIORITY_MARGIN}: "
+                  f"{'yes' if weakest.significant else 'no'}"
+                  if weakest.kind == "non-inferiority" else p_text(weakest.p_value))
+        text = (f"{won} of {len(v.tests)} comparisons hold at {v.alpha}; the weakest, "
                 f"`{weakest.a}` - `{weakest.b}` at {weakest.where}: "
-                f"{weakest.difference:+.2f}{interval}, {p_text(weakest.p_value)}")
+                f"{weakest.difference:+.2f}{interval}, {judged}")
         if v.status == NO_DIFFERENCE:
             text = f"every score compared at the floor or equal; {text}"
         if v.opposite is not None:  # contradicted: the reversed comparison that shows it

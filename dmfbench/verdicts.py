@@ -28,6 +28,7 @@ success curve) where the claim is about learning speed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -71,13 +72,30 @@ class Test:
     cells: int
     pairs: int
     paired: bool
-    significant: bool
+    significant: bool  # the comparison holds: p <= ALPHA, or, for non-inferiority, CI low above
+    # "superiority" (A above B, p <= ALPHA) or "non-inferiority" (A at most
+    # NON_INFERIORITY_MARGIN below B: the interval's lower end above -margin)
+    kind: str = "superiority"
 
     @classmethod
     def of(cls, a: str, b: str, score: str, result: Comparison) -> Test:
         return cls(a, b, score, float(result.difference), float(result.ci_low),
                    float(result.ci_high), float(result.p_value), float(result.min_p_value),
                    result.cells, result.pairs, result.paired, result.significant())
+
+    @classmethod
+    def non_inferior(cls, a: str, b: str, score: str, result: Comparison) -> Test:
+        """A no more than the margin below B (the 95% interval's lower end above -margin)."""
+        return dataclasses.replace(cls.of(a, b, score, result), kind="non-inferiority",
+                                   significant=bool(result.ci_low >= -NON_INFERIORITY_MARGIN))
+
+    def __str__(self) -> str:
+        text = (f"{self.a} - {self.b} ({self.score}) {self.difference:+.3f} "
+                f"[{self.ci_low:+.3f}, {self.ci_high:+.3f}]")
+        if self.kind == "non-inferiority":
+            return (f"{text} non-inferiority: CI low {'above' if self.significant else 'below'} "
+                    f"-{NON_INFERIORITY_MARGIN}")
+        return f"{text} p={self.p_value:.4f}"
 
     @property
     def where(self) -> str:
@@ -199,16 +217,11 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
                             f"reach p <= {ALPHA} (smallest p {t.min_p_value:.3f}); need more "
                             f"seeds ({PAIRS_NEEDED} seed pairs over the cells compared)")
         return verdict
-    won = sum(t.significant for t in verdict.tests)
-    summary = "; ".join(f"{t.a} - {t.b} ({t.score}) {t.difference:+.3f} "
-                        f"[{t.ci_low:+.3f}, {t.ci_high:+.3f}] p={t.p_value:.4f}"
-                        for t in verdict.tests)
-    verdict.evidence = (f"{won} of {len(verdict.tests)} comparisons significant at "
-                        f"{ALPHA}: {summary}")
+    verdict.evidence = _tests_text(verdict.tests)
     point_ok, point_text = extra if extra is not None else (True, "")
     if point_text:
         verdict.evidence += f"; {point_text}"
-    if won == len(verdict.tests) and point_ok:
+    if all(t.significant for t in verdict.tests) and point_ok:
         verdict.status = SUPPORTED
     elif _flat(frame, task, envs, methods, {label for _, _, label in pairs}):
         verdict.status = NO_DIFFERENCE
@@ -218,6 +231,12 @@ def _judge(claim: str, task: str, frame: pd.DataFrame, scores_of: SeedScores,
         verdict.status = NOT_SUPPORTED
         _look_for_opposite(verdict, task, scores_of, envs, pairs, episodes)
     return verdict
+
+
+def _tests_text(tests: Sequence[Test]) -> str:
+    """How many of a verdict's comparisons hold, and each."""
+    won = sum(t.significant for t in tests)
+    return f"{won} of {len(tests)} comparisons hold at {ALPHA}: " + "; ".join(map(str, tests))
 
 
 def _look_for_opposite(verdict: Verdict, task: str, scores_of: SeedScores, envs: Sequence[str],
@@ -239,6 +258,34 @@ def _look_for_opposite(verdict: Verdict, task: str, scores_of: SeedScores, envs:
                              f"{strongest.difference:+.3f} [{strongest.ci_low:+.3f}, "
                              f"{strongest.ci_high:+.3f}] p={strongest.p_value:.4f} <= "
                              f"{ALPHA}/{len(pairs)}")
+
+
+def _add_non_inferiority(verdict: Verdict, frame: pd.DataFrame, scores_of: SeedScores,
+                         task: str, envs: Sequence[str], methods: Sequence[str],
+                         last: int) -> None:
+    """Claim (3)'s second half, "at least as good at the last checkpoint": DMF-3 no more than
+    the margin below DMF-2 there. The claim holds when both halves do; a failed half that the
+    scores can measure (not all at the floor) makes it not supported, whatever the first half's
+    scores allow."""
+    a, b = methods[1], methods[0]
+    first = verdict.tests[0]
+    test = Test.non_inferior(a, b, str(last), _compare(scores_of, task, a, b, last, envs,
+                                                       _episodes(frame)))
+    verdict.tests.append(test)
+    verdict.evidence = _tests_text(verdict.tests)
+    last_flat = _flat(frame, task, envs, methods, {last})
+    if first.significant and test.significant:
+        verdict.status = SUPPORTED
+    elif verdict.status == CONTRADICTED:
+        pass  # the opposite of its first half is shown: that stands
+    elif not test.significant and not last_flat:
+        verdict.status = NOT_SUPPORTED
+    elif verdict.status == NO_DIFFERENCE:
+        verdict.evidence = (f"every score compared at or below {FLOOR} success or all equal at "
+                            f"checkpoint {first.score}: this budget cannot tell the first half; "
+                            f"{verdict.evidence}")
+    else:
+        verdict.status = NOT_SUPPORTED
 
 
 def _every_cell_positive(frame: pd.DataFrame, task: str, envs: Sequence[str],
@@ -273,17 +320,8 @@ def judge(frame: pd.DataFrame, table_envs: Mapping[str, Sequence[str]]) -> list[
         third = _judge("(3) DMF-3 is ahead of DMF-2 at the first checkpoint and at least as good "
                        "at the last", task, frame, scores_of, envs, dmf_mgr,
                        [("dmf3-mgr", "dmf2-mgr", labels[0] if labels else None)])
-        if third.status not in (NO_DATA,) and labels:
-            final = _compare(scores_of, task, "dmf3-mgr", "dmf2-mgr", labels[-1], envs,
-                             _episodes(frame))
-            test = Test.of("dmf3-mgr", "dmf2-mgr", str(labels[-1]), final)
-            third.tests.append(test)
-            inferior = final.ci_low < -NON_INFERIORITY_MARGIN
-            third.evidence += (f"; at checkpoint {labels[-1]} DMF-3 - DMF-2 {final.difference:+.3f}"
-                               f", 95% CI low {final.ci_low:+.3f} (non-inferior when above "
-                               f"-{NON_INFERIORITY_MARGIN})")
-            if third.status == SUPPORTED and inferior:
-                third.status = NOT_SUPPORTED
+        if third.status != NO_DATA and labels:
+            _add_non_inferiority(third, frame, scores_of, task, envs, dmf_mgr, labels[-1])
         out.append(third)
         fig5 = FIG5_CELLS.get(task)
         if fig5:

@@ -131,7 +131,7 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     lines = (tmp_path / "out" / "verdicts.md").read_text().splitlines()
     mgr = next(line for line in lines if "(Push) (2)" in line)
     assert mgr.startswith("- **supported** (Push) (2) MGR improves DDPG-HER")
-    assert "1 of 1 comparisons significant at 0.05; the weakest, `ddpg-her-mgr` - `ddpg-her` " \
+    assert "1 of 1 comparisons hold at 0.05; the weakest, `ddpg-her-mgr` - `ddpg-her` " \
         "at the area under the curve: +0.1" in mgr
     fig5 = next(line for line in lines if "(Push) (4)" in line)
     assert fig5.startswith("- **not enough data**") and "dmf3 lacks env-1" in fig5

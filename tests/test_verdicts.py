@@ -184,6 +184,7 @@ def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> Non
     difference this budget can measure, though both rise later (the push table's case)."""
     frame = _frame({"dmf2-mgr": 0.9, "dmf3-mgr": 0.9}, spread=0.0, seed_effect=0.0)
     first = frame.label.min()
+    frame["success_rate"] = 0.9  # equal later: "at least as good at the last" holds
     frame.loc[frame.label == first, "success_rate"] = 0.04
     third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
     assert third.status == NO_DIFFERENCE, third.evidence
@@ -193,6 +194,20 @@ def test_a_floor_at_the_compared_checkpoint_is_no_difference_measurable() -> Non
     frame.loc[(frame.label == first) & (frame.method == "dmf2-mgr"), "success_rate"] = 0.5
     third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
     assert third.status == CONTRADICTED, third.evidence
+
+
+def test_claim_three_fails_when_its_last_checkpoint_half_measurably_fails() -> None:
+    """Both at the floor at the first checkpoint, but at the last DMF-3's interval reaches below
+    the non-inferiority margin: not supported (once labelled "no difference measurable"), and
+    its evidence counts both comparisons, as verdicts.json lists them."""
+    frame = _frame({"dmf2-mgr": 0.9, "dmf3-mgr": 0.85}, spread=0.1, seed_effect=0.0)
+    first = frame.label.min()
+    frame.loc[frame.label == first, "success_rate"] = 0.04
+    third = next(v for v in judge(frame, TABLE) if v.claim.startswith("(3)"))
+    assert third.status == NOT_SUPPORTED, third.evidence
+    assert len(third.tests) == 2 and third.tests[1].kind == "non-inferiority"
+    assert not third.tests[1].significant and third.tests[1].ci_low < -0.05
+    assert third.evidence.startswith("0 of 2 comparisons hold"), third.evidence
 
 
 def test_variant_b_is_judged_only_where_it_ran() -> None:
