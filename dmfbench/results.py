@@ -32,10 +32,13 @@ class ResultsError(ValueError):
 class Results:
     """Complete runs as a long table (one row per run and checkpoint) and what was skipped."""
 
-    frame: pd.DataFrame
+    frame: pd.DataFrame  # the trained checkpoints: what Table I, the curves and verdicts read
     skipped: list[tuple[str, str]] = field(default_factory=list)
     records: dict[str, dict] = field(default_factory=dict)
     root: Path | None = None  # the folder read, for messages
+    # Checkpoint 0 of the runs that recorded it: the initial policy before any update (a
+    # transferred policy's zero-shot skill); the same columns as ``frame``.
+    start: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=list(COLUMNS)))
 
 
 # What a record's names and its config's text values may hold: they become report labels, table
@@ -154,7 +157,10 @@ def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
         return None, record, "checkpoints.csv has empty or non-numeric values"
     table[list(VALUE_COLUMNS)] = numeric
     planned = [int(c) for c in record["config"]["checkpoints"]]
-    if sorted(table["label"].astype(int).tolist()) != sorted(planned):
+    # Checkpoint 0 (the initial policy) is recorded by runs since it was added; older records
+    # start at the first trained checkpoint.
+    if sorted(table["label"].astype(int).tolist()) not in (sorted(planned),
+                                                           sorted([0, *planned])):
         return None, record, "checkpoints.csv does not hold every planned checkpoint"
     for column in RUN_COLUMNS:
         table[column] = record.get(column, record.get("run_id"))
@@ -181,7 +187,9 @@ def load_results(root: Path) -> Results:
         records[folder.name] = record or {}
     frame = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
         columns=list(COLUMNS))
-    return Results(frame, skipped, records, root)
+    start = frame[frame["label"] == 0].reset_index(drop=True)
+    frame = frame[frame["label"] != 0].reset_index(drop=True)
+    return Results(frame, skipped, records, root, start)
 
 
 def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, str]:

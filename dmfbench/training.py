@@ -404,14 +404,8 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
     from .snapshot import save_snapshot
 
     config = run.config
-    for label, target in zip(config.checkpoints, config.checkpoint_steps()):
-        if label <= done_label:
-            continue
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
-                    reset_num_timesteps=False)
-        train_s += time.perf_counter() - t0
-        _check_finite(model)
+
+    def checkpoint(label: int) -> CheckpointResult:
         success, sparse_ret, mgr_ret = evaluate(model, eval_env, config.eval_episodes)
         row = CheckpointResult(label, int(model.num_timesteps), success, sparse_ret, mgr_ret,
                                config.eval_episodes, time.perf_counter() - start,
@@ -422,14 +416,31 @@ def _train_checkpoints(model: BaseAlgorithm, run: RunSpec, out: Path, eval_env: 
         model.logger.record("eval/mgr_return", mgr_ret)
         model.logger.dump(model.num_timesteps)
         RunFolder(out).write_rows(rows)
+        log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
+            f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR)"
+            + (f", {row.steps_per_s:.0f} env steps/s" if label else " (before any update)"))
+        return row
+
+    if not rows:
+        # Checkpoint 0: the initial policy, before any update (a transferred policy's skill on
+        # arrival, the zero-shot point). The evaluation env has its own seeds and the policy
+        # acts deterministically, so training draws the same numbers as without it.
+        checkpoint(0)
+    for label, target in zip(config.checkpoints, config.checkpoint_steps()):
+        if label <= done_label:
+            continue
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=max(target - model.num_timesteps, 0), callback=callbacks,
+                    reset_num_timesteps=False)
+        train_s += time.perf_counter() - t0
+        _check_finite(model)
+        checkpoint(label)
         stop = reached_stop(config, rows)
         if label != config.checkpoints[-1] and not stop:
             save_snapshot(model, out, label, rows_digest(rows))
-        log(f"checkpoint {label}: {row.env_steps} env steps, success {success:.3f}, "
-            f"return {sparse_ret:.1f} (sparse) / {mgr_ret:.1f} (MGR), "
-            f"{row.steps_per_s:.0f} env steps/s")
         if stop:
-            log(f"stopping: success {success:.3f} reached stop_success={config.stop_success}")
+            log(f"stopping: success {rows[-1].success_rate:.3f} reached "
+                f"stop_success={config.stop_success}")
             break
 
 

@@ -43,7 +43,7 @@ def test_dmf_with_mgr_trains_on_pick(tmp_path: Path) -> None:
     assert record["task"] == "pick" and record["status"] == "done"
     assert [p.split("/")[:3] for p in record["primitives"]] == [
         ["primitives", "pick", "p1"], ["primitives", "pick", "p2"]]
-    assert len(rows) == 4 and np.isfinite([r.mgr_return for r in rows]).all()
+    assert len(rows) == 5 and np.isfinite([r.mgr_return for r in rows]).all()
 
 
 def test_pick_joins_grids_and_table_one_without_further_edits(tmp_path: Path) -> None:

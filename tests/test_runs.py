@@ -26,20 +26,22 @@ from .conftest import TINY
 def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
     spec = make_spec(method, "push", "env-2", 0, "smoke", TINY)
     folder, rows = execute(spec, library, log=lambda _: None)
-    assert [r.label for r in rows] == [50, 100, 150, 200]
-    assert [r.env_steps for r in rows] == [100, 200, 300, 400]
+    # Checkpoint 0 is the initial policy, before any update.
+    assert [r.label for r in rows] == [0, 50, 100, 150, 200]
+    assert [r.env_steps for r in rows] == [0, 100, 200, 300, 400]
     assert all(0.0 <= r.success_rate <= 1.0 for r in rows)
     assert all(-50.0 <= r.sparse_return <= 0.0 for r in rows)
     record = json.loads((folder / "config.json").read_text())
     assert record["status"] == "done" and record["seed"] == 0
-    assert record["checkpoint_env_steps"] == {"50": 100, "100": 200, "150": 300, "200": 400}
+    assert record["checkpoint_env_steps"] == {"0": 0, "50": 100, "100": 200, "150": 300,
+                                              "200": 400}
     assert record["config"]["epoch_steps"] == 2 and record["code_version"]
     assert record["wall_s"] > 0 and record["versions"]["mujoco"]
     assert record["host"]["cpu"]  # the machine behind the wall time (/proc/cpuinfo names it)
     n_prims = parse_method(method).n_primitives
     assert len(record["primitives"]) == n_prims
     with (folder / "checkpoints.csv").open() as handle:
-        assert len(list(csv.DictReader(handle))) == 4
+        assert len(list(csv.DictReader(handle))) == 5
     assert (folder / "model.safetensors").is_file() and list((folder / "tb").iterdir())
 
 
@@ -171,7 +173,7 @@ def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
     thread.join()
     assert time.monotonic() - started >= 2.0
     assert any("being trained by another process; waiting" in m for m in messages)
-    assert len(rows) == len(spec.config.checkpoints) and (folder / "manifest.json").exists()
+    assert len(rows) == 1 + len(spec.config.checkpoints) and (folder / "manifest.json").exists()
 
 
 def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
@@ -192,3 +194,26 @@ def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
                     profile="smoke", overrides=TINY)
     kinds = [(j.kind, j.spec.seed) for j in plan(grid, tmp_path)]
     assert kinds == [("primitive", 1), ("primitive", 1), ("run", 0), ("run", 1)]
+
+
+def test_checkpoint_zero_changes_nothing_that_follows(tmp_path: Path, monkeypatch) -> None:
+    """Checkpoint 0 evaluates the initial policy before any update; without that evaluation
+    (skipped here) every later checkpoint is the same to the byte: it draws no number
+    training draws."""
+    import dmfbench.training as training
+
+    spec = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
+    with_zero, rows = execute(spec, tmp_path / "a", log=lambda _: None)
+    assert rows[0].label == 0 and rows[0].env_steps == 0
+    real = training.evaluate
+    calls: list[int] = []
+
+    def skip_the_first(model, env, episodes):
+        calls.append(model.num_timesteps)
+        return (0.0, 0.0, 0.0) if len(calls) == 1 else real(model, env, episodes)
+
+    monkeypatch.setattr(training, "evaluate", skip_the_first)
+    without, _ = execute(spec, tmp_path / "b", log=lambda _: None)
+    assert calls[0] == 0
+    later = lambda folder: (folder / "checkpoints.csv").read_text().splitlines()[2:]  # noqa: E731
+    assert later(with_zero) == later(without)
