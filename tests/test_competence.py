@@ -66,17 +66,18 @@ def test_training_stops_at_the_first_competent_checkpoint(tmp_path: Path,
     from dmfbench.rundir import RunFolder
     from dmfbench.runs import make_spec
 
-    script = iter([1.0, 0.2, 0.95, 0.0, 0.0, 0.0])
+    script = iter([0.0, 1.0, 0.2, 0.95, 0.0, 0.0, 0.0])  # checkpoint 0 first
     monkeypatch.setattr(training, "evaluate", lambda *_: (next(script), -1.0, -1.0))
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke",
                      [*TINY, "checkpoints=1,2,3,4,5,6", "stop_success=0.9", "stop_from=2"])
     out = tmp_path / spec.run_id
     rows = training.train_run(spec, out, log=lambda _: None)
-    assert [r.label for r in rows] == [1, 2, 3]
+    assert [r.label for r in rows] == [0, 1, 2, 3]
     folder = RunFolder(out)
     assert folder.is_complete(need_model=True)
     record = folder.read_record()
-    assert record["stopped_at"] == 3 and set(record["checkpoint_env_steps"]) == {"1", "2", "3"}
+    assert record["stopped_at"] == 3 and set(record["checkpoint_env_steps"]) == {"0", "1", "2",
+                                                                                "3"}
     assert not list(out.glob("state-*")) and not (out / "state.json").exists()
 
 
@@ -132,7 +133,8 @@ def test_primitives_list_says_whether_the_rule_was_met(tmp_path: Path,
     from dmfbench.cli import app
     from dmfbench.runs import make_spec
 
-    for variant, script in (("p1", [0.2, 0.95]), ("p2", [0.2, 0.3, 0.4])):
+    # Each script starts with checkpoint 0, the initial policy.
+    for variant, script in (("p1", [0.0, 0.2, 0.95]), ("p2", [0.0, 0.2, 0.3, 0.4])):
         scores = iter(script)
         monkeypatch.setattr(training, "evaluate", lambda *_, s=scores: (next(s), -1.0, -1.0))
         spec = make_spec("ddpg-her", "push", variant, 0, "smoke",
