@@ -10,11 +10,8 @@ import numpy as np
 import pandas as pd
 
 from .envs import TASK_SPECS
-from .methods import TABLE_METHODS
+from .methods import REPORT_ORDER, method_title
 
-METHOD_TITLES = {"ddpg-her": "DDPG-HER", "ddpg-her-mgr": "DDPG-HER + MGR",
-                 "dmf2-mgr": "DMF-2 + MGR", "dmf3-mgr": "DMF-3 + MGR", "tl": "TL",
-                 "tl-mgr": "TL + MGR", "dmf2": "DMF-2", "dmf3": "DMF-3"}
 # What an arm's options mean, in the words a legend or the demo's table uses; an option not
 # listed here is shown as it is written.
 OPTION_TITLES = {"dmf_critic_init=primitive": "critic from p1",
@@ -34,7 +31,7 @@ def arm_title(arm: str) -> str:
     # Options are joined by ", " (a value's own commas have no space: dmf_terms=sum,fc).
     options = [o.strip() for o in rest.rstrip("]").split(", ") if o.strip()] if rest else []
     words = [OPTION_TITLES.get(o.replace(" ", ""), o) for o in options]
-    return ", ".join([METHOD_TITLES.get(method, method), *words])
+    return ", ".join([method_title(method), *words])
 
 
 def paper_table() -> pd.DataFrame:
@@ -49,8 +46,8 @@ def task_title(task: str) -> str:
 
 
 def method_order(methods: list[str]) -> list[str]:
-    """Table I's methods, then Figs. 5-6's, then any other arm (an ablation) by name."""
-    known = [m for m in (*TABLE_METHODS, "tl", "tl-mgr", "dmf2", "dmf3") if m in methods]
+    """Arms in :data:`methods.REPORT_ORDER`, then any other arm (an ablation) by name."""
+    known = [m for m in REPORT_ORDER if m in methods]
     return known + sorted(m for m in methods if m not in known)
 
 
@@ -97,5 +94,5 @@ def steps_text(steps: int) -> str:
     return str(steps)
 
 
-__all__ = ["METHOD_TITLES", "OPTION_TITLES", "arm_title", "fmt", "md_text", "method_order",
+__all__ = ["OPTION_TITLES", "arm_title", "fmt", "md_text", "method_order",
            "p_text", "paper_table", "seeds_text", "steps_text", "task_title"]

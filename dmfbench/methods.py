@@ -36,6 +36,12 @@ class Method:
         return COMMON_SECTIONS + INIT_SECTIONS[self.init]
 
     @property
+    def title(self) -> str:
+        """The method as the paper's tables name it: "DDPG-HER + MGR", "DMF-3", "TL"."""
+        base = {"scratch": "DDPG-HER", "tl": "TL", "dmf": f"DMF-{self.n_primitives}"}[self.init]
+        return f"{base} + MGR" if self.uses_mgr else base
+
+    @property
     def description(self) -> str:
         """One line for ``dmfbench methods list``."""
         reward = "MGR reward (Eq. 4)" if self.uses_mgr else "sparse reward"
@@ -59,6 +65,16 @@ _DMF = re.compile(r"^dmf(\d+)(-mgr)?$")
 # What ``methods list`` shows; dmfN[-mgr] for other N are accepted too.
 LISTED = ("ddpg-her", "ddpg-her-mgr", "tl", "tl-mgr", "dmf2", "dmf3", "dmf2-mgr", "dmf3-mgr")
 TABLE_METHODS = ("ddpg-her", "ddpg-her-mgr", "dmf2-mgr", "dmf3-mgr")
+# The order reports list arms in: Table I's methods, then Figs. 5-6's, then any other by name.
+REPORT_ORDER = (*TABLE_METHODS, "tl", "tl-mgr", "dmf2", "dmf3")
+
+
+def method_title(name: str) -> str:
+    """:attr:`Method.title` of a method name; a name that is no method is shown as written."""
+    try:
+        return parse_method(name).title
+    except ValueError:
+        return name
 
 
 def parse_method(name: str, available_primitives: int | None = None) -> Method:

@@ -14,7 +14,6 @@ import pandas as pd
 
 from .comparisons import arm_comparisons, arms_markdown
 from .display import (
-    METHOD_TITLES,
     arm_title,
     fmt,
     md_text,
@@ -27,7 +26,7 @@ from .display import (
 )
 from .envs import TASK_SPECS, list_variants
 from .figures import plot_aggregate, plot_curves
-from .methods import TABLE_METHODS
+from .methods import TABLE_METHODS, method_title
 from .results import (
     ResultsError,
     ablation_label,
@@ -127,7 +126,7 @@ def table_markdown(cells: pd.DataFrame, methods: list[str], labels: list[int],
     rows = rows or table_envs(cells)
     titles = titles or {label: str(label) for label in labels}
     header = "| task | env | " + " | ".join(
-        f"{METHOD_TITLES.get(m, m)} {titles[label]}" for m in methods for label in labels) + " |"
+        f"{method_title(m)} {titles[label]}" for m in methods for label in labels) + " |"
     lines = [header, "|" + "---|" * (2 + len(methods) * len(labels))]
     for task, envs in rows.items():
         for env in envs:
@@ -235,7 +234,7 @@ def per_seed_markdown(frame: pd.DataFrame, rows: dict[str, list[str]],
 def seeds_markdown(cells: pd.DataFrame, methods: list[str],
                    rows: dict[str, list[str]]) -> str:
     """Seeds behind each Table I cell (the fewest over its checkpoints)."""
-    lines = ["| task | env | " + " | ".join(METHOD_TITLES.get(m, m) for m in methods) + " |",
+    lines = ["| task | env | " + " | ".join(method_title(m) for m in methods) + " |",
              "|" + "---|" * (2 + len(methods))]
     for task, envs in rows.items():
         for env in envs:
@@ -252,7 +251,7 @@ def table_latex(cells: pd.DataFrame, methods: list[str], labels: list[int],
     """Table I's layout in LaTeX (booktabs), as in the paper."""
     ncols = len(methods) * len(labels)
     spec = "c c " + " ".join("c" for _ in range(ncols))
-    heads = " & ".join(rf"\multicolumn{{{len(labels)}}}{{c}}{{ \textbf{{{METHOD_TITLES.get(m, m)}}} }}"
+    heads = " & ".join(rf"\multicolumn{{{len(labels)}}}{{c}}{{ \textbf{{{method_title(m)}}} }}"
                        for m in methods)
     subheads = " & ".join(str(label) for _ in methods for label in labels)
     lines = [r"\begin{tabular}{" + spec + "}", r"\toprule", f"& & {heads} \\\\ \\midrule",
