@@ -588,6 +588,29 @@ def primitives_list(results: ReadOpt = Path("results"), old_out: OldOutOpt = Non
     console.print(table)
 
 
+@primitives_app.command("zero-shot")
+@user_errors
+def primitives_zero_shot(results: ReadOpt = Path("results"), task: TaskOpt = "push",
+                         envs: GridEnvs = None,
+                         episodes: Annotated[int, typer.Option(
+                             "--episodes", "-n", help="episodes per primitive and target")] = 100
+                         ) -> None:
+    """Evaluate every primitive in the library on each target before any training there (the
+    transfer matrix) and record it in the results folder, where `report` reads it.
+
+    Example: dmfbench primitives zero-shot -r results/quick --task push -n 100
+    """
+    from .transfer import matrix_markdown, measure
+
+    targets = _split_list(envs, ["env-1", "env-2", "env-3"], "--envs")
+    if not 1 <= episodes <= 10_000:
+        raise ValueError(f"--episodes {episodes}: give 1 to 10,000")
+    path = measure(results, task, targets, episodes, log=lambda line: err_console.print(
+        escape(line), highlight=False))
+    typer.echo(matrix_markdown(results) or "")
+    typer.echo(f"recorded in {path}")
+
+
 def _parse_seeds(value: str) -> list[int]:
     from .runs import parse_seeds
 

@@ -37,6 +37,7 @@ from .results import (
 )
 from .safe_io import atomic_write_text, make_dir
 from .stats import mean_ci, probability_of_improvement, stratified_iqm_ci
+from .transfer import matrix_markdown
 from .verdicts import (
     CONTRADICTED,
     NO_DATA,
@@ -488,6 +489,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     records = [r for r in results.records.values() if r.get("profile") == profile]
     compute = compute_table(records, primitive_records(results_dir, profile))
     write("compute.md", compute_markdown(compute))
+    transfer = matrix_markdown(results_dir)  # where the folder records the zero-shot matrix
+    if transfer is not None:
+        write("transfer_matrix.md", transfer)
     seeds = sorted({int(s) for s in frame.seed.unique()})
     counts: dict[str, int] = {}
     for record in records:

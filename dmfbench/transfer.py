@@ -1,0 +1,125 @@
+"""The transfer matrix: each primitive's zero-shot success on every target variant.
+
+How much a learned policy already solves a new environment before any training there is what
+transfer is measured against: a target a primitive solves zero-shot leaves little to transfer.
+``measure`` evaluates every complete primitive of a library on the target variants (the runs'
+evaluation seeds, deterministic actions) and records the result in the results folder
+(``transfer/zero_shot.csv``, with ``zero_shot.json`` saying how, where and by which code it was
+measured), so that a report regenerates the matrix from records alone (``matrix_markdown``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import platform
+import re
+from collections.abc import Callable, Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pandas as pd
+
+from .rundir import RunFolder
+from .safe_io import atomic_write_text, load_json_object, make_dir, read_text
+
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+FOLDER = "transfer"
+TABLE, META = "zero_shot.csv", "zero_shot.json"
+COLUMNS = ("task", "primitive", "seed", "env", "episodes", "success_rate", "sparse_return",
+           "mgr_return")
+
+
+def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
+            log: Callable[[str], None] = lambda _: None) -> Path:
+    """Evaluate every complete primitive of ``task`` in ``results``' library on ``envs`` and
+    write the matrix's records; returns the table's path. Rows of other tasks already recorded
+    are kept."""
+    from .evaluate import evaluate_run
+    from .training import EVAL_SEED_BASE, code_version, cpu_model, isa_flags
+
+    folders = sorted(p.parent for p in (results / "primitives" / task).glob("*/*/config.json")
+                     if RunFolder(p.parent).is_complete(need_model=True))
+    if not folders:
+        raise ValueError(f"no complete {task} primitives with weights under "
+                         f"{results / 'primitives' / task} to evaluate")
+    rows = []
+    for folder in folders:
+        record = RunFolder(folder).read_record()
+        for env in envs:
+            result = evaluate_run(folder, env, episodes, True, EVAL_SEED_BASE)
+            rows.append({"task": task, "primitive": record["env"], "seed": record["seed"],
+                         "env": env, "episodes": episodes,
+                         "success_rate": round(result.success_rate, 6),
+                         "sparse_return": round(result.mean("sparse_return"), 6),
+                         "mgr_return": round(result.mean("mgr_return"), 6)})
+            log(f"{task}/{record['env']} s{record['seed']} on {env}: success "
+                f"{result.success_rate:.2f}")
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    earlier = read(results)
+    if earlier is not None:
+        table = pd.concat([earlier[earlier.task != task], table], ignore_index=True)
+    table = table.sort_values(["task", "primitive", "seed", "env"]).reset_index(drop=True)
+    out = make_dir(results / FOLDER, results)
+    atomic_write_text(out / TABLE, table.to_csv(index=False, lineterminator="\n"))
+    atomic_write_text(out / META, json.dumps({
+        "what": "each primitive's success on each target variant before any training there",
+        "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
+        "deterministic": True, "code_version": code_version(),
+        "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
+        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")},
+        indent=2, sort_keys=True))
+    return out / TABLE
+
+
+def read(results: Path) -> pd.DataFrame | None:
+    """The recorded matrix of a results folder, or None when it has none; a table that is not
+    one (columns, values out of their domain) is a one-line error naming it."""
+    path = results / FOLDER / TABLE
+    if not path.exists():
+        return None
+    try:
+        table = pd.read_csv(io.StringIO(read_text(path)))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ValueError(f"{path}: not a zero-shot table ({exc})") from None
+    missing = [c for c in COLUMNS if c not in table.columns]
+    if missing or not pd.to_numeric(table["success_rate"], errors="coerce").between(0, 1).all():
+        raise ValueError(f"{path}: not a zero-shot table (columns {list(COLUMNS)}, success in "
+                         "[0, 1])")
+    # Names become report text: variant-name characters only, as for run records.
+    for column in ("task", "primitive", "env"):
+        bad = [v for v in table[column].astype(str) if not _NAME.fullmatch(v)]
+        if bad:
+            raise ValueError(f"{path}: {column} {bad[0][:40]!r} may hold only letters, digits, "
+                             "- and _")
+    return table[list(COLUMNS)]
+
+
+def matrix_markdown(results: Path) -> str | None:
+    """Per task, a row per primitive and a column per target variant: the mean zero-shot
+    success over the primitive's seeds, with the lowest and highest seed; None without records."""
+    table = read(results)
+    if table is None or table.empty:
+        return None
+    meta = load_json_object(results / FOLDER / META) if (results / FOLDER / META).exists() else {}
+    lines = ["# Transfer matrix: zero-shot success of each primitive on each target", "",
+             f"Each primitive's deterministic policy on the target variant before any training "
+             f"there, {int(table.episodes.iloc[0])} episodes (seeds "
+             f"{meta.get('episode_seeds', '?')}, the runs' own evaluation seeds); mean over the "
+             "primitive's seeds, their lowest and highest in brackets. Measured by "
+             f"`dmfbench primitives zero-shot` at {str(meta.get('code_version', '?'))[:12]} on "
+             f"{(meta.get('host') or {}).get('cpu', '?')}.", ""]
+    for task, rows in table.groupby("task", sort=True):
+        envs = sorted(rows.env.unique())
+        lines += [f"## {task}", "", "| primitive | seeds | " + " | ".join(envs) + " |",
+                  "|---|---|" + "---|" * len(envs)]
+        for primitive, mine in rows.groupby("primitive", sort=True):
+            cells = []
+            for env in envs:
+                values = mine[mine.env == env].success_rate
+                cells.append(f"{values.mean():.2f} [{values.min():.2f}-{values.max():.2f}]"
+                             if len(values) else "–")
+            seeds = ",".join(str(s) for s in sorted(mine.seed.unique()))
+            lines.append(f"| {primitive} | {seeds} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,61 @@
+"""The transfer matrix: each primitive's zero-shot success on every target, measured into the
+results folder and reported from it."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from dmfbench.cli import app
+from dmfbench.runs import execute, make_spec
+from dmfbench.transfer import FOLDER, TABLE, matrix_markdown, read
+
+from .conftest import TINY
+
+runner = CliRunner()
+
+
+def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
+                                                            tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    shutil.copytree(library / "primitives", results / "primitives")
+    result = runner.invoke(app, ["primitives", "zero-shot", "-r", str(results), "-n", "2",
+                                 "--envs", "env-1,env-3"])
+    assert result.exit_code == 0, result.output
+    table = read(results)
+    assert table is not None and len(table) == 3 * 2  # p1-p3, seed 0, on two targets
+    assert set(table.primitive) == {"p1", "p2", "p3"} and set(table.env) == {"env-1", "env-3"}
+    assert table.episodes.eq(2).all() and table.success_rate.between(0, 1).all()
+    text = matrix_markdown(results)
+    assert text is not None and "| p1 | 0 |" in text and "env-3" in text
+    # The same primitive on its target gives what `evaluate` gives it there.
+    from dmfbench.evaluate import evaluate_run
+
+    p1 = next((results / "primitives" / "push" / "p1").iterdir())
+    assert table[(table.primitive == "p1") & (table.env == "env-1")].success_rate.iloc[0] == \
+        pytest.approx(evaluate_run(p1, "env-1", 2).success_rate)
+    # A report of the folder writes the matrix from the records alone.
+    execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
+            log=lambda _: None)
+    report = runner.invoke(app, ["report", "-r", str(results), "-o", str(tmp_path / "report")])
+    assert report.exit_code == 0, report.output
+    assert (tmp_path / "report" / "transfer_matrix.md").read_text() == text
+
+
+@pytest.mark.parametrize("content", ["task,primitive\n", "1.5", "<b>p1</b>"])
+def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: str) -> None:
+    folder = tmp_path / FOLDER
+    folder.mkdir()
+    row = "task,primitive,seed,env,episodes,success_rate,sparse_return,mgr_return\n"
+    if content == "1.5":
+        row += "push,p1,0,env-1,2,1.5,-1,-1\n"
+    elif content.startswith("<"):
+        row += f"push,{content},0,env-1,2,0.5,-1,-1\n"
+    else:
+        row = content
+    (folder / TABLE).write_text(row)
+    with pytest.raises(ValueError, match=r"zero_shot\.csv"):
+        read(tmp_path)
