@@ -178,6 +178,9 @@ def _commands(results: Path, out: Path) -> dict[str, list[str]]:
         "primitives list": ["primitives", "list", "-r", str(results)],
         "export": ["export", "-r", str(results), "-o", str(out / "export")],
         "evaluate": ["evaluate", "--run", str(finished), "-n", "1"],
+        "grid --dry-run": ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1",
+                           "--seeds", "3", "--profile", "smoke", "-o", str(results), "--dry-run",
+                           *[x for item in TINY for x in ("--set", item)]],
     }
 
 
