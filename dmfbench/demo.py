@@ -94,17 +94,20 @@ def arms(outcomes: Sequence[Outcome]) -> list[Arm]:
 
 def table(arms: list[Arm]) -> str:
     """Success at each checkpoint, one arm a row (Markdown)."""
-    lines, steps = [], None
+    lines = []
+    rows = {arm.title: {r.env_steps: r for r in RunFolder(arm.folder).rows()}
+            for arm in arms if arm.outcome != "failed"}
+    # Every checkpoint any arm has (an arm trained before checkpoint 0 was recorded lacks it).
+    steps = sorted({s for mine in rows.values() for s in mine})
     for arm in arms:
         if arm.outcome == "failed":
             lines.append(f"| {arm.title} | failed (see {arm.folder / 'errors.log'}) |")
             continue
-        rows = RunFolder(arm.folder).rows()
-        steps = steps or [r.env_steps for r in rows]
-        lines.append(f"| {arm.title} | " + " | ".join(f"{r.success_rate:.2f}" for r in rows)
-                     + " |")
-    head = "| arm | " + " | ".join(f"{s:,} env steps" for s in steps or []) + " |"
-    return "\n".join([head, "|" + "---|" * (1 + len(steps or [])), *lines]) + "\n"
+        mine = rows[arm.title]
+        lines.append(f"| {arm.title} | " + " | ".join(
+            f"{mine[s].success_rate:.2f}" if s in mine else "–" for s in steps) + " |")
+    head = "| arm | " + " | ".join("start" if s == 0 else f"{s:,} env steps" for s in steps) + " |"
+    return "\n".join([head, "|" + "---|" * (1 + len(steps)), *lines]) + "\n"
 
 
 # Two first-checkpoint success rates closer than this are "the same start" for the demo's line
@@ -118,7 +121,8 @@ def conclusion(arms: list[Arm]) -> str:
     done = [a for a in arms if a.outcome != "failed"]
     if len(done) < len(arms) or len(done) < 2:
         return "Some arms failed: the table cannot be read as a comparison."
-    first = {a.title: RunFolder(a.folder).rows()[0] for a in done}
+    # The first trained checkpoint (checkpoint 0, the start, is before any update).
+    first = {a.title: next(r for r in RunFolder(a.folder).rows() if r.label > 0) for a in done}
     scratch, tl = done[0], done[-1]
     low, high = first[scratch.title].success_rate, first[tl.title].success_rate
     steps = f"{first[scratch.title].env_steps:,} env steps"
