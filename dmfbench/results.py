@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from .rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder, refuse_inside_run
-from .safe_io import read_text, refuse_links
+from .safe_io import copy_file, make_dir, read_text, refuse_links
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -312,6 +312,13 @@ def export_results(source: Path, target: Path, profile: str | None = None,
             raise ResultsError(f"--profile {profile!r}: no complete run in {source} has it; "
                                f"present: {', '.join(present)}")
     written, left_out = [], []
+    from .transfer import FOLDER, META, TABLE
+
+    if (source / FOLDER / TABLE).is_file():  # the zero-shot matrix's records travel too
+        for name in (TABLE, META):
+            if (source / FOLDER / name).is_file():
+                copy_file(source / FOLDER / name, make_dir(target / FOLDER, target) / name)
+        written.append(target / FOLDER)
     for run, is_primitive in runs:
         problem = run.problems(need_model=is_primitive)
         if problem:

@@ -17,6 +17,7 @@ import re
 from collections.abc import Callable, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -61,15 +62,22 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
         table = pd.concat([earlier[earlier.task != task], table], ignore_index=True)
     table = table.sort_values(["task", "primitive", "seed", "env"]).reset_index(drop=True)
     out = make_dir(results / FOLDER, results)
-    atomic_write_text(out / TABLE, table.to_csv(index=False, lineterminator="\n"))
-    atomic_write_text(out / META, json.dumps({
+    meta = _meta(results)
+    meta[task] = {
         "what": "each primitive's success on each target variant before any training there",
         "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
         "deterministic": True, "code_version": code_version(),
         "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
-        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")},
-        indent=2, sort_keys=True))
+        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    atomic_write_text(out / TABLE, table.to_csv(index=False, lineterminator="\n"))
+    atomic_write_text(out / META, json.dumps(meta, indent=2, sort_keys=True))
     return out / TABLE
+
+
+def _meta(results: Path) -> dict[str, Any]:
+    """How each task's rows were measured, by task (``zero_shot.json``)."""
+    path = results / FOLDER / META
+    return load_json_object(path) if path.exists() else {}
 
 
 def read(results: Path) -> pd.DataFrame | None:
@@ -95,23 +103,33 @@ def read(results: Path) -> pd.DataFrame | None:
     return table[list(COLUMNS)]
 
 
+def _text(value: object) -> str:
+    """A value read from a record as report text: plain characters only."""
+    text = str(value) if value is not None else "?"
+    return text if re.fullmatch(r"[A-Za-z0-9 _.:+()/-]{1,80}", text) else "?"
+
+
 def matrix_markdown(results: Path) -> str | None:
     """Per task, a row per primitive and a column per target variant: the mean zero-shot
     success over the primitive's seeds, with the lowest and highest seed; None without records."""
     table = read(results)
     if table is None or table.empty:
         return None
-    meta = load_json_object(results / FOLDER / META) if (results / FOLDER / META).exists() else {}
+    meta = _meta(results)
     lines = ["# Transfer matrix: zero-shot success of each primitive on each target", "",
-             f"Each primitive's deterministic policy on the target variant before any training "
-             f"there, {int(table.episodes.iloc[0])} episodes (seeds "
-             f"{meta.get('episode_seeds', '?')}, the runs' own evaluation seeds); mean over the "
-             "primitive's seeds, their lowest and highest in brackets. Measured by "
-             f"`dmfbench primitives zero-shot` at {str(meta.get('code_version', '?'))[:12]} on "
-             f"{(meta.get('host') or {}).get('cpu', '?')}.", ""]
+             "Each primitive's deterministic policy on the target variant before any training "
+             "there, on the runs' own evaluation seeds; mean over the primitive's seeds, their "
+             "lowest and highest in brackets (`dmfbench primitives zero-shot`).", ""]
     for task, rows in table.groupby("task", sort=True):
         envs = sorted(rows.env.unique())
-        lines += [f"## {task}", "", "| primitive | seeds | " + " | ".join(envs) + " |",
+        found = meta.get(str(task))
+        how: dict[str, Any] = found if isinstance(found, dict) else {}
+        lines += [f"## {task}", "",
+                  f"{int(rows.episodes.iloc[0])} episodes a cell (seeds "
+                  f"{_text(how.get('episode_seeds'))}), measured {_text(how.get('measured_at'))} "
+                  f"at {_text(how.get('code_version'))} on "
+                  f"{_text((how.get('host') or {}).get('cpu'))}.", "",
+                  "| primitive | seeds | " + " | ".join(envs) + " |",
                   "|---|---|" + "---|" * len(envs)]
         for primitive, mine in rows.groupby("primitive", sort=True):
             cells = []

@@ -24,7 +24,7 @@ TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measur
 
 def _run_folders(profile: str) -> list[Path]:
     root = ROOT / profile
-    return [p for p in root.iterdir() if p.is_dir() and p.name != "primitives"] \
+    return [p for p in root.iterdir() if p.is_dir() and p.name not in ("primitives", "transfer")] \
         if root.is_dir() else []
 
 
@@ -42,7 +42,9 @@ def test_committed_records_verify_and_regenerate_their_report(tmp_path: Path) ->
             continue
         report = write_report(ROOT / name, tmp_path / name, profile=profile)
         assert not report.skipped, report.skipped
-        for text in TEXT_FILES:
+        # The transfer matrix where the folder records one (transfer/zero_shot.csv).
+        extra = ("transfer_matrix.md",) if (ROOT / name / "transfer").is_dir() else ()
+        for text in (*TEXT_FILES, *extra):
             assert (tmp_path / name / text).read_text() == (committed / text).read_text(), text
 
 
