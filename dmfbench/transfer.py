@@ -21,6 +21,7 @@ from typing import Any
 
 import pandas as pd
 
+from .display import task_title
 from .rundir import RunFolder
 from .safe_io import atomic_write_text, load_json_object, make_dir, read_text
 
@@ -116,7 +117,8 @@ def matrix_markdown(results: Path) -> str | None:
     if table is None or table.empty:
         return None
     meta = _meta(results)
-    lines = ["# Transfer matrix: zero-shot success of each primitive on each target", "",
+    # No headings: the text is quoted inside other documents.
+    lines = ["**Transfer matrix**: zero-shot success of each primitive on each target. "
              "Each primitive's deterministic policy on the target variant before any training "
              "there, on the runs' own evaluation seeds; mean over the primitive's seeds, their "
              "lowest and highest in brackets (`dmfbench primitives zero-shot`).", ""]
@@ -124,7 +126,7 @@ def matrix_markdown(results: Path) -> str | None:
         envs = sorted(rows.env.unique())
         found = meta.get(str(task))
         how: dict[str, Any] = found if isinstance(found, dict) else {}
-        lines += [f"## {task}", "",
+        lines += [f"*{task_title(str(task))}*: "
                   f"{int(rows.episodes.iloc[0])} episodes a cell (seeds "
                   f"{_text(how.get('episode_seeds'))}), measured {_text(how.get('measured_at'))} "
                   f"at {_text(how.get('code_version'))} on "

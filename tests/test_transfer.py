@@ -30,7 +30,7 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
     assert set(table.primitive) == {"p1", "p2", "p3"} and set(table.env) == {"env-1", "env-3"}
     assert table.episodes.eq(2).all() and table.success_rate.between(0, 1).all()
     text = matrix_markdown(results)
-    assert text is not None and "| p1 | 0 |" in text and "env-3" in text
+    assert text is not None and "| p1 | 0 |" in text and "env-3" in text and "\n#" not in text
     # The same primitive on its target gives what `evaluate` gives it there.
     from dmfbench.evaluate import evaluate_run
 
