@@ -77,3 +77,30 @@ def test_missing_osmesa_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert result.exit_code == 2
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "MUJOCO_GL=osmesa" in lines[0] and "libosmesa6" in lines[0]
+
+
+def test_a_gl_backend_that_cannot_start_is_one_line(tmp_path: Path, library: Path) -> None:
+    """A backend MuJoCo cannot start here (GLFW without a display) once raised mujoco.FatalError
+    from `render --run`, `evaluate --video` and `envs render`: each is now a one-line error,
+    exit 2, with no file written."""
+    from dmfbench.runs import execute, make_spec
+
+    from .conftest import TINY
+
+    folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), library,
+                        log=lambda _: None)
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "PYOPENGL_PLATFORM")}
+    env["MUJOCO_GL"] = "glfw"
+    for args in (["render", "--run", str(folder), "-o", str(tmp_path / "r.gif")],
+                 ["evaluate", "--run", str(folder), "-n", "1", "--video", str(tmp_path / "e.gif")],
+                 ["envs", "render", "env-1", "-o", str(tmp_path / "v.png")]):
+        result = subprocess.run([sys.executable, "-m", "dmfbench.cli", *args], capture_output=True,
+                                text=True, timeout=300, env=env)
+        if result.returncode == 0:
+            pytest.skip("GLFW renders here")
+        assert result.returncode == 2, result.stderr
+        assert "Traceback" not in result.stderr and "rendering failed" in result.stderr, \
+            result.stderr
+        errors = [ln for ln in result.stderr.splitlines() if ln.startswith("error:")]
+        assert len(errors) == 1, result.stderr
+    assert not list(tmp_path.iterdir())
