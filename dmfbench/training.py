@@ -12,6 +12,7 @@ import functools
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import time
@@ -120,6 +121,18 @@ def isa_flags() -> list[str]:
                 flags = set(line.split(":", 1)[1].split())
                 return [f for f in wanted if f in flags]
     return []
+
+
+@functools.cache
+def blas_version() -> str:
+    """The BLAS torch's CPU GEMMs run on, as its build names it (MKL's version line, or the
+    BLAS_INFO build setting): a float result depends on it as much as on the CPU."""
+    config = torch.__config__.show()
+    for line in config.splitlines():
+        if "Math Kernel Library" in line or "OpenBLAS" in line:
+            return line.strip(" -")
+    found = re.search(r"BLAS_INFO=([^,\s]+)", config)
+    return found.group(1) if found else "unknown"
 
 
 @functools.cache
@@ -328,7 +341,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "code_version": code_version(),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__,
-                     "mujoco": mujoco.__version__},
+                     "mujoco": mujoco.__version__, "blas": blas_version()},
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "cpu": cpu_model(), "isa": isa_flags(), "node": platform.node(),
                  "torch_threads": torch.get_num_threads()},

@@ -38,6 +38,7 @@ def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
     assert record["config"]["epoch_steps"] == 2 and record["code_version"]
     assert record["wall_s"] > 0 and record["versions"]["mujoco"]
     assert record["host"]["cpu"]  # the machine behind the wall time (/proc/cpuinfo names it)
+    assert record["versions"]["blas"] and record["host"]["torch_threads"] == 1
     n_prims = parse_method(method).n_primitives
     assert len(record["primitives"]) == n_prims
     with (folder / "checkpoints.csv").open() as handle:
