@@ -85,6 +85,8 @@ def _as_test(command: str, workspace: Path) -> list[str]:
         out += [x for item in TINY for x in ("--set", item)]
     if command.startswith(PLANNED_ONLY):
         out.append("--dry-run")
+    if out[:2] == ["primitives", "zero-shot"]:
+        out += ["-n", "2"]  # two episodes a cell, not a hundred
     given = any(a in ("-o", "--out", "-r", "--results") for a in out)
     if trains and not given:
         out += ["-o", results]
