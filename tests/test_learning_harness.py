@@ -39,7 +39,8 @@ def test_curves_per_seed_resume_and_replot(tmp_path: Path,
     curves = pd.read_csv(tmp_path / "out" / f"{name}.csv")
     # One row per seed and checkpoint, at the env steps asked for.
     assert sorted(curves.seed.unique()) == [0, 1]
-    assert curves.groupby("seed").env_steps.apply(list).tolist() == [[100, 200], [100, 200]]
+    # Checkpoint 0 (the initial policy) first.
+    assert curves.groupby("seed").env_steps.apply(list).tolist() == [[0, 100, 200], [0, 100, 200]]
     assert curves.success_rate.between(0, 1).all()
     summary = (tmp_path / "out" / f"{name}_summary.md").read_text().splitlines()
     assert len(summary) == 2 + 2 and summary[2].startswith("| 0 |")
