@@ -26,17 +26,24 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
                                  "--envs", "env-1,env-3"])
     assert result.exit_code == 0, result.output
     table = read(results)
-    assert table is not None and len(table) == 3 * 2  # p1-p3, seed 0, on two targets
+    # Every complete primitive of the library (p1-p3 at seed 0, and whatever other tests of the
+    # session added), on each of the two targets.
+    from dmfbench.rundir import RunFolder
+
+    complete = [p.parent for p in (results / "primitives" / "push").glob("*/*/config.json")
+                if RunFolder(p.parent).is_complete(need_model=True)]
+    assert table is not None and len(table) == 2 * len(complete) >= 3 * 2
     assert set(table.primitive) == {"p1", "p2", "p3"} and set(table.env) == {"env-1", "env-3"}
     assert table.episodes.eq(2).all() and table.success_rate.between(0, 1).all()
     text = matrix_markdown(results)
-    assert text is not None and "| p1 | 0 |" in text and "env-3" in text and "\n#" not in text
+    assert text is not None and "| p1 | 0" in text and "env-3" in text and "\n#" not in text
     # The same primitive on its target gives what `evaluate` gives it there.
     from dmfbench.evaluate import evaluate_run
 
-    p1 = next((results / "primitives" / "push" / "p1").iterdir())
-    assert table[(table.primitive == "p1") & (table.env == "env-1")].success_rate.iloc[0] == \
-        pytest.approx(evaluate_run(p1, "env-1", 2).success_rate)
+    p1 = next(p for p in complete if p.parent.name == "p1")
+    seed = RunFolder(p1).read_record()["seed"]
+    mine = table[(table.primitive == "p1") & (table.env == "env-1") & (table.seed == seed)]
+    assert mine.success_rate.iloc[0] == pytest.approx(evaluate_run(p1, "env-1", 2).success_rate)
     # A report of the folder writes the matrix from the records alone.
     execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
             log=lambda _: None)
