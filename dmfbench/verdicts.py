@@ -274,17 +274,16 @@ def _add_non_inferiority(verdict: Verdict, frame: pd.DataFrame, scores_of: SeedS
     verdict.tests.append(test)
     verdict.evidence = _tests_text(verdict.tests)
     last_flat = _flat(frame, task, envs, methods, {last})
+    # A claim contradicted on its first half stays so: the opposite is shown.
     if first.significant and test.significant:
         verdict.status = SUPPORTED
-    elif verdict.status == CONTRADICTED:
-        pass  # the opposite of its first half is shown: that stands
-    elif not test.significant and not last_flat:
+    elif not test.significant and not last_flat and verdict.status != CONTRADICTED:
         verdict.status = NOT_SUPPORTED
     elif verdict.status == NO_DIFFERENCE:
         verdict.evidence = (f"every score compared at or below {FLOOR} success or all equal at "
                             f"checkpoint {first.score}: this budget cannot tell the first half; "
                             f"{verdict.evidence}")
-    else:
+    elif verdict.status != CONTRADICTED:
         verdict.status = NOT_SUPPORTED
 
 
