@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.sac.policies import SACPolicy
-from stable_baselines3.td3.policies import TD3Policy
+from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
 from .normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
@@ -219,9 +219,19 @@ class GoalTD3Policy(_CheapModeSwitch, TD3Policy):
         first = next(iter(space.spaces))
         vectorized = np.ndim(observation[first]) > len(space[first].shape or ())
         with torch.no_grad():
-            obs = {k: torch.as_tensor(v, device=self.device).reshape((-1, *(space[k].shape or ())))
+            # SB3's ``self.device`` walks every module; the normaliser lives with the weights.
+            device = self.obs_normalizer.mean.device
+            obs = {k: torch.as_tensor(v, device=device).reshape((-1, *(space[k].shape or ())))
                    for k, v in observation.items()}
-            actions = self._predict(obs, deterministic=deterministic)
+            actor = self.actor
+            if type(actor).forward is Actor.forward and \
+                    isinstance(actor.features_extractor, GoalObsExtractor):
+                # SB3's Actor.forward is mu(extract_features(obs)), whose preprocessing of a
+                # Box observation is the float() cast GoalObsExtractor does itself: call the
+                # two parts directly (TD3's actor is deterministic either way).
+                actions = actor.mu(actor.features_extractor(obs))
+            else:
+                actions = self._predict(obs, deterministic=deterministic)
         shape = self.action_space.shape or ()
         out = actions.cpu().numpy().reshape((-1, *shape))
         assert isinstance(self.action_space, spaces.Box)

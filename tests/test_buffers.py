@@ -1,10 +1,12 @@
-"""HerBuffer draws exactly SB3's HerReplayBuffer minibatches, before and after the buffer wraps."""
+"""HerBuffer draws exactly SB3's HerReplayBuffer minibatches (the same numbers, dtypes and
+shapes, plain and MGR), before and after the buffer wraps."""
 
 from __future__ import annotations
 
 import copy
 
 import numpy as np
+import pytest
 import torch
 from stable_baselines3 import HerReplayBuffer
 
@@ -24,18 +26,21 @@ def _same_samples(fast: HerBuffer) -> None:
         np.random.seed(seed)
         b = [plain.sample(64) for _ in range(3)]
         for x, y in zip(a, b):
+            pairs = [(x.actions, y.actions), (x.rewards, y.rewards), (x.dones, y.dones)]
             for key in x.observations:
-                assert torch.equal(x.observations[key], y.observations[key])
-                assert torch.equal(x.next_observations[key], y.next_observations[key])
-            assert torch.equal(x.actions, y.actions)
-            assert torch.equal(x.rewards, y.rewards)
-            assert torch.equal(x.dones, y.dones)
+                pairs += [(x.observations[key], y.observations[key]),
+                          (x.next_observations[key], y.next_observations[key])]
+            for ours, theirs in pairs:
+                assert ours.dtype == theirs.dtype and ours.shape == theirs.shape
+                assert torch.equal(ours, theirs)
 
 
-def test_her_buffer_matches_sb3_and_tracks_new_data() -> None:
+@pytest.mark.parametrize("method", ["ddpg-her", "ddpg-her-mgr"])
+def test_her_buffer_matches_sb3_and_tracks_new_data(method: str) -> None:
     config = apply_overrides(get_profile("smoke"), ["buffer_size=420", "learning_starts=100"])
-    model = build_model(parse_method("ddpg-her"), config,
-                        make_env("push", "p1", config, mgr=False, noise_std=0.0), seed=0)
+    parsed = parse_method(method)
+    model = build_model(parsed, config, make_env("push", "p1", config, mgr=parsed.uses_mgr,
+                                                 noise_std=0.0), seed=0)
     buffer = model.replay_buffer
     assert isinstance(buffer, HerBuffer)
     model.learn(300)
