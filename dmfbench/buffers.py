@@ -62,6 +62,7 @@ class HerBuffer(HerReplayBuffer):
         envs = np.concatenate((real_env, virtual_env))
         obs = {key: value[rows, envs] for key, value in self.observations.items()}
         next_obs = {key: value[rows, envs] for key, value in self.next_observations.items()}
+        infos: Any
         if self.copy_info_dict:
             infos = copy.deepcopy(self.infos[virtual_batch, virtual_env])
         else:
