@@ -1,4 +1,4 @@
-"""Calibration of the report's statistics on simulated results (``dmfbench.simulate``): coverage
+"""Calibration of the report's statistics on simulated results (``dmfbench.analysis.simulate``): coverage
 of the per-cell intervals, the verdicts' false-positive rate when methods do not differ, and their
 power when they do. Writes ``docs/STATISTICS.md``.
 
@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from dmfbench.simulate import bimodal_coverage, coverage, status_counts
-from dmfbench.stats import mean_ci
-from dmfbench.verdicts import CONTRADICTED, SUPPORTED
+from dmfbench.analysis.simulate import bimodal_coverage, coverage, status_counts
+from dmfbench.analysis.stats import mean_ci
+from dmfbench.analysis.verdicts import CONTRADICTED, SUPPORTED
 
 
 def percentile_bootstrap(values: np.ndarray, episodes: int) -> tuple[float, float, float]:
@@ -85,7 +85,7 @@ def main() -> None:
     start = time.time()
     lines = ["# Calibration of the report's statistics", "",
              f"Measured by `python benchmarks/calibration.py --trials {args.trials}` on simulated "
-             "results (`dmfbench/simulate.py`: per-seed true success drawn from a Beta "
+             "results (`dmfbench/analysis/simulate.py`: per-seed true success drawn from a Beta "
              "distribution, binomial evaluation episodes, a seed effect shared across methods).",
              "", "## Coverage of the per-cell 95% interval (mean over seeds)", "",
              f"Share of {args.trials} simulated cells whose interval covers the true mean.", "",

@@ -22,14 +22,15 @@ import pandas as pd
 
 def run_seed(args: argparse.Namespace, seed: int) -> pd.DataFrame:
     """Train one seed and return its curve."""
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     labels = list(range(1, args.steps // args.every + 1))
     overrides = [f"epoch_steps={args.every}", f"checkpoints={','.join(map(str, labels))}",
                  f"eval_episodes={args.eval_episodes}", *args.set]
     spec = make_spec(args.method, args.task, args.env, seed, args.profile, overrides)
     if args.no_train:
-        from dmfbench.rundir import RunFolder
+        from dmfbench.experiments.rundir import RunFolder
 
         folder = Path(args.results) / spec.run_id
         rows = RunFolder(folder).rows() if (folder / "checkpoints.csv").exists() else []
@@ -121,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-train", action="store_true",
                         help="only plot what the run folders hold (partial runs included)")
     args = parser.parse_args(argv)
-    from dmfbench.runs import parse_seeds
+    from dmfbench.experiments.runs import parse_seeds
 
     try:
         args.seeds = parse_seeds(",".join(args.seeds) if len(args.seeds) > 1 else args.seeds[0])

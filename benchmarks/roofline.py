@@ -105,10 +105,10 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     import torch
 
     import dmfbench  # noqa: F401
-    from dmfbench.config import apply_overrides, get_profile
-    from dmfbench.methods import parse_method
-    from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import build_model, make_env, untrained_primitives
+    from dmfbench.rl.config import apply_overrides, get_profile
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.normalize import NormalizerCallback
+    from dmfbench.rl.training import build_model, make_env, untrained_primitives
 
     torch.set_num_threads(1)
     config = apply_overrides(get_profile(profile), overrides or {})
@@ -124,7 +124,7 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     # The GEMMs as the eager update runs them (a compiled graph runs the same ones).
     shapes = record_gemms(lambda: model.gradient_step(batch))
     if config.learner == "compiled":
-        from dmfbench.training import compile_cache
+        from dmfbench.rl.training import compile_cache
 
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()

@@ -28,7 +28,11 @@ TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_sta
 TRAIN = """
 import json, sys
 from pathlib import Path
-from dmfbench.runs import execute, make_spec
+try:
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
+except ImportError:  # the flat layout of commits before the wings (2026-12-18)
+    from dmfbench.runs import execute, make_spec
 results, methods, options = Path(sys.argv[1]), sys.argv[2].split(","), sys.argv[3:]
 out = {}
 for method in methods:

@@ -33,7 +33,7 @@ from typing import Any
 
 
 def _settings(profile: str) -> Any:
-    from dmfbench.config import get_profile
+    from dmfbench.rl.config import get_profile
 
     return get_profile(profile)
 
@@ -48,9 +48,9 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
     import torch
 
     import dmfbench  # noqa: F401
-    from dmfbench.methods import parse_method
-    from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import build_model, make_env
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.normalize import NormalizerCallback
+    from dmfbench.rl.training import build_model, make_env
 
     torch.set_num_threads(1)
     config = _settings(profile)
@@ -124,10 +124,10 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     import torch
 
     import dmfbench  # noqa: F401
-    from dmfbench.config import apply_overrides
-    from dmfbench.methods import parse_method
-    from dmfbench.normalize import NormalizerCallback
-    from dmfbench.training import (
+    from dmfbench.rl.config import apply_overrides
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.normalize import NormalizerCallback
+    from dmfbench.rl.training import (
         build_model,
         compile_cache,
         make_env,
@@ -145,7 +145,7 @@ def measure_dmfbench(profile: str, steps: int, method: str,
                                    parsed.n_primitives)
     model = build_model(parsed, config, env, 0, folders)
     learner = resolve_learner(config, "cpu")
-    if learner == "compiled":  # as training.train_run does
+    if learner == "compiled":  # as trainer.train_run does
         import os
 
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
@@ -202,7 +202,7 @@ def versions() -> dict[str, str]:
                 break
     except OSError:
         pass
-    from dmfbench.training import isa_flags
+    from dmfbench.experiments.provenance import isa_flags
 
     return {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__,
             "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu,

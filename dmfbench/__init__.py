@@ -10,7 +10,7 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
-from .envs import register_builtin as _register_builtin
+from dmfbench.envs import register_builtin as _register_builtin
 
 _register_builtin()
 

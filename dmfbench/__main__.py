@@ -1,5 +1,5 @@
 """``python -m dmfbench``: the same as the ``dmfbench`` command."""
 
-from .cli import main
+from dmfbench.cli import main
 
 main()

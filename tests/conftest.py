@@ -21,9 +21,9 @@ TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_sta
 @pytest.fixture(scope="session")
 def library(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A results folder whose primitive library holds the push primitives p1-p3 (seed 0)."""
-    from dmfbench.backends import InProcessBackend
-    from dmfbench.grid import plan_primitives, run_grid
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.backends import InProcessBackend
+    from dmfbench.experiments.grid import plan_primitives, run_grid
+    from dmfbench.experiments.spec import make_spec
 
     results = tmp_path_factory.mktemp("results")
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)

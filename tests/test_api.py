@@ -9,9 +9,9 @@ import numpy as np
 import torch
 from stable_baselines3 import DDPG
 
-from dmfbench.fusion import DMFPolicy, GoalTD3Policy, PrimitiveWeights, critic_from_primitive
-from dmfbench.mgr import MGRReplayBuffer, MGRWrapper, mgr_reward
-from dmfbench.normalize import NormalizerCallback
+from dmfbench.rl.fusion import DMFPolicy, GoalTD3Policy, PrimitiveWeights, critic_from_primitive
+from dmfbench.rl.mgr import MGRReplayBuffer, MGRWrapper, mgr_reward
+from dmfbench.rl.normalize import NormalizerCallback
 
 gym.register_envs(gymnasium_robotics)
 

@@ -10,10 +10,10 @@ import pytest
 import torch
 from stable_baselines3 import HerReplayBuffer
 
-from dmfbench.buffers import HerBuffer
-from dmfbench.config import apply_overrides, get_profile
-from dmfbench.methods import parse_method
-from dmfbench.training import build_model, make_env
+from dmfbench.rl.buffers import HerBuffer
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.training import build_model, make_env
 
 
 def _same_samples(fast: HerBuffer) -> None:

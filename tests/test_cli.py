@@ -176,8 +176,8 @@ def test_every_option_has_help_and_choices_are_listed() -> None:
     from their registries), and prints flags and bracketed text as written."""
     import typer.main
 
-    from dmfbench.config import PROFILES
     from dmfbench.envs import TASK_SPECS
+    from dmfbench.rl.config import PROFILES
 
     group = typer.main.get_command(app)
     missing = [f"{' '.join(path)} {param.opts[0]}" for path, command in _commands(group)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from dmfbench import __version__
-from dmfbench.training import source_version
+from dmfbench.experiments.provenance import source_version
 
 pytestmark = pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
 

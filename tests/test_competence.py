@@ -15,14 +15,14 @@ from tests.conftest import TINY
 
 
 def _row(label: int, success: float):
-    from dmfbench.rundir import CheckpointResult
+    from dmfbench.experiments.rundir import CheckpointResult
 
     return CheckpointResult(label, label * 10, success, -1.0, -1.0, 2, 1.0, 100.0)
 
 
 def test_stopping_rule_reads_the_last_checkpoint() -> None:
-    from dmfbench.config import TrainConfig
-    from dmfbench.training import reached_stop
+    from dmfbench.experiments.trainer import reached_stop
+    from dmfbench.rl.config import TrainConfig
 
     rule = TrainConfig(stop_success=0.9, stop_from=2)
     assert not reached_stop(rule, [])
@@ -33,8 +33,8 @@ def test_stopping_rule_reads_the_last_checkpoint() -> None:
 
 
 def test_competence_recipe_extends_the_primitives_budget() -> None:
-    from dmfbench.config import get_profile
-    from dmfbench.primitives import primitive_config
+    from dmfbench.experiments.primitives import primitive_config
+    from dmfbench.rl.config import get_profile
 
     quick = get_profile("quick")
     recipe = primitive_config(quick, "quick")
@@ -45,7 +45,7 @@ def test_competence_recipe_extends_the_primitives_budget() -> None:
 
 
 def test_fields_added_later_leave_identities_alone() -> None:
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.spec import make_spec
 
     def run_id(*options: str) -> str:
         return make_spec("ddpg-her-mgr", "push", "env-1", 0, "quick", list(options)).run_id
@@ -62,9 +62,9 @@ def test_training_stops_at_the_first_competent_checkpoint(tmp_path: Path,
                                                           monkeypatch: pytest.MonkeyPatch) -> None:
     """The evaluation is scripted (the rule is under test, not the learner): success 1.0 at
     checkpoint 1 does not count (before stop_from), 0.95 at checkpoint 3 ends training."""
-    from dmfbench import training
-    from dmfbench.rundir import RunFolder
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments import trainer as training
+    from dmfbench.experiments.rundir import RunFolder
+    from dmfbench.experiments.spec import make_spec
 
     script = iter([0.0, 1.0, 0.2, 0.95, 0.0, 0.0, 0.0])  # checkpoint 0 first
     monkeypatch.setattr(training, "evaluate", lambda *_: (next(script), -1.0, -1.0))
@@ -84,7 +84,7 @@ def test_training_stops_at_the_first_competent_checkpoint(tmp_path: Path,
 def _competent_copy(library: Path, root: Path, success: float) -> Path:
     """A copy of the library's p1 whose last evaluation says ``success`` (a fixture: the
     library's reuse rule is under test, not how well a smoke primitive learns)."""
-    from dmfbench.rundir import RunFolder
+    from dmfbench.experiments.rundir import RunFolder
 
     source = next((library / "primitives" / "push" / "p1").iterdir())
     target = root / "primitives" / "push" / "p1" / source.name
@@ -104,8 +104,8 @@ def _competent_copy(library: Path, root: Path, success: float) -> Path:
 @pytest.mark.parametrize(("success", "reused"), [(0.96, True), (0.5, False)])
 def test_library_reuses_a_primitive_that_was_already_competent(
         library: Path, tmp_path: Path, success: float, reused: bool) -> None:
-    from dmfbench.grid import plan_run
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.grid import plan_run
+    from dmfbench.experiments.spec import make_spec
 
     plain = _competent_copy(library, tmp_path, success)
     spec = make_spec("tl", "push", "env-1", 0, "smoke",
@@ -129,9 +129,9 @@ def test_primitives_list_says_whether_the_rule_was_met(tmp_path: Path,
     there or its step cap ended it short (slide's primitives at `quick` do not reach 0.9)."""
     from typer.testing import CliRunner
 
-    from dmfbench import training
     from dmfbench.cli import app
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments import trainer as training
+    from dmfbench.experiments.spec import make_spec
 
     # Each script starts with checkpoint 0, the initial policy.
     for variant, script in (("p1", [0.0, 0.2, 0.95]), ("p2", [0.0, 0.2, 0.3, 0.4])):

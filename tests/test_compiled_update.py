@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from dmfbench.config import apply_overrides, get_profile
-from dmfbench.methods import parse_method
-from dmfbench.normalize import NormalizerCallback
-from dmfbench.training import (
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.normalize import NormalizerCallback
+from dmfbench.rl.training import (
     COMPILE_FROM_ENV_STEPS,
     build_model,
     make_env,
@@ -94,7 +94,7 @@ def test_auto_compiles_only_runs_long_enough_to_repay_it() -> None:
 
 
 def test_a_runs_learner_never_rekeys_its_primitives() -> None:
-    from dmfbench.primitives import primitive_key
+    from dmfbench.experiments.primitives import primitive_key
 
     quick = get_profile("quick")
     keys = {primitive_key("push", "p1", "quick", 0, apply_overrides(quick, [f"learner={name}"]))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dmfbench.config import PROFILES, apply_overrides, config_from_dict, get_profile
+from dmfbench.rl.config import PROFILES, apply_overrides, config_from_dict, get_profile
 
 
 def test_profiles_checkpoints_and_budgets() -> None:
@@ -40,7 +40,7 @@ def test_config_file(tmp_path) -> None:
     from typer.testing import CliRunner
 
     from dmfbench.cli import app
-    from dmfbench.config import read_config_file
+    from dmfbench.rl.config import read_config_file
 
     path = tmp_path / "cfg.toml"
     path.write_text('net_arch = [32, 16]\nclip_return = false\ngamma = 0.9\n')
@@ -55,7 +55,7 @@ def test_config_file(tmp_path) -> None:
 
 
 def test_run_identity_follows_what_the_method_uses() -> None:
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.spec import make_spec
 
     def run_id(method: str, overrides: tuple[str, ...] = (), names: list[str] | None = None) -> str:
         return make_spec(method, "push", "env-1", 0, "quick", list(overrides), names).run_id
@@ -82,7 +82,7 @@ def test_every_field_declares_its_section_and_methods_read_sections() -> None:
     also the Gaussian noise)."""
     import dataclasses
 
-    from dmfbench.config import SECTIONS, TrainConfig, fields_in, unread_fields
+    from dmfbench.rl.config import SECTIONS, TrainConfig, fields_in, unread_fields
 
     for f in dataclasses.fields(TrainConfig):
         assert f.metadata.get("section") in SECTIONS, f.name
@@ -99,7 +99,7 @@ def test_every_field_declares_its_section_and_methods_read_sections() -> None:
 
 
 def test_options_an_algorithm_does_not_read_do_not_change_its_run() -> None:
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.spec import make_spec
 
     def run_id(*options: str) -> str:
         return make_spec("ddpg-her", "push", "env-1", 0, "smoke", list(options)).run_id
@@ -114,7 +114,7 @@ def test_run_identity_is_stable_across_code_versions() -> None:
     is reorganised or options are added (these hashes are those of the seventh session's
     ablation runs, trained before ``quick`` had the primitives' competence rule, which their
     records therefore lack)."""
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.spec import make_spec
 
     def digest(method: str, *options: str) -> str:
         return make_spec(method, "push", "env-1", 0, "quick",

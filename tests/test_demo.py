@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.backends import LocalBackend
-from dmfbench.demo import ARMS, Arm, conclusion, plan, table
-from dmfbench.demo import arms as demo_arms
-from dmfbench.grid import run_grid
-from dmfbench.rundir import RunFolder
+from dmfbench.cli.demo import ARMS, Arm, conclusion, plan, table
+from dmfbench.cli.demo import arms as demo_arms
+from dmfbench.experiments.backends import LocalBackend
+from dmfbench.experiments.grid import run_grid
+from dmfbench.experiments.rundir import RunFolder
 
 from .conftest import TINY
 

@@ -12,9 +12,10 @@ import pytest
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.evaluate import evaluate_run
-from dmfbench.rundir import RunFolder
-from dmfbench.runs import execute, make_spec
+from dmfbench.experiments.evaluate import evaluate_run
+from dmfbench.experiments.rundir import RunFolder
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec
 
 from .conftest import TINY
 
@@ -71,7 +72,7 @@ def test_a_missing_video_writer_is_named_before_any_episode(tmp_path, monkeypatc
 
     import pytest
 
-    from dmfbench.evaluate import check_video_writer, evaluate_run
+    from dmfbench.experiments.evaluate import check_video_writer, evaluate_run
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from stable_baselines3.common.policies import BasePolicy
 
-from dmfbench.config import apply_overrides, get_profile
-from dmfbench.methods import parse_method
-from dmfbench.normalize import NormalizerCallback
-from dmfbench.training import build_model, make_env, untrained_primitives
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.normalize import NormalizerCallback
+from dmfbench.rl.training import build_model, make_env, untrained_primitives
 
 from .conftest import TINY
 

@@ -14,9 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.jobs import FolderLocked, Job, folder_lock
-from dmfbench.primitives import needed_primitives, primitive_dir
-from dmfbench.runs import execute, make_spec
+from dmfbench.experiments.exits import FolderLocked
+from dmfbench.experiments.jobs import Job
+from dmfbench.experiments.locks import folder_lock
+from dmfbench.experiments.primitives import primitive_dir
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec, needed_primitives
 
 from .conftest import TINY
 
@@ -27,7 +30,7 @@ LONGER = [*TINY, "epoch_steps=4"]
 def _job(library: Path, method: str, folder: Path, seed: int = 0,
          options: tuple[str, ...] = ()) -> Job:
     spec = make_spec(method, "push", "env-2", seed, "smoke", [*LONGER, *options])
-    from dmfbench.methods import parse_method
+    from dmfbench.rl.methods import parse_method
 
     names = needed_primitives(parse_method(method), "push", spec.config)
     # The session library's primitives were trained with TINY's budget.
@@ -40,7 +43,7 @@ def _job(library: Path, method: str, folder: Path, seed: int = 0,
 def _run_job(job: Job, tmp: Path, *extra: str) -> subprocess.Popen:
     path = tmp / f"job-{time.monotonic_ns()}.json"
     path.write_text(job.to_json())
-    return subprocess.Popen([sys.executable, "-m", "dmfbench.jobs", str(path), *extra],
+    return subprocess.Popen([sys.executable, "-m", "dmfbench.experiments.worker", str(path), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -120,7 +123,7 @@ def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) ->
 
 
 def test_nan_in_training_marks_the_run_failed(tmp_path: Path, library: Path) -> None:
-    from dmfbench.ddpg import TrainingDiverged
+    from dmfbench.rl.errors import TrainingDiverged
 
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke",
                      [*TINY, "learning_rate=1e30", "obs_norm=false"])
@@ -148,7 +151,7 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
                                                              monkeypatch) -> None:
     import errno
 
-    import dmfbench.models as models
+    import dmfbench.rl.models as models
 
     done = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
     folder, _ = execute(done, tmp_path, log=lambda _: None)
@@ -170,7 +173,7 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
     monkeypatch.undo()
     after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     assert after == before
-    from dmfbench.status import folder_state
+    from dmfbench.experiments.status import folder_state
 
     assert folder_state(tmp_path / other.run_id) == "failed"
 
@@ -179,7 +182,7 @@ def test_a_full_disk_while_snapshotting_names_the_folder(tmp_path: Path, monkeyp
     """numpy and safetensors report a full disk without a path: the error names the run."""
     import errno
 
-    import dmfbench.snapshot as snapshot
+    import dmfbench.rl.snapshot as snapshot
 
     def full_disk(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -192,10 +195,10 @@ def test_a_full_disk_while_snapshotting_names_the_folder(tmp_path: Path, monkeyp
 
 
 def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
-    from dmfbench.backends import LocalBackend
-    from dmfbench.grid import GridSpec, plan, run_grid
-    from dmfbench.models import ModelFileError, load_state
-    from dmfbench.primitives import is_complete
+    from dmfbench.experiments.backends import LocalBackend
+    from dmfbench.experiments.grid import GridSpec, plan, run_grid
+    from dmfbench.experiments.primitives import is_complete
+    from dmfbench.rl.models import ModelFileError, load_state
 
     grid = GridSpec(["ddpg-her"], ["push"], ["env-1"], [0], "smoke", TINY)
     run_grid(plan(grid, tmp_path), LocalBackend(1))
@@ -217,8 +220,8 @@ def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
 
 
 def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
-    from dmfbench.backends import LocalBackend
-    from dmfbench.grid import GridSpec, plan, run_grid
+    from dmfbench.experiments.backends import LocalBackend
+    from dmfbench.experiments.grid import GridSpec, plan, run_grid
 
     grid = GridSpec(["ddpg-her", "ddpg-her-mgr"], ["push"], ["env-1", "env-3"], [0], "smoke",
                     TINY)
@@ -268,10 +271,10 @@ def test_plain_rerun_resumes_and_restart_discards(tmp_path: Path) -> None:
 
 def test_one_table_maps_exceptions_to_exit_codes() -> None:
     """Every command and worker classifies errors the same way; unexpected ones are bugs."""
-    from dmfbench.ddpg import TrainingDiverged
     from dmfbench.envs.spec import VariantError
-    from dmfbench.exits import AlreadyComplete, ExitCode, exit_code
-    from dmfbench.render import RenderUnavailable
+    from dmfbench.experiments.exits import AlreadyComplete, ExitCode, exit_code
+    from dmfbench.experiments.render import RenderUnavailable
+    from dmfbench.rl.errors import TrainingDiverged
 
     assert exit_code(FolderLocked("x")) == ExitCode.LOCKED == 75
     assert exit_code(AlreadyComplete("x")) == ExitCode.COMPLETE == 76

@@ -11,7 +11,7 @@ import torch
 from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
 from torch import nn
 
-from dmfbench.fusion import (
+from dmfbench.rl.fusion import (
     DMFPolicy,
     DMFSACPolicy,
     FusionLayer,
@@ -124,10 +124,10 @@ def test_dmf_head_from_primitive_starts_as_the_primitive(library) -> None:
     """DMF of two copies of p1 with ``dmf_head=primitive`` acts exactly as p1's actor (TL)."""
     import numpy as np
 
-    from dmfbench.methods import parse_method
-    from dmfbench.primitives import primitive_dir
-    from dmfbench.runs import make_spec
-    from dmfbench.training import build_model, make_env
+    from dmfbench.experiments.primitives import primitive_dir
+    from dmfbench.experiments.spec import make_spec
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.training import build_model, make_env
 
     from .conftest import TINY
 

@@ -12,11 +12,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from dmfbench.backends import LocalBackend
 from dmfbench.cli import app
-from dmfbench.grid import GridSpec, plan, run_grid
-from dmfbench.primitives import is_complete
-from dmfbench.status import status_rows, write_plan
+from dmfbench.experiments.backends import LocalBackend
+from dmfbench.experiments.grid import GridSpec, plan, run_grid
+from dmfbench.experiments.primitives import is_complete
+from dmfbench.experiments.status import status_rows, write_plan
 
 from .conftest import TINY
 
@@ -92,7 +92,7 @@ def ray_local():
 
 
 def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) -> None:
-    from dmfbench.backends import RayBackend
+    from dmfbench.experiments.backends import RayBackend
 
     on_ray = tmp_path / "ray"
     # Driver storage: tasks train in temporary folders and return the files.
@@ -106,7 +106,7 @@ def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) 
 
 
 def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> None:
-    from dmfbench.backends import RayBackend
+    from dmfbench.experiments.backends import RayBackend
 
     small = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
                      profile="smoke", overrides=TINY)
@@ -154,7 +154,7 @@ def test_seeds_take_a_count_a_list_or_a_range(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
     from dmfbench.cli import app
-    from dmfbench.runs import parse_seeds
+    from dmfbench.experiments.runs import parse_seeds
 
     assert parse_seeds("3") == [0, 1, 2] and parse_seeds("0,") == [0]
     assert parse_seeds("3-4") == [3, 4] and parse_seeds("0, 3-5") == [0, 3, 4, 5]
@@ -209,8 +209,8 @@ def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> Non
     reads those recorded on this machine's CPU when there are any, else all of them."""
     import json
 
-    from dmfbench.grid import measured_rates
-    from dmfbench.training import cpu_model
+    from dmfbench.experiments.grid import measured_rates
+    from dmfbench.experiments.provenance import cpu_model
 
     def timed(name: str, rate: float, cpu: str | None) -> None:
         folder = tmp_path / name
@@ -230,7 +230,7 @@ def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> Non
 
 
 def test_arms_parse_as_reports_label_them() -> None:
-    from dmfbench.methods import parse_arm, split_arms
+    from dmfbench.rl.methods import parse_arm, split_arms
 
     text = "ddpg-her,dmf3-mgr[dmf_head=primitive],dmf3-mgr [dmf_critic_init=fused, dmf_terms=sum,fc]"
     arms = split_arms(text)
@@ -244,7 +244,7 @@ def test_arms_parse_as_reports_label_them() -> None:
 
 
 def test_grid_arms_are_separate_runs_sharing_primitives(tmp_path: Path) -> None:
-    from dmfbench.grid import GridSpec, plan
+    from dmfbench.experiments.grid import GridSpec, plan
 
     grid = GridSpec(methods=["dmf2-mgr", "dmf2-mgr[dmf_critic_init=primitive]",
                              "dmf2-mgr[dmf_terms=sum,fc]"],
@@ -294,7 +294,7 @@ def test_grid_takes_the_primitives_to_fuse(tmp_path: Path) -> None:
 def test_status_reads_exported_records(local_results: Path, tmp_path: Path) -> None:
     """A folder of exported records (no progress.json, no grid plan) still shows its env steps
     from the record and the arm's label, as shipped results and copied primitives are."""
-    from dmfbench.rundir import RunFolder
+    from dmfbench.experiments.rundir import RunFolder
 
     source = next(p.parent for p in sorted(local_results.glob("*/checkpoints.csv"))
                   if "dmf2-mgr" in p.parent.name)
@@ -309,8 +309,8 @@ def test_status_keeps_every_job_of_a_grid_still_running(tmp_path: Path) -> None:
     """A grid started beside a running one writes a plan that keeps the first grid's jobs that
     have not started (queued, not missing) as well as its running one; once the first grid has
     ended, its jobs that never started are no longer listed."""
-    from dmfbench.jobs import folder_lock
-    from dmfbench.status import GRIDS, running_grid
+    from dmfbench.experiments.locks import folder_lock
+    from dmfbench.experiments.status import GRIDS, running_grid
 
     first = plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2"],
                           seeds=[0], profile="smoke", overrides=TINY), tmp_path)
@@ -329,7 +329,7 @@ def test_status_keeps_every_job_of_a_grid_still_running(tmp_path: Path) -> None:
     write_plan(second, tmp_path)
     assert [r["folder"] for r in status_rows(tmp_path)] == [str(second[0].folder)]
     # A hand-edited plan's grid token names no lock file outside .grids.
-    from dmfbench.status import grid_running
+    from dmfbench.experiments.status import grid_running
 
     (tmp_path / "x.lock").write_text("")
     assert not grid_running(tmp_path, "../x") and not grid_running(tmp_path, 7)
@@ -340,7 +340,8 @@ def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
     running now (its lock held), drops its others, and status shows the live rate."""
     import json
 
-    from dmfbench.jobs import PROGRESS, folder_lock
+    from dmfbench.experiments.jobs import PROGRESS
+    from dmfbench.experiments.locks import folder_lock
 
     first = plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2"],
                           seeds=[0], profile="smoke", overrides=TINY), tmp_path)

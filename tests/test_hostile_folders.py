@@ -20,7 +20,8 @@ import pytest
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.runs import execute, make_spec
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec
 
 from .conftest import TINY
 
@@ -51,8 +52,8 @@ def pristine(tmp_path_factory: pytest.TempPathFactory) -> Path:
              "method": "ddpg-her", "seed": int(p.name.split("_s")[1][0]), "total_env_steps": 400}
             for p in sorted(results.glob("push_*"))]
     (results / "grid.json").write_text(json.dumps({"jobs": plan}))
-    from dmfbench.backends import InProcessBackend
-    from dmfbench.grid import plan_primitives, run_grid
+    from dmfbench.experiments.backends import InProcessBackend
+    from dmfbench.experiments.grid import plan_primitives, run_grid
 
     jobs = plan_primitives(results, "push", ["p1"], "smoke", [0], spec.config)
     backend = InProcessBackend(log=lambda _: None)

@@ -23,8 +23,9 @@ from dmfbench.cli import app
 from dmfbench.envs import VariantError, get_variant, load_variants_file
 from dmfbench.envs.mjcf import link_assets, variant_xml
 from dmfbench.envs.spec import variant_from_dict
-from dmfbench.rundir import RunFolder
-from dmfbench.runs import execute, make_spec
+from dmfbench.experiments.rundir import RunFolder
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec
 
 from .conftest import TINY
 
@@ -176,7 +177,7 @@ def test_redefined_variant_is_another_run_and_its_spec_is_recorded(tmp_path: Pat
 
 def test_primitive_keys_follow_their_variants_spec() -> None:
     from dmfbench.envs import register_variant
-    from dmfbench.primitives import primitive_key
+    from dmfbench.experiments.primitives import primitive_key
 
     config = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY).config
     stock = get_variant("push", "p2")
@@ -249,8 +250,8 @@ def test_every_corruption_is_detected_skipped_and_retrained(name: str, finished:
                                                             tmp_path: Path) -> None:
     import shutil
 
-    from dmfbench.report import write_report
-    from dmfbench.status import folder_state
+    from dmfbench.analysis.report import write_report
+    from dmfbench.experiments.status import folder_state
 
     results = tmp_path / "results"
     folder = results / finished.name
@@ -274,7 +275,7 @@ def test_every_corruption_is_detected_skipped_and_retrained(name: str, finished:
 def test_report_names_a_corrupt_run_beside_good_ones(finished: Path, tmp_path: Path) -> None:
     import shutil
 
-    from dmfbench.report import write_report
+    from dmfbench.analysis.report import write_report
 
     results = tmp_path / "results"
     shutil.copytree(finished, results / finished.name)
@@ -385,7 +386,7 @@ def test_killing_the_grid_stops_its_workers(tmp_path: Path) -> None:
     deadline = time.monotonic() + 120
     workers: list[int] = []
     while not workers and time.monotonic() < deadline:
-        out = subprocess.run(["pgrep", "-P", str(grid.pid), "-f", "dmfbench.jobs"],
+        out = subprocess.run(["pgrep", "-P", str(grid.pid), "-f", "dmfbench.experiments.worker"],
                              capture_output=True, text=True).stdout
         workers = [int(p) for p in out.split()]
         time.sleep(0.2)
@@ -411,7 +412,7 @@ def _alive(pid: int) -> bool:
 
 
 def test_mujoco_warnings_go_to_the_run_folder(tmp_path: Path, monkeypatch) -> None:
-    from dmfbench.training import _log_mujoco_warnings
+    from dmfbench.experiments.trainer import _log_mujoco_warnings
 
     monkeypatch.chdir(tmp_path)
     _log_mujoco_warnings(tmp_path / "run" / "mujoco.log")
@@ -428,10 +429,10 @@ def test_mujoco_warnings_go_to_the_run_folder(tmp_path: Path, monkeypatch) -> No
 def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) -> None:
     import shutil
 
-    from dmfbench.backends import LocalBackend
-    from dmfbench.grid import GridSpec, plan, run_grid
-    from dmfbench.report import write_report
-    from dmfbench.results import export_results
+    from dmfbench.analysis.report import write_report
+    from dmfbench.analysis.results import export_results
+    from dmfbench.experiments.backends import LocalBackend
+    from dmfbench.experiments.grid import GridSpec, plan, run_grid
 
     results = tmp_path / "results"
     shutil.copytree(library / "primitives", results / "primitives")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from stable_baselines3 import DDPG, HerReplayBuffer
 
-from dmfbench.mgr import MGRReplayBuffer, MGRWrapper, distances, mgr_reward
+from dmfbench.rl.mgr import MGRReplayBuffer, MGRWrapper, distances, mgr_reward
 
 
 def test_hand_computed_cases() -> None:

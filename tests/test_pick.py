@@ -10,7 +10,8 @@ import numpy as np
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.runs import execute, make_spec
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec
 
 from .conftest import TINY
 from .test_report import make_run

@@ -135,7 +135,7 @@ def test_the_readmes_figures_are_the_shipped_records() -> None:
     """Every per-seed success the README's screen table shows (headed "arm") is what the shipped
     records in `results/ablations/` say (seeds in order, checkpoints in column order), so the
     README cannot round a number its own way; Table I's cells are quoted from the report, below."""
-    from dmfbench.results import load_results
+    from dmfbench.analysis.results import load_results
 
     tables = _answer_tables()
     heads = [t[0].strip("|").split("|")[0].strip() for t in tables]

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from dmfbench.config import apply_overrides, get_profile
-from dmfbench.ddpg import HerDDPG
-from dmfbench.methods import parse_method
-from dmfbench.normalize import RunningNormalizer
-from dmfbench.training import build_model, make_env
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.ddpg import HerDDPG
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.normalize import RunningNormalizer
+from dmfbench.rl.training import build_model, make_env
 
 
 def test_normaliser_statistics_and_clipping() -> None:

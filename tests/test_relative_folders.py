@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.exits import ExitCode
-from dmfbench.grid import GridSpec, plan, run_grid
-from dmfbench.jobs import Job
+from dmfbench.experiments.exits import ExitCode
+from dmfbench.experiments.grid import GridSpec, plan, run_grid
+from dmfbench.experiments.jobs import Job
 
 from .conftest import TINY
 

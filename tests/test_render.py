@@ -32,7 +32,8 @@ def test_render_writes_png(tmp_path: Path) -> None:
 
 @pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
 def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     from .conftest import TINY
 
@@ -51,7 +52,8 @@ def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
 
 @pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
 def test_evaluate_writes_an_mp4(tmp_path: Path, library: Path) -> None:
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     from .conftest import TINY
 
@@ -68,8 +70,8 @@ def test_evaluate_writes_an_mp4(tmp_path: Path, library: Path) -> None:
 def test_missing_osmesa_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from typer.testing import CliRunner
 
-    from dmfbench import render
     from dmfbench.cli import app
+    from dmfbench.experiments import render
 
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     monkeypatch.setattr(render.ctypes.util, "find_library", lambda name: None)
@@ -83,7 +85,8 @@ def test_a_gl_backend_that_cannot_start_is_one_line(tmp_path: Path, library: Pat
     """A backend MuJoCo cannot start here (GLFW without a display) once raised mujoco.FatalError
     from `render --run`, `evaluate --video` and `envs render`: each is now a one-line error,
     exit 2, with no file written."""
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     from .conftest import TINY
 

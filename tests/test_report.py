@@ -12,12 +12,12 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from dmfbench.analysis.report import cell_statistics, table_latex, write_report
+from dmfbench.analysis.results import ResultsError, load_results
+from dmfbench.analysis.stats import mean_ci, stratified_iqm_ci
+from dmfbench.analysis.verdicts import CONTRADICTED, NO_DATA, NOT_SUPPORTED, SUPPORTED
 from dmfbench.cli import app
-from dmfbench.report import cell_statistics, table_latex, write_report
-from dmfbench.results import ResultsError, load_results
-from dmfbench.rundir import RunFolder
-from dmfbench.stats import mean_ci, stratified_iqm_ci
-from dmfbench.verdicts import CONTRADICTED, NO_DATA, NOT_SUPPORTED, SUPPORTED
+from dmfbench.experiments.rundir import RunFolder
 
 TARGET_ENVS = ("env-1", "env-2", "env-3")
 
@@ -366,7 +366,7 @@ def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) ->
 def test_one_config_per_cell_not_per_task(tmp_path: Path) -> None:
     """A run's config digest covers its variant, so one method's runs differ in digest from
     cell to cell and report together; two configs under one label in one cell are an error."""
-    from dmfbench.results import ResultsError
+    from dmfbench.analysis.results import ResultsError
 
     for env, digest in (("env-1", "aaaa0001"), ("env-2", "aaaa0002")):
         for seed in range(2):
@@ -411,21 +411,21 @@ def test_dmf_arms_are_compared_with_transfer_learning(tmp_path: Path) -> None:
 def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
     import pandas as pd
 
-    from dmfbench.report import checkpoint_titles
+    from dmfbench.analysis.report import checkpoint_titles
 
     frame = pd.DataFrame({"label": [50, 50, 100, 100, 150],
                           "env_steps": [25_000, 25_000, 50_000, 50_100, 1_000_000]})
     # One budget behind a checkpoint: named; two (runs of another epoch_steps): the label alone.
     assert checkpoint_titles(frame, [50, 100, 150]) == {50: "50 (25k steps)", 100: "100",
                                                          150: "150 (1M steps)"}
-    from dmfbench.display import steps_text
+    from dmfbench.analysis.display import steps_text
 
     assert [steps_text(n) for n in (999, 12_345, 999_999, 2_500_000)] == ["999", "12.3k", "1M",
                                                                          "2.5M"]
 
 
 def test_a_p_value_below_0001_is_never_written_as_zero() -> None:
-    from dmfbench.display import p_text
+    from dmfbench.analysis.display import p_text
 
     assert [p_text(p) for p in (0.0125, 0.001, 0.0009999)] == ["p = 0.013", "p = 0.001",
                                                                  "p < 0.001"]
@@ -435,8 +435,8 @@ def test_a_p_value_below_0001_is_never_written_as_zero() -> None:
 def test_figure_panels_name_the_seeds_behind_them() -> None:
     """A curve panel says which seeds it draws, and how many an arm where arms differ (a table
     still being measured), so a one-seed curve is never read as the caption's three."""
-    from dmfbench.display import seeds_text
-    from dmfbench.figures import _panel_title
+    from dmfbench.analysis.display import seeds_text
+    from dmfbench.analysis.figures import _panel_title
 
     assert [seeds_text(s) for s in ([0], [2, 0, 1], [0, 2, 5], [3, 4])] == [
         "seed 0", "seeds 0-2", "seeds 0, 2, 5", "seeds 3, 4"]
@@ -500,7 +500,7 @@ def test_compare_pools_cells_as_the_verdicts_do(tmp_path: Path) -> None:
 def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
     """The report's Compute section: per arm the runs, env steps, hours (wall times summed) and
     a run's median rate, the primitives on a row of their own, CPUs as the records name them."""
-    from dmfbench.report import compute_markdown, compute_table
+    from dmfbench.analysis.report import compute_markdown, compute_table
 
     def record(method: str, steps: int, wall: float, cpu: str | None = None) -> dict:
         return {"method": method, "profile": "quick", "config": {},

@@ -13,11 +13,12 @@ import torch
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.methods import LISTED, parse_method
-from dmfbench.models import ModelFileError, load_state
-from dmfbench.primitives import list_library, needed_primitives
-from dmfbench.runs import execute, make_spec
-from dmfbench.training import build_model, make_env
+from dmfbench.experiments.primitives import list_library
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec, needed_primitives
+from dmfbench.rl.methods import LISTED, parse_method
+from dmfbench.rl.models import ModelFileError, load_state
+from dmfbench.rl.training import build_model, make_env
 
 from .conftest import TINY
 
@@ -154,7 +155,7 @@ def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
     import threading
     import time
 
-    from dmfbench.jobs import folder_lock
+    from dmfbench.experiments.locks import folder_lock
 
     spec = make_spec("ddpg-her", "push", "env-3", 0, "smoke", TINY)
     held, release = threading.Event(), threading.Event()
@@ -182,7 +183,7 @@ def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
     as it is: neither ``run`` nor a grid trains primitives nothing needs."""
     import shutil
 
-    from dmfbench.grid import GridSpec, plan
+    from dmfbench.experiments.grid import GridSpec, plan
 
     spec = make_spec("dmf2-mgr", "push", "env-1", 0, "smoke", TINY)
     folder, rows = execute(spec, tmp_path, log=lambda _: None)
@@ -201,7 +202,7 @@ def test_checkpoint_zero_changes_nothing_that_follows(tmp_path: Path, monkeypatc
     """Checkpoint 0 evaluates the initial policy before any update; without that evaluation
     (skipped here) every later checkpoint is the same to the byte: it draws no number
     training draws."""
-    import dmfbench.training as training
+    import dmfbench.experiments.trainer as training
 
     spec = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
     with_zero, rows = execute(spec, tmp_path / "a", log=lambda _: None)

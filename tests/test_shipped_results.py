@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.report import write_report
-from dmfbench.rundir import RunFolder
+from dmfbench.analysis.report import write_report
+from dmfbench.experiments.rundir import RunFolder
 
 ROOT = Path(__file__).parent.parent / "results"
 # The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
@@ -55,7 +55,7 @@ PRIMITIVES = sorted(str(p.parent.relative_to(ROOT))
 @pytest.mark.parametrize("folder", PRIMITIVES)
 def test_committed_primitives_verify_and_load(folder: str) -> None:
     """Shipped pretrained primitives are intact and load as DMF branches."""
-    from dmfbench.training import primitive_weights
+    from dmfbench.rl.training import primitive_weights
 
     path = ROOT / folder
     assert RunFolder(path).problems(need_model=True) == ""
@@ -72,8 +72,8 @@ def test_committed_primitives_are_where_the_code_looks_for_them(folder: str) -> 
     import dataclasses
     import json
 
-    from dmfbench.config import get_profile
-    from dmfbench.primitives import primitive_dir
+    from dmfbench.experiments.primitives import primitive_dir
+    from dmfbench.rl.config import get_profile
 
     path = ROOT / folder
     record = json.loads((path / "config.json").read_text())

@@ -10,8 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
-from dmfbench.runs import execute, make_spec
-from dmfbench.transfer import FOLDER, TABLE, matrix_markdown, read
+from dmfbench.experiments.runs import execute
+from dmfbench.experiments.spec import make_spec
+from dmfbench.experiments.transfer import FOLDER, TABLE, matrix_markdown, read
 
 from .conftest import TINY
 
@@ -28,7 +29,7 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
     table = read(results)
     # Every complete primitive of the library (p1-p3 at seed 0, and whatever other tests of the
     # session added), on each of the two targets.
-    from dmfbench.rundir import RunFolder
+    from dmfbench.experiments.rundir import RunFolder
 
     complete = [p.parent for p in (results / "primitives" / "push").glob("*/*/config.json")
                 if RunFolder(p.parent).is_complete(need_model=True)]
@@ -38,7 +39,7 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
     text = matrix_markdown(results)
     assert text is not None and "| p1 | 0" in text and "env-3" in text and "\n#" not in text
     # The same primitive on its target gives what `evaluate` gives it there.
-    from dmfbench.evaluate import evaluate_run
+    from dmfbench.experiments.evaluate import evaluate_run
 
     p1 = next(p for p in complete if p.parent.name == "p1")
     seed = RunFolder(p1).read_record()["seed"]

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from dmfbench.config import apply_overrides, get_profile
-from dmfbench.methods import parse_method
-from dmfbench.models import ModelFileError
-from dmfbench.normalize import NormalizerCallback
-from dmfbench.snapshot import POINTER, load_snapshot, read_pointer, save_snapshot
-from dmfbench.training import build_model, make_env
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.models import ModelFileError
+from dmfbench.rl.normalize import NormalizerCallback
+from dmfbench.rl.snapshot import POINTER, load_snapshot, read_pointer, save_snapshot
+from dmfbench.rl.training import build_model, make_env
 
 from .conftest import TINY
 
@@ -100,7 +100,8 @@ def test_writing_to_a_device_never_replaces_it(tmp_path: Path) -> None:
 def test_a_lock_or_log_that_is_a_link_is_refused_not_written_through(tmp_path: Path) -> None:
     """A ``.lock`` link once truncated its target and wrote a PID into it; an ``errors.log``
     link received a traceback."""
-    from dmfbench.jobs import ERRORS, LOCK, folder_lock
+    from dmfbench.experiments.jobs import ERRORS
+    from dmfbench.experiments.locks import LOCK, folder_lock
     from dmfbench.safe_io import append_text
 
     target = tmp_path / "precious.txt"
@@ -123,7 +124,7 @@ def test_seed_lists_are_bounded_before_they_are_built(seeds: str) -> None:
     one-line error names the input, at once."""
     import time
 
-    from dmfbench.runs import parse_seeds
+    from dmfbench.experiments.runs import parse_seeds
 
     start = time.perf_counter()
     with pytest.raises(ValueError, match="--seeds"):
@@ -132,7 +133,7 @@ def test_seed_lists_are_bounded_before_they_are_built(seeds: str) -> None:
 
 
 def test_episode_counts_are_bounded(tmp_path: Path) -> None:
-    from dmfbench.evaluate import evaluate_run
+    from dmfbench.experiments.evaluate import evaluate_run
 
     for episodes in (0, 10 ** 23):
         with pytest.raises(ValueError, match="--episodes"):
@@ -144,7 +145,7 @@ class _Stop(Exception):
 
 
 def _partial_run(root: Path, spec) -> Path:  # spec: a RunSpec
-    from dmfbench.runs import execute
+    from dmfbench.experiments.runs import execute
 
     def stop_after_first_snapshot(_: str, steps: int, total: int) -> None:
         if list(root.glob("push_env-1_*/state.json")) and steps > total // 2:
@@ -162,7 +163,8 @@ def test_a_resume_never_seals_rows_changed_since_its_snapshot(tmp_path: Path,
                                                               damage: str) -> None:
     """A partial run whose ``checkpoints.csv`` was replaced resumes from the start, not on top of
     rows nobody computed: the sealed run equals an uninterrupted one."""
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", [*TINY, "epoch_steps=4"])
     reference, _ = execute(spec, tmp_path / "reference", log=lambda _: None)
@@ -196,9 +198,10 @@ def test_impossible_values_make_a_run_corrupt_named_by_the_report(
     import csv
     import io
 
-    from dmfbench.report import write_report
-    from dmfbench.rundir import RunFolder
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.analysis.report import write_report
+    from dmfbench.experiments.rundir import RunFolder
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     results = tmp_path / "results"
     good, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
@@ -244,7 +247,7 @@ def _invoke(*args: str):  # -> a typer Result
 def test_links_inside_a_results_folder_are_never_written_through(tmp_path: Path) -> None:
     """A planted ``tb``, ``report`` or run-folder link: the command refuses,
     naming the link, and nothing outside the results folder is written."""
-    from dmfbench.runs import make_spec
+    from dmfbench.experiments.spec import make_spec
 
     outside = _precious(tmp_path)
     results = tmp_path / "results"
@@ -324,7 +327,8 @@ def test_the_mjcf_cache_is_verified_and_rebuilt(tmp_path: Path, damage: str) -> 
 
 
 def test_outputs_inside_a_run_folder_are_refused(tmp_path: Path) -> None:
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     results = tmp_path / "results"
     folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
@@ -345,7 +349,7 @@ def test_a_primitive_library_folder_that_is_a_link_is_refused(tmp_path: Path,
                                                               library: Path) -> None:
     """``primitives/<task>`` planted as a link: training a primitive there is refused, and
     copying a primitive onto a link refuses too."""
-    from dmfbench.primitives import copy_primitive
+    from dmfbench.experiments.primitives import copy_primitive
 
     outside = _precious(tmp_path)
     results = tmp_path / "results"
@@ -402,7 +406,8 @@ def test_variant_and_config_files_that_are_not_ours_are_one_line_errors(
 
 def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
     """Options that were accepted and silently did nothing, or crashed: each a one-line error."""
-    from dmfbench.runs import execute, make_spec
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
 
     results = tmp_path / "results"
     folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,

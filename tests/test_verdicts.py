@@ -12,16 +12,15 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from dmfbench.results import ResultsError, check_budgets
-from dmfbench.rundir import RunFolder
-from dmfbench.simulate import (
+from dmfbench.analysis.results import ResultsError, check_budgets
+from dmfbench.analysis.simulate import (
     bimodal_coverage,
     coverage,
     simulated_frame,
     status_counts,
 )
-from dmfbench.stats import compare, mean_ci
-from dmfbench.verdicts import (
+from dmfbench.analysis.stats import compare, mean_ci
+from dmfbench.analysis.verdicts import (
     CONTRADICTED,
     NO_DATA,
     NO_DIFFERENCE,
@@ -29,6 +28,7 @@ from dmfbench.verdicts import (
     SUPPORTED,
     judge,
 )
+from dmfbench.experiments.rundir import RunFolder
 
 from .test_report import make_run
 
@@ -225,7 +225,7 @@ def test_variant_b_is_judged_only_where_it_ran() -> None:
 
 
 def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) -> None:
-    from dmfbench.report import write_report
+    from dmfbench.analysis.report import write_report
 
     for seed in range(3):
         make_run(tmp_path, "push", "env-1", "ddpg-her", seed, [0.1, 0.2, 0.3, 0.4])
@@ -249,7 +249,7 @@ def test_one_methods_runs_of_different_budgets_are_refused() -> None:
 
 
 def test_report_header_and_verdicts_json_carry_budgets_and_numbers(tmp_path: Path) -> None:
-    from dmfbench.report import write_report
+    from dmfbench.analysis.report import write_report
 
     for env in TABLE["push"]:
         for seed in range(3):

@@ -1,6 +1,6 @@
 """The environment suite: FetchPush and FetchSlide variants as registered gymnasium environments."""
 
-from .registry import (
+from dmfbench.envs.registry import (
     get_variant,
     list_variants,
     load_variants_file,
@@ -8,15 +8,15 @@ from .registry import (
     register_builtin,
     register_variant,
 )
-from .spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantError, VariantSpec
-from .tasks import TASK_SPECS, TaskSpec, get_task
+from dmfbench.envs.spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantError, VariantSpec
+from dmfbench.envs.tasks import TASK_SPECS, TaskSpec, get_task, task_title
 
 
 def __getattr__(name: str) -> object:
     # The env class imports MuJoCo; load it only when asked, so that ``import dmfbench`` stays
     # light and MUJOCO_GL can still be chosen before MuJoCo loads (headless rendering).
     if name == "VariantFetchEnv":
-        from .fetch import VariantFetchEnv
+        from dmfbench.envs.fetch import VariantFetchEnv
 
         return VariantFetchEnv
     raise AttributeError(name)
@@ -25,5 +25,5 @@ def __getattr__(name: str) -> object:
 __all__ = [
     "TASK_SPECS", "ObjectSpec", "ObstacleSpec", "SurfaceSpec", "TaskSpec", "VariantError",
     "VariantFetchEnv", "VariantSpec", "get_task", "get_variant", "list_variants",
-    "load_variants_file", "primitives", "register_builtin", "register_variant",
+    "load_variants_file", "primitives", "register_builtin", "register_variant", "task_title",
 ]

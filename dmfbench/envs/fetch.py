@@ -27,10 +27,10 @@ with contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.fetch import MujocoFetchEnv
     from gymnasium_robotics.utils import rotations
 
-from .layout import is_free, obstacle_centres
-from .mjcf import materialise
-from .spec import VariantSpec
-from .tasks import get_task
+from dmfbench.envs.layout import is_free, obstacle_centres
+from dmfbench.envs.mjcf import materialise
+from dmfbench.envs.spec import VariantSpec
+from dmfbench.envs.tasks import get_task
 
 # The stock Fetch code keeps a new object at least this far (xy) from the gripper's start.
 MIN_OBJECT_GRIPPER_START = 0.1

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .spec import VariantError, VariantSpec
-from .tasks import TaskSpec
+from dmfbench.envs.spec import VariantError, VariantSpec
+from dmfbench.envs.tasks import TaskSpec
 
 # Extra gap between an object's footprint and an obstacle's, so a sample never starts in contact.
 CLEARANCE_MARGIN = 0.01

@@ -13,9 +13,10 @@ import hashlib
 import os
 from pathlib import Path
 
-from ..safe_io import RecordError, atomic_write_text, read_text
-from .spec import ObjectSpec, ObstacleSpec, VariantSpec
-from .tasks import TaskSpec, get_task
+from dmfbench.envs.layout import obstacle_centres
+from dmfbench.envs.spec import ObjectSpec, ObstacleSpec, VariantSpec
+from dmfbench.envs.tasks import TaskSpec, get_task
+from dmfbench.safe_io import RecordError, atomic_write_text, read_text
 
 ASSETS_LINK = "fetch_assets"
 
@@ -101,7 +102,6 @@ def _obstacle_body(index: int, obstacle: ObstacleSpec, xyz: tuple[float, float, 
 
 def variant_xml(variant: VariantSpec) -> str:
     """The MJCF text of a variant; deterministic, so the files in ``envs_xml/`` can be checked."""
-    from .layout import obstacle_centres
 
     task: TaskSpec = get_task(variant.task)
     obj, surface = variant.object, variant.surface

@@ -24,8 +24,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from .fetch import fetch_env
-from .spec import VariantSpec
+from dmfbench.envs.fetch import fetch_env
+from dmfbench.envs.spec import VariantSpec
 
 # An object whose centre rests more than this far from its upright resting height lies in another
 # pose (on its side, on an edge, propped up).

@@ -12,11 +12,11 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import EnvSpec
 
-from ..safe_io import RecordError, load_table
-from .layout import validate_layout
-from .spec import ROLES, TASKS, VariantError, VariantSpec, variant_from_dict
-from .suite import builtin_variants
-from .tasks import get_task
+from dmfbench.envs.layout import validate_layout
+from dmfbench.envs.spec import ROLES, TASKS, VariantError, VariantSpec, variant_from_dict
+from dmfbench.envs.suite import builtin_variants
+from dmfbench.envs.tasks import get_task
+from dmfbench.safe_io import RecordError, load_table
 
 ENTRY_POINT = "dmfbench.envs.fetch:VariantFetchEnv"
 

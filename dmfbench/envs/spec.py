@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .tasks import TASK_SPECS
+from dmfbench.envs.tasks import TASK_SPECS
 
 TASKS = tuple(TASK_SPECS)  # the task registry's names
 ROLES = ("primitive", "target")

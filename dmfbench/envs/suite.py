@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from .spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantSpec
+from dmfbench.envs.spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantSpec
 
 BREAD_RGBA = (0.82, 0.6, 0.3, 1.0)
 LEMON_RGBA = (0.95, 0.85, 0.15, 1.0)

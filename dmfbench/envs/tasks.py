@@ -120,3 +120,8 @@ def get_task(name: str) -> TaskSpec:
         return TASK_SPECS[name]
     except KeyError:
         raise ValueError(f"unknown task {name!r}; valid: {', '.join(TASK_SPECS)}") from None
+
+
+def task_title(task: str) -> str:
+    """The task's name in Table I ("Push", "Sliding"), from the task registry."""
+    return TASK_SPECS[task].title if task in TASK_SPECS else task

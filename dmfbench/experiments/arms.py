@@ -1,0 +1,60 @@
+"""Arms: a method plus the options it runs with, named the one way every table and status names
+them (``dmf3-mgr [dmf_critic_init=primitive]``)."""
+
+from __future__ import annotations
+
+from dmfbench.rl.config import (
+    ALGO_SECTIONS,
+    PROFILES,
+    TrainConfig,
+    apply_overrides,
+    get_profile,
+    unread_fields,
+)
+from dmfbench.rl.methods import parse_arm, parse_method
+
+# Where a run was computed, not what it computed: never part of its label.
+_PLACEMENT_FIELDS = ("device", "torch_threads")
+
+
+def ablation_label(record: dict) -> str:
+    """The method, plus what its config changes from its profile (the fields it reads), e.g.
+    ``dmf3-mgr [dmf_head=primitive]``: ablations of a method sit beside it in one report."""
+    method = str(record["method"])
+    profile = PROFILES.get(str(record.get("profile")))
+    config = record.get("config", {})
+    if profile is None or not isinstance(config, dict):
+        return method
+    algo = config.get("algo", "ddpg")
+    try:
+        unused = set(unread_fields(method, algo if algo in ALGO_SECTIONS else "ddpg"))
+    except ValueError:
+        return method
+    reference = profile.to_dict()
+    known = set(TrainConfig.__dataclass_fields__)
+    changes = [f"{k}={_show(v)}" for k, v in sorted(config.items())
+               if k in known and k not in unused and k not in _PLACEMENT_FIELDS
+               and k not in ("checkpoints",) and v != reference.get(k)]
+    primitives = (record.get("identity") or {}).get("primitives") if isinstance(
+        record.get("identity"), dict) else None
+    if primitives:
+        changes.append(f"primitives={','.join(map(str, primitives))}")
+    return f"{method} [{', '.join(changes)}]" if changes else method
+
+
+def arm_label(text: str, profile: str) -> str:
+    """The label a report gives the runs of an arm written as on the command line, e.g.
+    ``dmf3-mgr[dmf_critic_init=primitive]`` -> ``dmf3-mgr [dmf_critic_init=primitive]``: the
+    options are applied to the profile and named as :func:`ablation_label` names a run's."""
+    name, options = parse_arm(text)
+    parse_method(name)  # one-line error for an unknown method
+    config = apply_overrides(get_profile(profile), list(options))
+    return ablation_label({"method": name, "profile": profile, "config": config.to_dict()})
+
+
+def _show(value: object) -> str:
+    if isinstance(value, list):
+        return ",".join(map(str, value))
+    if isinstance(value, bool):
+        return str(value).lower()
+    return f"{value:g}" if isinstance(value, float) else str(value)

@@ -1,0 +1,65 @@
+"""Folder locks: one process trains a folder at a time, and a lock dies with its process."""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from dmfbench.experiments.exits import FolderLocked
+from dmfbench.safe_io import open_no_follow
+
+LOCK = ".lock"
+
+
+@contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on a run folder; :class:`FolderLocked` if another process has it.
+    A folder this call created and that holds nothing but the lock afterwards (the run failed
+    before writing anything) is removed, so a bad input never leaves an empty run folder."""
+    if folder.is_symlink():
+        raise ValueError(f"{folder} is a link; dmfbench never trains through a link inside a "
+                         "results folder (remove it, or name the real folder)")
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    # Held for the duration of the block; a planted link is refused, never truncated through.
+    handle = os.fdopen(open_no_follow(folder / LOCK, os.O_RDWR | os.O_CREAT), "a+")
+    try:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderLocked(f"{folder} is being trained by another process (lock held); "
+                               "wait for it or stop it first") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        yield
+    finally:
+        handle.close()
+        if created and {p.name for p in folder.iterdir()} <= {LOCK}:
+            (folder / LOCK).unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+
+
+def is_locked(folder: Path) -> bool:
+    """Whether some process holds the folder's lock right now."""
+    return lock_held(folder / LOCK)
+
+
+def lock_held(path: Path) -> bool:
+    """Whether some process holds an exclusive ``flock`` on ``path`` right now (a lock dies with
+    its process, so a crashed holder never reads as alive, and a reused PID cannot fool it)."""
+    if not path.is_file():
+        return False
+    with open(path) as handle:
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+    return False

@@ -1,0 +1,241 @@
+"""What a grid has done, from its results folder alone: the plan it wrote (``grid.json``), each
+folder's state (done, corrupt, running, failed, interrupted, queued, missing), and the rows
+``dmfbench status`` prints, with a running job's live rate.
+
+Several grids may share a results folder (two one-worker chains keep two cores busy to the end).
+Each holds a lock in ``.grids/`` while it runs and tags its plan's entries with it, so the plan a
+later grid writes keeps every job of a grid still running, started or not."""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import re
+import uuid
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from dmfbench.experiments.arms import ablation_label
+from dmfbench.experiments.jobs import ERRORS, Job, last_error, read_progress
+from dmfbench.experiments.locks import is_locked, lock_held
+from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
+from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
+
+PLAN = "grid.json"
+GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry
+_TOKEN = re.compile(r"[0-9]+-[0-9a-f]{8}")
+
+
+@contextlib.contextmanager
+def running_grid(jobs: Sequence[Job], results: Path) -> Iterator[None]:
+    """Write the grid's plan and hold its lock for the block (the grid's run), so that a grid
+    started meanwhile on the same folder keeps this one's jobs in the plan it writes."""
+    token = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    lock = results / GRIDS / f"{token}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            write_plan(jobs, results, grid=token)
+            yield
+        finally:
+            lock.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # the last grid out leaves no trace
+                lock.parent.rmdir()
+
+
+def grid_running(results: Path, token: object) -> bool:
+    """Whether the grid whose plan entries carry ``token`` is running now (its lock held). A
+    token that is not one :func:`running_grid` makes (a hand-edited plan) names no grid."""
+    return (isinstance(token, str) and _TOKEN.fullmatch(token) is not None
+            and lock_held(results / GRIDS / f"{token}.lock"))
+
+
+def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> None:
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
+    plan before that whose grid is still running (another grid on the same folder), or whose
+    folder another process trains now, stay listed after them."""
+    entries = [{"kind": j.kind, "folder": _plan_path(results, j.folder), "task": j.spec.task,
+                "env": j.spec.env, "method": j.spec.method, "label": j.label,
+                "seed": j.spec.seed, "total_env_steps": j.spec.config.checkpoint_steps()[-1],
+                **({"grid": grid} if grid else {})} for j in jobs]
+    try:
+        earlier = read_plan(results) or []
+    except ValueError:  # an unreadable plan is replaced, as before
+        earlier = []
+    ours = {e["folder"] for e in entries}
+    entries += [e for e in earlier if e["folder"] not in ours
+                and (grid_running(results, e.get("grid"))
+                     or is_locked(plan_folder(results, e["folder"])))]
+    atomic_write_text(results / PLAN, json.dumps({"jobs": entries}, indent=1))
+
+
+def _plan_path(results: Path, folder: Path) -> str:
+    """How the plan names a job's folder: relative to the results folder, so that the plan reads
+    the same from any working folder and after the results folder moves."""
+    try:
+        return folder.absolute().relative_to(results.absolute()).as_posix()
+    except ValueError:  # a folder outside the results folder: named as it is
+        return str(folder)
+
+
+def plan_folder(results: Path, name: str) -> Path:
+    """The folder a plan entry names (relative entries are under the results folder)."""
+    path = Path(name)
+    return path if path.is_absolute() else results / path
+
+
+def _recorded_status(folder: Path) -> str:
+    """The status ``config.json`` records, or '' when it cannot be read."""
+    try:
+        record = load_json_object(folder / CONFIG)
+    except (OSError, ValueError):
+        return ""
+    return typed(record.get("status"), str) or ""
+
+
+def folder_state(folder: Path) -> str:
+    """done, corrupt, running, failed, interrupted (resumable) or missing, from the folder alone
+    (status calls a missing job of a grid still running "queued")."""
+    state = RunFolder(folder).state()
+    if state:
+        return state
+    if not folder.exists():
+        return "missing"
+    if is_locked(folder):
+        return "running"
+    if (folder / ERRORS).exists() or (folder / FAILED_MARK).exists() or \
+            _recorded_status(folder) == "failed":
+        return "failed"
+    if (folder / "state.json").exists():
+        return "interrupted"
+    return "missing" if not (folder / CONFIG).exists() else "interrupted"
+
+
+PLAN_FIELDS = {"kind": str, "folder": str, "task": str, "env": str, "method": str, "seed": int,
+               "total_env_steps": int}
+
+
+def read_plan(results: Path) -> list[dict[str, Any]] | None:
+    """The jobs ``grid.json`` lists, or None when there is none; an unreadable or malformed one is
+    a one-line error naming it."""
+    path = results / PLAN
+    if not path.exists():
+        return None
+    try:
+        data = load_json(path)
+    except RecordError as exc:
+        raise ValueError(f"{exc}; not a grid plan: delete it or run the grid again") from None
+    jobs = data.get("jobs") if isinstance(data, dict) else None
+    if not isinstance(jobs, list) or not all(
+            isinstance(j, dict) and all(isinstance(j.get(k), t) for k, t in PLAN_FIELDS.items())
+            for j in jobs):
+        raise ValueError(f"{path}: not a grid plan (expected jobs with "
+                         f"{', '.join(PLAN_FIELDS)}); delete it or run the grid again")
+    for job in jobs:
+        # A plan names folders inside its results folder; one naming any other place is not
+        # one dmfbench wrote, and status never reads or locks through it.
+        folder = Path(job["folder"])
+        if folder.is_absolute():  # plans written before they named folders relatively
+            folder = Path(os.path.relpath(folder, results.absolute()))
+        if ".." in folder.parts or not folder.parts:
+            raise ValueError(f"{path}: job folder {job['folder'][:80]!r} is outside the results "
+                             "folder; delete the plan or run the grid again")
+    return jobs
+
+
+def status_rows(results: Path) -> list[dict[str, Any]]:
+    """The state of every job of the last grid under ``results`` (or of every run folder)."""
+    if results.exists() and not results.is_dir():
+        raise ValueError(f"--results {results}: is a file, not a results folder")
+    planned = read_plan(results)
+    if planned is None:  # no grid ran here: every run folder, described by its own record
+        planned = [_entry_from_record(p) for p in sorted(results.iterdir())
+                   if (p / CONFIG).exists()] if results.is_dir() else []
+    else:
+        planned += _running_unplanned(results, planned)
+    rows = []
+    for entry in planned:
+        folder = plan_folder(results, entry["folder"])
+        state = folder_state(folder)
+        if state == "missing" and grid_running(results, entry.get("grid")):
+            state = "queued"
+        record = _read_record_or_none(folder)
+        rows.append({**entry, "folder": str(folder),
+                     "label": entry.get("label") or _label_of(entry, record),
+                     "state": state, "env_steps": _env_steps(folder, record),
+                     "steps_per_s": _live_rate(folder) if state == "running" else None,
+                     "error": last_error(folder) if state == "failed" else ""})
+    return rows
+
+
+def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Folders another process is training now that the plan does not list: a grid that started
+    them after a later grid wrote its plan, or a ``dmfbench run``. Each described by its record."""
+    known = {plan_folder(results, e["folder"]).resolve() for e in planned}
+    library = results / "primitives"
+    candidates = [p for p in results.iterdir() if p.is_dir() and p != library]
+    candidates += [p for p in library.glob("*/*/*") if p.is_dir()]
+    out = []
+    for folder in sorted(candidates):
+        if folder.resolve() in known or not is_locked(folder):
+            continue
+        entry = _entry_from_record(folder)
+        if folder.is_relative_to(library):
+            entry["kind"] = "primitive"
+        out.append(entry)
+    return out
+
+
+def _live_rate(folder: Path) -> float | None:
+    """A running job's env steps per second since its process started, from ``progress.json``."""
+    rate = (read_progress(folder) or {}).get("steps_per_s", 0.0)
+    return rate if rate > 0 else None
+
+
+def _entry_from_record(folder: Path) -> dict[str, Any]:
+    record = _read_record_or_none(folder) or {}
+    def field(name: str, kind: type) -> Any:
+        value = typed(record.get(name), kind)
+        return "?" if value is None else value
+
+    return {"kind": "run", "folder": str(folder), "task": field("task", str),
+            "env": field("env", str), "method": field("method", str),
+            "seed": field("seed", int), "total_env_steps": _largest(record.get("planned_env_steps"))}
+
+
+def _largest(steps: object) -> int:
+    """The largest env-step count of a record's ``{label: env steps}`` map; 0 when it is not
+    one (a record is read as data: ``null``, ``[1]`` or ``1e400`` there are nothing)."""
+    values = [typed(v, int) for v in steps.values()] if isinstance(steps, dict) else []
+    return max((v for v in values if v is not None and v >= 0), default=0)
+
+
+def _read_record_or_none(folder: Path) -> dict[str, Any] | None:
+    try:
+        return RunFolder(folder).read_record()
+    except ValueError:
+        return None
+
+
+def _label_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
+    """A plan written before grids recorded labels: the label from the run's own record."""
+    if entry.get("kind") == "run" and record is not None:
+        return ablation_label(record)
+    return str(entry.get("method", "?"))
+
+
+def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
+    """Env steps trained: the live progress, else the record's last checkpoint (an exported or
+    copied folder keeps no ``progress.json``)."""
+    progress = read_progress(folder)
+    if progress:
+        return int(progress["env_steps"])
+    return _largest((record or {}).get("checkpoint_env_steps"))
+
+
+__all__ = ["GRIDS", "PLAN", "folder_state", "grid_running", "read_plan", "running_grid",
+           "status_rows", "write_plan"]

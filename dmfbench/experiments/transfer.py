@@ -1,0 +1,98 @@
+"""The transfer matrix: each primitive's zero-shot success on every target variant.
+
+How much a learned policy already solves a new environment before any training there is what
+transfer is measured against: a target a primitive solves zero-shot leaves little to transfer.
+:func:`dmfbench.experiments.zero_shot.measure` evaluates every complete primitive of a library
+on the target variants (the runs' evaluation seeds, deterministic actions) and records the result
+in the results folder
+(``transfer/zero_shot.csv``, with ``zero_shot.json`` saying how, where and by which code it was
+measured), so that a report regenerates the matrix from records alone (``matrix_markdown``).
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from dmfbench.envs import task_title
+from dmfbench.safe_io import load_json_object, read_text
+
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+FOLDER = "transfer"
+TABLE, META = "zero_shot.csv", "zero_shot.json"
+COLUMNS = ("task", "primitive", "seed", "env", "episodes", "success_rate", "sparse_return",
+           "mgr_return")
+
+
+def _meta(results: Path) -> dict[str, Any]:
+    """How each task's rows were measured, by task (``zero_shot.json``)."""
+    path = results / FOLDER / META
+    return load_json_object(path) if path.exists() else {}
+
+
+def read(results: Path) -> pd.DataFrame | None:
+    """The recorded matrix of a results folder, or None when it has none; a table that is not
+    one (columns, values out of their domain) is a one-line error naming it."""
+    path = results / FOLDER / TABLE
+    if not path.exists():
+        return None
+    try:
+        table = pd.read_csv(io.StringIO(read_text(path)))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ValueError(f"{path}: not a zero-shot table ({exc})") from None
+    missing = [c for c in COLUMNS if c not in table.columns]
+    if missing or not pd.to_numeric(table["success_rate"], errors="coerce").between(0, 1).all():
+        raise ValueError(f"{path}: not a zero-shot table (columns {list(COLUMNS)}, success in "
+                         "[0, 1])")
+    # Names become report text: variant-name characters only, as for run records.
+    for column in ("task", "primitive", "env"):
+        bad = [v for v in table[column].astype(str) if not _NAME.fullmatch(v)]
+        if bad:
+            raise ValueError(f"{path}: {column} {bad[0][:40]!r} may hold only letters, digits, "
+                             "- and _")
+    return table[list(COLUMNS)]
+
+
+def _text(value: object) -> str:
+    """A value read from a record as report text: plain characters only."""
+    text = str(value) if value is not None else "?"
+    return text if re.fullmatch(r"[A-Za-z0-9 _.:+()/-]{1,80}", text) else "?"
+
+
+def matrix_markdown(results: Path) -> str | None:
+    """Per task, a row per primitive and a column per target variant: the mean zero-shot
+    success over the primitive's seeds, with the lowest and highest seed; None without records."""
+    table = read(results)
+    if table is None or table.empty:
+        return None
+    meta = _meta(results)
+    # No headings: the text is quoted inside other documents.
+    lines = ["**Transfer matrix**: zero-shot success of each primitive on each target. "
+             "Each primitive's deterministic policy on the target variant before any training "
+             "there, on the runs' own evaluation seeds; mean over the primitive's seeds, their "
+             "lowest and highest in brackets (`dmfbench primitives zero-shot`).", ""]
+    for task, rows in table.groupby("task", sort=True):
+        envs = sorted(rows.env.unique())
+        found = meta.get(str(task))
+        how: dict[str, Any] = found if isinstance(found, dict) else {}
+        lines += [f"*{task_title(str(task))}*: "
+                  f"{int(rows.episodes.iloc[0])} episodes a cell (seeds "
+                  f"{_text(how.get('episode_seeds'))}), measured {_text(how.get('measured_at'))} "
+                  f"at {_text(how.get('code_version'))} on "
+                  f"{_text((how.get('host') or {}).get('cpu'))}.", "",
+                  "| primitive | seeds | " + " | ".join(envs) + " |",
+                  "|---|---|" + "---|" * len(envs)]
+        for primitive, mine in rows.groupby("primitive", sort=True):
+            cells = []
+            for env in envs:
+                values = mine[mine.env == env].success_rate
+                cells.append(f"{values.mean():.2f} [{values.min():.2f}-{values.max():.2f}]"
+                             if len(values) else "–")
+            seeds = ",".join(str(s) for s in sorted(mine.seed.unique()))
+            lines.append(f"| {primitive} | {seeds} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,62 @@
+"""Measuring the transfer matrix (``dmfbench primitives zero-shot``): each complete primitive's
+deterministic policy on every target variant before any training there.
+
+The records' layout and reading are :mod:`dmfbench.experiments.transfer`'s.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Callable, Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import pandas as pd
+
+from dmfbench.experiments.evaluate import evaluate_run
+from dmfbench.experiments.provenance import code_version, cpu_model, isa_flags
+from dmfbench.experiments.rundir import RunFolder
+from dmfbench.experiments.transfer import COLUMNS, FOLDER, META, TABLE, _meta, read
+from dmfbench.rl.training import EVAL_SEED_BASE
+from dmfbench.safe_io import atomic_write_text, make_dir
+
+
+def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
+            log: Callable[[str], None] = lambda _: None) -> Path:
+    """Evaluate every complete primitive of ``task`` in ``results``' library on ``envs`` and
+    write the matrix's records; returns the table's path. Rows of other tasks already recorded
+    are kept."""
+    folders = sorted(p.parent for p in (results / "primitives" / task).glob("*/*/config.json")
+                     if RunFolder(p.parent).is_complete(need_model=True))
+    if not folders:
+        raise ValueError(f"no complete {task} primitives with weights under "
+                         f"{results / 'primitives' / task} to evaluate")
+    rows = []
+    for folder in folders:
+        record = RunFolder(folder).read_record()
+        for env in envs:
+            result = evaluate_run(folder, env, episodes, True, EVAL_SEED_BASE)
+            rows.append({"task": task, "primitive": record["env"], "seed": record["seed"],
+                         "env": env, "episodes": episodes,
+                         "success_rate": round(result.success_rate, 6),
+                         "sparse_return": round(result.mean("sparse_return"), 6),
+                         "mgr_return": round(result.mean("mgr_return"), 6)})
+            log(f"{task}/{record['env']} s{record['seed']} on {env}: success "
+                f"{result.success_rate:.2f}")
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    earlier = read(results)
+    if earlier is not None:
+        table = pd.concat([earlier[earlier.task != task], table], ignore_index=True)
+    table = table.sort_values(["task", "primitive", "seed", "env"]).reset_index(drop=True)
+    out = make_dir(results / FOLDER, results)
+    meta = _meta(results)
+    meta[task] = {
+        "what": "each primitive's success on each target variant before any training there",
+        "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
+        "deterministic": True, "code_version": code_version(),
+        "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
+        "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    atomic_write_text(out / TABLE, table.to_csv(index=False, lineterminator="\n"))
+    atomic_write_text(out / META, json.dumps(meta, indent=2, sort_keys=True))
+    return out / TABLE

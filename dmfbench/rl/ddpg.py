@@ -1,0 +1,201 @@
+"""DDPG with the OpenAI HER recipe's extras, on top of SB3's DDPG (same networks, buffer, losses).
+
+Each extra is a named option (see :class:`dmfbench.rl.config.TrainConfig`) so its effect can be
+measured and switched off:
+
+* ``random_eps``: share of exploration steps that take a uniformly random action instead of
+  policy + Gaussian noise (OpenAI: 0.3);
+* ``action_l2``: weight of the penalty on the squared (tanh-scaled) actor output in the actor loss
+  (OpenAI: 1.0);
+* ``clip_return``: clip critic targets to [-1 / (1 - gamma), 0], the range of returns of rewards in
+  [-1, 0] (OpenAI: True);
+* ``target_update``: ``"cycle"`` updates the target networks once per training cycle, after all of
+  its gradient steps, as OpenAI does; ``"step"`` after every gradient step, as SB3 does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DDPG
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.utils import polyak_update
+
+from dmfbench.rl.compiled_update import CompiledUpdate
+from dmfbench.rl.errors import TrainingDiverged
+
+TARGET_UPDATES = ("cycle", "step")
+
+
+class HerDDPG(DDPG):
+    """SB3 DDPG plus random-action exploration, action penalty, return clipping, cycle updates."""
+
+    def __init__(self, *args: Any, random_eps: float = 0.0, action_l2: float = 0.0,
+                 clip_return: bool = False, target_update: str = "step", **kwargs: Any) -> None:
+        if target_update not in TARGET_UPDATES:
+            raise ValueError(f"target_update {target_update!r}; valid: {', '.join(TARGET_UPDATES)}")
+        self.random_eps = float(random_eps)
+        self.action_l2 = float(action_l2)
+        self.clip_return = bool(clip_return)
+        self.target_update = target_update
+        # Set by use_compiled_update: the same update as one compiled graph (learner=compiled).
+        self.compiled_update: Any = None
+        super().__init__(*args, **kwargs)
+
+    def use_compiled_update(self) -> None:
+        """Run every later update as one ``torch.compile`` graph on the same tensors
+        (:mod:`dmfbench.rl.compiled_update`); the eager path stays the reference."""
+
+        self.compiled_update = CompiledUpdate(self)
+
+    def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.random_eps > 0 and self.num_timesteps >= learning_starts:
+            # One draw per env decides; the uniform action replaces policy + noise entirely.
+            take_random = self._explore_rng.uniform(size=n_envs) < self.random_eps
+            if take_random.any():
+                uniform = self._explore_rng.uniform(-1.0, 1.0, size=buffer_action.shape)
+                buffer_action = np.where(take_random[:, None], uniform, buffer_action)
+                action = self.policy.unscale_action(buffer_action)
+        return action, buffer_action
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        """Seed SB3's generators and the random-action draw."""
+        super().set_random_seed(seed)
+        self._explore_rng = np.random.default_rng(None if seed is None else seed + 7919)
+
+    def _setup_model(self) -> None:
+        if not hasattr(self, "_explore_rng"):
+            self._explore_rng = np.random.default_rng(self.seed)
+        super()._setup_model()
+        # gradient_step reuses each batch's features across the actor, critic and targets, which
+        # is only exact when no extractor has trainable parameters: check once, not per update.
+        for module in (self.actor, self.actor_target, self.critic, self.critic_target):
+            if any(True for _ in module.features_extractor.parameters()):
+                raise ValueError("HerDDPG needs parameter-free features extractors")
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3/DDPG update with the action penalty, return clipping and cycle updates.
+
+        Same computation as SB3's ``TD3.train`` (plus the recipe's extras), organised to do less
+        work for identical numbers: each batch's observations go through the (parameter-free)
+        features extractors once instead of five times, and the critic's weights are frozen
+        during the actor's backward pass, so their gradients are never computed.
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            critic_loss, actor_loss = self.gradient_step(replay_data)
+            critic_losses.append(critic_loss)
+            if actor_loss is not None:
+                actor_losses.append(actor_loss)
+                if self.target_update == "step":
+                    self._update_targets()
+        if self.target_update == "cycle":
+            self._update_targets()
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def gradient_step(self, replay_data: Any) -> tuple[float, float | None]:
+        """One critic step and (every ``policy_delay`` updates) one actor step on a batch.
+
+        Returns the critic loss and the actor loss (None when the actor did not step).
+        """
+        features = _BatchFeatures(self, replay_data)
+        if self.compiled_update is not None:
+            critic_loss_t, actor_loss_t = self.compiled_update(features, replay_data)
+            critic_value = critic_loss_t.item()
+            if not np.isfinite(critic_value):
+                raise TrainingDiverged(f"critic loss is {critic_value} at env step "
+                                       f"{self.num_timesteps} (update {self._n_updates})")
+            return critic_value, actor_loss_t.item()
+        target_q = self._targets(replay_data, features)
+        critic_input = th.cat([features.critic_obs, replay_data.actions], dim=1)
+        current_q = [q_net(critic_input) for q_net in self.critic.q_networks]
+        critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+        assert isinstance(critic_loss, th.Tensor)
+        critic_value = critic_loss.item()
+        if not np.isfinite(critic_value):
+            raise TrainingDiverged(f"critic loss is {critic_value} at env step "
+                                   f"{self.num_timesteps} (update {self._n_updates})")
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        if self._n_updates % self.policy_delay != 0:
+            return critic_value, None
+        # The actor loss needs gradients w.r.t. the actions only: freezing the critic's weights
+        # skips computing their gradients (which SB3 computes and then discards).
+        critic_params = [p for p in self.critic.parameters() if p.requires_grad]
+        for p in critic_params:
+            p.requires_grad_(False)
+        pi = self.actor.mu(features.actor_obs)
+        actor_loss = -self.critic.q_networks[0](th.cat([features.critic_obs, pi], dim=1)).mean()
+        if self.action_l2 > 0:
+            actor_loss = actor_loss + self.action_l2 * pi.pow(2).mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        for p in critic_params:
+            p.requires_grad_(True)
+        return critic_value, actor_loss.item()
+
+    def critic_targets(self, replay_data: Any) -> th.Tensor:
+        """Bellman targets r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] if asked."""
+        return self._targets(replay_data, _BatchFeatures(self, replay_data))
+
+    @th.no_grad()
+    def _targets(self, replay_data: Any, features: _BatchFeatures) -> th.Tensor:
+        next_actions = self.actor_target.mu(features.actor_next)
+        if self.target_noise_clip > 0:  # TD3's target smoothing; DDPG's clip is 0 (no noise)
+            noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (next_actions + noise).clamp(-1, 1)
+        else:
+            next_actions = next_actions.clamp(-1, 1)
+        target_input = th.cat([features.critic_next, next_actions], dim=1)
+        next_q = th.cat([q_net(target_input) for q_net in self.critic_target.q_networks], dim=1)
+        next_q, _ = th.min(next_q, dim=1, keepdim=True)
+        target_q = replay_data.rewards + (1 - replay_data.dones) * self.gamma * next_q
+        if self.clip_return:
+            target_q = target_q.clamp(-1.0 / (1.0 - self.gamma), 0.0)
+        return target_q
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+        polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+
+
+class _BatchFeatures:
+    """The features of one batch for the actor, critic and their targets, each computed once.
+
+    The features extractors hold no trainable parameters (normalisation and concatenation), so
+    their outputs do not change during an update; extractors that compute the same function (the
+    same class and normaliser) share one result.
+    """
+
+    def __init__(self, model: HerDDPG, replay_data: Any) -> None:
+        cache: dict[Any, th.Tensor] = {}
+
+        def features(module: Any, obs: Any) -> th.Tensor:
+            extractor = module.features_extractor
+            key = (type(extractor), id(getattr(extractor, "normalizer", extractor)), id(obs))
+            if key not in cache:
+                with th.no_grad():
+                    cache[key] = module.extract_features(obs, extractor)
+            return cache[key]
+
+        self.critic_obs = features(model.critic, replay_data.observations)
+        self.actor_obs = features(model.actor, replay_data.observations)
+        self.critic_next = features(model.critic_target, replay_data.next_observations)
+        self.actor_next = features(model.actor_target, replay_data.next_observations)
