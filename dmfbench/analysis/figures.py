@@ -4,6 +4,7 @@ same results."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,6 @@ from dmfbench.envs import TASK_SPECS, task_title
 def save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Path]:
     """PNG and SVG of a figure; SVG without a date and with fixed element ids (matplotlib draws
     them at random otherwise), so the same results give the same files."""
-    import os
 
     import matplotlib
     import matplotlib.pyplot as plt

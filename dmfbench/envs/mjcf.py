@@ -9,7 +9,9 @@ writes its XML into a cache folder that holds the same link.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import os
 from pathlib import Path
 
@@ -23,8 +25,6 @@ ASSETS_LINK = "fetch_assets"
 
 def fetch_assets_dir() -> Path:
     """The ``envs/assets`` folder of the installed gymnasium-robotics."""
-    import contextlib
-    import io
 
     # Its import prints a notice about Adroit envs, which dmfbench does not use.
     with contextlib.redirect_stderr(io.StringIO()):

@@ -14,6 +14,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -32,9 +36,6 @@ def _die_with_parent() -> None:
     """In a worker, before it runs: ask Linux to send SIGTERM when the grid process dies (killed
     with SIGKILL included), so no worker trains on unwatched. A SIGTERM'd run keeps its last
     checkpoint and ``grid --resume`` continues it."""
-    import contextlib
-    import ctypes
-    import signal
 
     # Not Linux: no prctl; workers are then stopped by run_grid's cleanup instead.
     with contextlib.suppress(OSError, AttributeError):
@@ -96,7 +97,6 @@ def make_backend(kind: str, workers: int | None = None, address: str | None = No
                  gpus_per_run: float = 0.0, storage: str = "driver") -> Backend:
     """The backend called ``kind``: ``local`` processes (``workers``, default all cores) or
     ``ray`` tasks (on the cluster at ``address``, or a local Ray)."""
-    import os
 
     check_backend_options(kind, workers, gpus_per_run, storage)
     if kind == "local":

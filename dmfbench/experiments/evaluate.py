@@ -9,6 +9,7 @@ from, so a moved results folder, a shipped one or a run trained on Ray evaluates
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
 import json
 import os
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import torch
 
 from dmfbench.envs import get_variant
@@ -101,9 +103,6 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
                  size: tuple[int, int] = (480, 360)) -> tuple[Any, Any, dict[str, Any]]:
     """(model, evaluation env, record) of a complete run folder; the env is the run's variant
     or ``env_name`` of the same task (register user variants first)."""
-    import gymnasium as gym
-
-
     run = RunFolder(folder)
     problem = run.problems(need_model=True)
     if problem:
@@ -197,7 +196,6 @@ def evaluate_run(folder: Path, env_name: str | None = None, episodes: int = 20,
 def check_video_writer(path: Path) -> None:
     """A one-line error, before any episode runs, when the writer ``path``'s suffix needs is
     missing: imageio (the render extra) for both, imageio-ffmpeg too for MP4."""
-    import importlib.util
 
     needed = ["imageio", *(["imageio_ffmpeg"] if path.suffix.lower() == ".mp4" else [])]
     missing = [name for name in needed if importlib.util.find_spec(name) is None]

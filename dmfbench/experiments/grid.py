@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -101,7 +102,7 @@ def plan_run(spec: RunSpec, results: Path, libraries: Sequence[Path] = ()) -> li
     """The jobs one run needs: a job per primitive it fuses or transfers from (into the library
     under ``results``, copied from one of ``libraries`` where they hold it), then the run's own
     job, which depends on them."""
-    names = needed_primitives(parse_method(spec.method), spec.task, spec.config, spec.primitives)
+    names = needed_primitives(spec.parsed_method, spec.task, spec.config, spec.primitives)
     prims = [primitive_job(results, spec.task, name, spec.profile, spec.seed, spec.config,
                            libraries) for name in names]
     deps = [str(job.folder) for job in prims]
@@ -213,7 +214,7 @@ class Estimate:
 
 
 def _init_of(job: Job) -> str:
-    return parse_method(job.spec.method).init
+    return job.spec.parsed_method.init
 
 
 def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]:
@@ -221,9 +222,6 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
     of ``profile`` (another profile's networks and batches run at another speed), and whether
     they come from this machine's CPU: when some runs name it, only theirs count, because a
     results folder carried between machines holds rates several times apart."""
-    import statistics
-
-
     here = cpu_model()
     samples: dict[str, list[float]] = {}
     same_cpu: dict[str, list[float]] = {}

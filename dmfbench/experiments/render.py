@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes.util
+import gc
 import os
 import sys
 from pathlib import Path
@@ -56,7 +57,6 @@ def choose_gl_backend() -> str:
 def release(env: Any) -> None:
     """Close an env that renders and free its GL context now: left to the interpreter's exit,
     MuJoCo's OSMesa context frees itself after its library is gone and prints a traceback."""
-    import gc
 
     if env is None:
         return

@@ -7,6 +7,7 @@ its folder. Runs that compute the same thing share one identity, so a grid reuse
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from collections.abc import Sequence
@@ -33,6 +34,11 @@ class RunSpec:
     # later in the same process cannot change what this spec names.
     identity_json: str = ""
 
+    @functools.cached_property
+    def parsed_method(self) -> Method:
+        """The method, parsed once for the spec's lifetime: every stage reads this one."""
+        return parse_method(self.method)
+
     def frozen(self) -> RunSpec:
         """This spec with its identity computed now, from the variants registered now."""
         return dataclasses.replace(self, identity_json=json.dumps(self.identity(),
@@ -51,10 +57,10 @@ class RunSpec:
         same name is another run), and its primitives when not the default choice."""
         if self.identity_json:
             return dict(json.loads(self.identity_json))
-        method = parse_method(self.method)
+        method = self.parsed_method
         defaults = TrainConfig()
         relevant = dataclasses.replace(self.config, **{
-            name: getattr(defaults, name) for name in unread_fields(method.name, self.config.algo)})
+            name: getattr(defaults, name) for name in unread_fields(method, self.config.algo)})
         names = needed_primitives(method, self.task, self.config, self.primitives)
         return {"config": relevant.identity_dict(),
                 "variant": get_variant(self.task, self.env).to_dict(),

@@ -41,7 +41,7 @@ from dmfbench.experiments.spec import RunSpec
 from dmfbench.rl.algorithms import get_algorithm
 from dmfbench.rl.config import TrainConfig
 from dmfbench.rl.errors import TrainingDiverged
-from dmfbench.rl.methods import Method, parse_method
+from dmfbench.rl.methods import Method
 from dmfbench.rl.mgr import MGRWrapper
 from dmfbench.rl.models import save_policy
 from dmfbench.rl.normalize import NormalizerCallback
@@ -245,7 +245,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
 
     config = run.config
     code_version()  # pin the recorded version to the code as loaded now
-    method = parse_method(run.method)
+    method = run.parsed_method
     device = resolve_device(config.device)
     torch.set_num_threads(config.torch_threads)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,16 +13,22 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dmfbench.rl.methods import parse_method
+from dmfbench.rl.fusion_terms import PAPER_TERMS, check_terms
+from dmfbench.rl.methods import Method, parse_method
 from dmfbench.safe_io import RecordError, load_table
 
 PAPER_CHECKPOINTS = (50, 100, 150, 200)
 ALGOS = ("ddpg", "td3", "sac")
+# When DDPG's target networks move: OpenAI's once per cycle, or SB3's after every update.
+TARGET_UPDATES = ("cycle", "step")
+# Which statistics normalise a DMF branch's input: its own primitive's, or the run's.
+BRANCH_NORMS = ("own", "target")
 
 
 # Which part of the config each field belongs to. A method reads some sections (``methods.py``)
@@ -116,7 +122,7 @@ class TrainConfig:
     # Which of Eq. 2's terms the fusion keeps (an ablation), and how the actor's layers above the
     # fusion start: from scratch (the paper) or from the first primitive reading the branches'
     # mean (``primitive``: a DMF that starts where the primitives are).
-    dmf_terms: tuple[str, ...] = _in("dmf", ("sum", "product", "fc"))
+    dmf_terms: tuple[str, ...] = _in("dmf", PAPER_TERMS)
     dmf_head: str = _in("dmf", "scratch")
     # Compute. ``adam_fused`` uses torch's fused Adam kernel: the same update in one pass over
     # memory (~2x faster optimiser steps), equal to the default kernel up to float rounding.
@@ -160,10 +166,12 @@ def fields_in(*sections: str) -> tuple[str, ...]:
                  if f.metadata["section"] in sections)
 
 
-def unread_fields(method: str, algo: str) -> tuple[str, ...]:
-    """The config fields a run of ``method`` with ``algo`` never reads: left out of its
-    identity, so changing them (e.g. ``dmf_head`` for a scratch run) forces no rerun."""
-    read = set(parse_method(method).sections) | set(ALGO_SECTIONS[algo])
+def unread_fields(method: Method | str, algo: str) -> tuple[str, ...]:
+    """The config fields a run of ``method`` (parsed, or a name read from a record) with
+    ``algo`` never reads: left out of its identity, so changing them (e.g. ``dmf_head`` for a
+    scratch run) forces no rerun."""
+    parsed = method if isinstance(method, Method) else parse_method(method)
+    read = set(parsed.sections) | set(ALGO_SECTIONS[algo])
     return fields_in(*(s for s in SECTIONS if s not in read))
 
 
@@ -218,9 +226,9 @@ def _convert(name: str, raw: str, annotation: Any) -> Any:
 
 _CHOICES = {
     "algo": ALGOS,
-    "target_update": ("cycle", "step"),
+    "target_update": TARGET_UPDATES,
     "goal_selection_strategy": ("future", "final", "episode"),
-    "dmf_branch_norm": ("own", "target"),
+    "dmf_branch_norm": BRANCH_NORMS,
     "dmf_critic_init": ("scratch", "primitive", "fused"),
     "dmf_head": ("scratch", "primitive"),
     "tl_transfer": ("all", "actor", "critic"),
@@ -242,7 +250,6 @@ BYTES_PER_TRANSITION = 512
 
 
 def _available_memory() -> int:
-    import os
 
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -311,9 +318,7 @@ def validate(config: TrainConfig) -> TrainConfig:
         if not value or key.startswith("primitive_") or key not in _FIELD_NAMES:
             raise ValueError(f"primitive_set={item!r}: expected key=value with a config key "
                              "other than primitive_*")
-    if not config.dmf_terms or set(config.dmf_terms) - {"sum", "product", "fc"} or \
-            len(set(config.dmf_terms)) != len(config.dmf_terms):
-        raise ValueError(f"dmf_terms={config.dmf_terms}: a subset of sum, product, fc")
+    check_terms(config.dmf_terms)
     if config.dmf_head == "primitive" and "sum" not in config.dmf_terms:
         raise ValueError("dmf_head=primitive reads the fusion's sum term: keep sum in dmf_terms")
     if len(config.mgr_alpha) != 3:

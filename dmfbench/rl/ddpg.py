@@ -25,9 +25,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.utils import polyak_update
 
 from dmfbench.rl.compiled_update import CompiledUpdate
+from dmfbench.rl.config import TARGET_UPDATES
 from dmfbench.rl.errors import TrainingDiverged
-
-TARGET_UPDATES = ("cycle", "step")
 
 
 class HerDDPG(DDPG):

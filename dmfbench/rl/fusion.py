@@ -29,11 +29,9 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
+from dmfbench.rl.config import BRANCH_NORMS
+from dmfbench.rl.fusion_terms import PAPER_TERMS, TERMS, check_terms
 from dmfbench.rl.normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
-
-BRANCH_NORMS = ("own", "target")
-# Eq. 2's three terms; ``terms`` keeps a subset (an ablation), in this order.
-FUSION_TERMS = ("sum", "product", "fc")
 
 
 class FusionLayer(nn.Module):
@@ -46,11 +44,9 @@ class FusionLayer(nn.Module):
 
     def __init__(self, first_layers: Sequence[nn.Linear],
                  activation: type[nn.Module] | nn.Module = nn.ReLU,
-                 terms: Sequence[str] = FUSION_TERMS) -> None:
+                 terms: Sequence[str] = PAPER_TERMS) -> None:
         super().__init__()
-        if not terms or any(t not in FUSION_TERMS for t in terms) or len(set(terms)) != len(terms):
-            raise ValueError(f"fusion terms {tuple(terms)}: a subset of {', '.join(FUSION_TERMS)}")
-        self.terms = tuple(t for t in FUSION_TERMS if t in terms)
+        self.terms = check_terms(terms)
         if len(first_layers) < 2:
             raise ValueError(f"DMF fuses at least 2 first layers, got {len(first_layers)}")
         shapes = {(layer.in_features, layer.out_features) for layer in first_layers}
@@ -71,9 +67,7 @@ class FusionLayer(nn.Module):
     def forward(self, x: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
         """h_f = sum || product || FC(concatenation), shape (batch, 3d) (the kept terms only)."""
         h = self.branch_outputs(x)
-        parts = {"sum": lambda: torch.stack(h).sum(0), "product": lambda: torch.stack(h).prod(0),
-                 "fc": lambda: self.fc(torch.cat(h, dim=-1))}
-        return torch.cat([parts[t]() for t in self.terms], dim=-1)
+        return torch.cat([TERMS[t](torch, h, self.fc) for t in self.terms], dim=-1)
 
 
 class NormalizedFusion(nn.Module):
@@ -268,7 +262,7 @@ class _DMFMixin:
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own",
-                 terms: Sequence[str] = FUSION_TERMS, fuse_critic: bool = False,
+                 terms: Sequence[str] = PAPER_TERMS, fuse_critic: bool = False,
                  **kwargs: Any) -> None:
         # The DMF options are set before the Goal*Policy's constructor, which builds the actor
         # and critic through make_actor/make_critic below.
@@ -277,7 +271,7 @@ class _DMFMixin:
                          **kwargs)
 
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
-                 branch_norm: str, terms: Sequence[str] = FUSION_TERMS,
+                 branch_norm: str, terms: Sequence[str] = PAPER_TERMS,
                  fuse_critic: bool = False) -> None:
         if len(primitives) < 2:
             raise ValueError(f"DMF needs at least 2 primitives, got {len(primitives)}")
