@@ -189,3 +189,34 @@ def test_fused_critic_starts_from_the_primitives_critics_and_trains(algo, policy
 def test_fused_critic_needs_the_primitives_critics() -> None:
     with pytest.raises(ValueError, match="no first layer of Q-network 0"):
         _model(DDPG, DMFPolicy, _primitives(2), fuse_critic=True)
+
+
+def test_a_fusion_term_is_one_table_entry(tmp_path) -> None:
+    """``max`` (not in the paper) lives only in ``fusion_terms.TERMS``: the layer computes it,
+    the config accepts it, and a DMF run trains with it."""
+    from dmfbench.rl.config import apply_overrides, get_profile
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.training import build_model, make_env, untrained_primitives
+
+    from .conftest import TINY
+
+    torch.manual_seed(0)
+    layers = [nn.Linear(5, 4) for _ in range(3)]
+    x = torch.randn(6, 5)
+    h = [torch.relu(layer(x)) for layer in layers]
+    fused = FusionLayer(layers, nn.ReLU, ("max", "sum"))
+    assert fused.terms == ("sum", "max") and fused.out_features == 8
+    torch.testing.assert_close(fused(x), torch.cat([h[0] + h[1] + h[2],
+                                                    torch.maximum(torch.maximum(h[0], h[1]), h[2])],
+                                                   dim=1))
+    config = apply_overrides(get_profile("smoke"), [*TINY, "dmf_terms=max"])
+    assert config.dmf_terms == ("max",)
+    folders = untrained_primitives(config, tmp_path, 2)
+    model = build_model(parse_method("dmf2-mgr"), config,
+                        make_env("push", "env-1", config, mgr=True, noise_std=0.0, seed=0), 0,
+                        folders)
+    assert fusion_of(model.policy).terms == ("max",)
+    model.learn(150)
+    assert all(torch.isfinite(p).all() for p in model.policy.parameters())
+    with pytest.raises(ValueError, match="dmf_terms=mean: a subset of sum, product, fc, max"):
+        apply_overrides(get_profile("smoke"), ["dmf_terms=mean"])

@@ -18,6 +18,9 @@ TERMS: dict[str, Term] = {
     "sum": lambda torch, h, fc: torch.stack(h).sum(0),
     "product": lambda torch, h, fc: torch.stack(h).prod(0),
     "fc": lambda torch, h, fc: fc(torch.cat(list(h), dim=-1)),
+    # Not in the paper: the strongest branch per feature, as max-pooling fuses several sources;
+    # like the sum, a primitive's own features pass through it unchanged when it dominates.
+    "max": lambda torch, h, fc: torch.stack(h).amax(0),
 }
 # The paper's Eq. 2 keeps every one of its terms.
 PAPER_TERMS = ("sum", "product", "fc")
