@@ -1,10 +1,16 @@
 """The report's figures: success and return curves like the paper's Figs. 5-6 (one panel per
 cell, a line per arm with a 95% band) and the aggregate IQM; PNG and SVG, byte-stable for the
-same results."""
+same results.
+
+:data:`FIGURES` is the list ``write_report`` walks: a new figure is one :class:`Figure` (a
+function from :class:`FigureData` to the files it wrote) appended there, plus its test.
+"""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -181,4 +187,48 @@ def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> 
     return save_figure(fig, out, "aggregate_iqm")
 
 
-__all__ = ["plot_aggregate", "plot_curves", "save_figure"]
+@dataclass(frozen=True)
+class FigureData:
+    """What a report's figures draw from: every run's rows, the caption naming the profile,
+    seeds and budget, the paper's Table I, and the aggregate IQM tables by checkpoint with the
+    cells they pool."""
+
+    frame: pd.DataFrame
+    caption: str
+    paper: pd.DataFrame
+    aggregates: dict[int, pd.DataFrame]
+    pooled: str
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure of the report: its file stem, the ``report.md`` section it sits in
+    (``aggregate`` or ``curves``), its alt text, and the function that draws it."""
+
+    stem: str
+    section: str
+    alt: str
+    draw: Callable[[FigureData, Path], list[Path]]
+
+
+FIGURES: list[Figure] = [
+    Figure("aggregate_iqm", "aggregate", "aggregate", lambda d, out: plot_aggregate(
+        d.aggregates, out, f"{d.caption}\npooled over the cells {d.pooled}; an arm over the "
+                           "cells that ran it")),
+    Figure("curves_success_rate", "curves", "success", lambda d, out: plot_curves(
+        d.frame, out, "success_rate", "success rate", d.caption, d.paper)),
+    Figure("curves_sparse_return", "curves", "return", lambda d, out: plot_curves(
+        d.frame, out, "sparse_return", "return (sparse reward)", d.caption)),
+    Figure("curves_mgr_return", "curves", "MGR return", lambda d, out: plot_curves(
+        d.frame, out, "mgr_return", "return (MGR, noise-free)", d.caption)),
+]
+
+
+def figure_links(section: str) -> list[str]:
+    """``report.md``'s image lines for the figures of ``section``."""
+    return [line for f in FIGURES if f.section == section
+            for line in (f"![{f.alt}]({f.stem}.png)", "")]
+
+
+__all__ = ["FIGURES", "Figure", "FigureData", "figure_links", "plot_aggregate", "plot_curves",
+           "save_figure"]

@@ -23,7 +23,7 @@ from dmfbench.analysis.display import (
     seeds_text,
     steps_text,
 )
-from dmfbench.analysis.figures import plot_aggregate, plot_curves
+from dmfbench.analysis.figures import FIGURES, FigureData, figure_links
 from dmfbench.analysis.results import (
     ResultsError,
     load_results,
@@ -464,17 +464,15 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
         f"{budget_line}"
-    files += plot_curves(frame, out, "success_rate", "success rate", caption, paper_table())
-    files += plot_curves(frame, out, "sparse_return", "return (sparse reward)", caption)
-    files += plot_curves(frame, out, "mgr_return", "return (MGR, noise-free)", caption)
     # The first checkpoint shows a jump-start, the last where training ends.
     aggregates = {label: aggregate(frame, label) for label in dict.fromkeys((labels[0], labels[-1]))}
     agg = pd.concat([t.assign(checkpoint=label) for label, t in aggregates.items()],
                     ignore_index=True)[["checkpoint", "method", "cells", "seeds", "iqm", "ci_low",
                                         "ci_high"]]
     pooled = ", ".join(f"{task_title(t)} {e}" for t, e in sorted(set(zip(frame.task, frame.env))))
-    files += plot_aggregate(aggregates, out, f"{caption}\npooled over the cells {pooled}; an arm "
-                                             "over the cells that ran it")
+    figure_data = FigureData(frame, caption, paper_table(), aggregates, pooled)
+    for figure in FIGURES:
+        files += figure.draw(figure_data, out)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.md", verdicts_markdown(judged))
@@ -537,7 +535,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"## Aggregate (checkpoint{'s' if len(aggregates) > 1 else ''} "
         + " and ".join(map(str, aggregates)) + ")", "",
         _markdown_frame(agg),
-        "![aggregate](aggregate_iqm.png)", "",
+        *figure_links("aggregate"),
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
         "## Every arm against scratch, TL and the method it varies", "",
@@ -546,8 +544,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "`arms.csv`. One arm's p-value is one test: read many side by side as a screen, not as "
         "verdicts. In one cell with n paired seeds the smallest p-value is 2^-n (0.125 at 3 "
         "seeds, 0.031 at 5): there the interval says more.", "", arms_markdown(arms),
-        "## Curves", "", "![success](curves_success_rate.png)", "",
-        "![return](curves_sparse_return.png)", "", "![MGR return](curves_mgr_return.png)", "",
+        "## Curves", "", *figure_links("curves"),
         "## Compute", "", compute_markdown(compute),
     ]
     write("report.md", "\n".join(header + body))
