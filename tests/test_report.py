@@ -77,6 +77,15 @@ def test_numbers_equal_a_direct_pandas_computation(tmp_path: Path) -> None:
     for name in ("curves_success_rate.png", "curves_success_rate.svg", "aggregate_iqm.png",
                  "table.tex", "table.md"):
         assert (tmp_path / "out" / name).stat().st_size > 0
+    # Every figure of the list is drawn and linked from report.md, in its section.
+    from dmfbench.analysis.figures import FIGURES
+
+    for figure in FIGURES:
+        for suffix in ("png", "svg"):
+            assert (tmp_path / "out" / f"{figure.stem}.{suffix}").stat().st_size > 0
+        assert f"![{figure.alt}]({figure.stem}.png)" in report
+    assert "![every seed at the last checkpoint](seeds_last.png)" in \
+        report.split("## Curves", 1)[1]
 
 
 def test_same_results_same_report(tmp_path: Path) -> None:

@@ -9,13 +9,17 @@ function from :class:`FigureData` to the files it wrote) appended there, plus it
 from __future__ import annotations
 
 import os
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 import pandas as pd
+from matplotlib.lines import Line2D
+from matplotlib.ticker import FuncFormatter
 
 from dmfbench.analysis.display import arm_title, method_order, seeds_text
 from dmfbench.analysis.stats import mean_ci
@@ -26,7 +30,6 @@ def save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Pat
     """PNG and SVG of a figure; SVG without a date and with fixed element ids (matplotlib draws
     them at random otherwise), so the same results give the same files."""
 
-    import matplotlib
     import matplotlib.pyplot as plt
 
     if layout:
@@ -55,8 +58,6 @@ STYLE_LINES = ("-", "--", "-.", ":")
 
 def _style(index: int) -> dict[str, Any]:
     """A colour, marker and line style per method, so overlapping lines stay visible."""
-    import matplotlib
-
     return {"color": matplotlib.colormaps["tab10"](index % 10),
             "marker": STYLE_MARKERS[index % len(STYLE_MARKERS)],
             "linestyle": STYLE_LINES[index % len(STYLE_LINES)], "markersize": 5,
@@ -81,12 +82,8 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
     """A panel per cell, a curve per arm (mean over seeds, 95% band); with ``paper`` (Table I
     as data), the paper's values as hollow markers in the arm's colour at the same
     checkpoints."""
-    import matplotlib
-
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-    from matplotlib.ticker import FuncFormatter
 
     order = list(TASK_SPECS)
     panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
@@ -135,8 +132,6 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
-    import textwrap
-
     fig.suptitle("\n".join(textwrap.fill(line, max(40 * ncols, 70)) for line in caption.splitlines()),
                  fontsize=9)
     # As many legend columns as the figure's width holds at the longest label (ablation labels
@@ -158,10 +153,6 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
 def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> list[Path]:
     """One panel per checkpoint (the first, where a transfer shows, and the last), methods on a
     shared y axis."""
-    import textwrap
-
-    import matplotlib
-
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -185,6 +176,46 @@ def plot_aggregate(tables: dict[int, pd.DataFrame], out: Path, caption: str) -> 
     # Over the whole figure, not the axes: long labels push the axes to the right.
     fig.suptitle("\n".join(textwrap.fill(line, 90) for line in caption.splitlines()), fontsize=8)
     return save_figure(fig, out, "aggregate_iqm")
+
+
+def plot_seeds(frame: pd.DataFrame, out: Path, caption: str) -> list[Path]:
+    """Every seed's success at the last checkpoint, a panel per cell and a row per arm (the
+    seed-by-seed table as a picture: a mean over three seeds can hide one seed at zero)."""
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = list(TASK_SPECS)
+    panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
+                    key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
+    methods = method_order(sorted(frame.method.unique()))
+    ncols = min(3, len(panels))
+    nrows = -(-len(panels) // ncols)
+    longest = max((len(arm_title(m)) for m in methods), default=10)
+    fig, axes = plt.subplots(nrows, ncols, sharey=True, squeeze=False, figsize=(
+        1.5 + 0.075 * longest + 3.0 * ncols, (0.8 + 0.35 * len(methods)) * nrows + 0.9))
+    for ax, (task, env) in zip(axes.ravel(), panels):
+        cell = frame[(frame.task == task) & (frame.env == env)]
+        last = cell[cell.label == cell.label.max()]
+        for index, method in enumerate(methods):
+            values = last[last.method == method].sort_values("seed").success_rate.to_numpy()
+            if not len(values):
+                continue
+            style = _style(index)
+            ax.plot(values, [index] * len(values), linestyle="none", marker=style["marker"],
+                    color=style["color"], alpha=0.75, markersize=6)
+            ax.plot([values.mean()] * 2, [index - 0.3, index + 0.3], color=style["color"])
+        label = int(last.label.max()) if len(last) else 0
+        ax.set_title(f"{_panel_title(cell, task, env)}\ncheckpoint {label}", fontsize=9)
+        ax.set_xlim(-0.04, 1.04)
+        ax.set_xlabel("success rate")
+        ax.grid(alpha=0.3, axis="x")
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    axes[0][0].set_yticks(np.arange(len(methods)), [arm_title(m) for m in methods])
+    axes[0][0].invert_yaxis()
+    caption += "\na marker per seed, a bar at their mean"
+    fig.suptitle("\n".join(textwrap.fill(line, 100) for line in caption.splitlines()), fontsize=8)
+    return save_figure(fig, out, "seeds_last")
 
 
 @dataclass(frozen=True)
@@ -221,6 +252,8 @@ FIGURES: list[Figure] = [
         d.frame, out, "sparse_return", "return (sparse reward)", d.caption)),
     Figure("curves_mgr_return", "curves", "MGR return", lambda d, out: plot_curves(
         d.frame, out, "mgr_return", "return (MGR, noise-free)", d.caption)),
+    Figure("seeds_last", "curves", "every seed at the last checkpoint",
+           lambda d, out: plot_seeds(d.frame, out, d.caption)),
 ]
 
 
@@ -231,4 +264,4 @@ def figure_links(section: str) -> list[str]:
 
 
 __all__ = ["FIGURES", "Figure", "FigureData", "figure_links", "plot_aggregate", "plot_curves",
-           "save_figure"]
+           "plot_seeds", "save_figure"]
