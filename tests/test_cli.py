@@ -199,7 +199,7 @@ def test_ctrl_c_says_how_to_continue(capsys) -> None:
     import pytest
     import typer
 
-    from dmfbench.cli import user_errors
+    from dmfbench.cli.options import user_errors
 
     @user_errors
     def interrupted() -> None:

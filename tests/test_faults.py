@@ -289,7 +289,7 @@ def test_an_unexpected_error_keeps_its_traceback() -> None:
     """A bug (here a RuntimeError from inside a command) is not dressed up as bad input."""
     import typer
 
-    from dmfbench.cli import user_errors
+    from dmfbench.cli.options import user_errors
 
     @user_errors
     def broken() -> None:

@@ -171,12 +171,15 @@ def list_library(results: Path) -> list[dict[str, Any]]:
             steps = max(steps, (read_progress(meta.parent) or {}).get("env_steps", 0))
         config = record.get("config")
         until = typed(config.get("stop_success"), float) if isinstance(config, dict) else None
+        until = until or None
         rows.append({"task": meta.parts[-4], "variant": meta.parts[-3], "key": meta.parts[-2],
                      "seed": typed(record.get("seed"), int),
                      "profile": typed(record.get("profile"), str),
                      "status": state, "final_success": success,
-                     # The competence rule it was trained under (None: a fixed budget).
-                     "until_success": until or None,
+                     # The competence rule it was trained under (None: a fixed budget), and,
+                     # done under it, whether it got there or its step cap ended it short.
+                     "until_success": until,
+                     "competent": None if until is None or success is None else success >= until,
                      "env_steps": steps, "path": str(meta.parent)})
     return sorted(rows, key=lambda r: (r["task"], r["variant"], str(r["profile"]), str(r["seed"])))
 

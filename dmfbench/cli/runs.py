@@ -1,0 +1,448 @@
+"""Training commands: ``run``, ``grid``, ``status``, ``demo``, ``reproduce``."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from dmfbench.cli.app import app, console, err_console
+from dmfbench.cli.options import (
+    Address,
+    AlgoOpt,
+    Backend,
+    ConfigOpt,
+    DryRunOpt,
+    GpusPerRun,
+    GridAlgos,
+    GridEnvs,
+    GridMethods,
+    GridPrimitives,
+    GridTasks,
+    JsonOpt,
+    MethodOpt,
+    OldOutOpt,
+    OldResultsOpt,
+    OrderOpt,
+    OutOpt,
+    PrimitivesFromOpt,
+    ProfileOpt,
+    ReadOpt,
+    ResumeOpt,
+    RetriesOpt,
+    SeedsOpt,
+    SetOpt,
+    Storage,
+    TaskOpt,
+    VariantsOpt,
+    Workers,
+    _add_row,
+    _load_variants,
+    _overrides,
+    _parse_seeds,
+    _print_report,
+    _renamed,
+    _split_list,
+    _table,
+    user_errors,
+)
+from dmfbench.envs.tasks import paper_tasks
+from dmfbench.experiments.exits import ExitCode
+
+if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
+    from dmfbench.experiments.grid import GridSpec
+    from dmfbench.experiments.jobs import Job, Outcome
+    from dmfbench.experiments.rundir import CheckpointResult
+
+
+def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("env steps"), TimeElapsedColumn(), TextColumn("ETA"),
+                  TimeRemainingColumn(), console=err_console, transient=False,
+                  disable=not err_console.is_terminal) as progress:
+        bars: dict[str, Any] = {}
+
+        def hook(label: str, steps: int, total: int) -> None:
+            if label not in bars:
+                bars[label] = progress.add_task(label, total=total)
+            progress.update(bars[label], completed=steps)
+
+        return func(hook)
+
+
+def _print_checkpoints(title: str, rows: list[CheckpointResult]) -> None:
+    table = Table(title=escape(title))
+    for col in ("checkpoint", "env steps", "success", "return (sparse)", "return (MGR)",
+                "env steps/s"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        _add_row(table, r.label, r.env_steps, f"{r.success_rate:.3f}", f"{r.sparse_return:.1f}",
+                 f"{r.mgr_return:.1f}", f"{r.steps_per_s:.0f}")
+    console.print(table)
+
+
+@app.command("run")
+@user_errors
+def run_command(
+    method: MethodOpt,
+    task: TaskOpt = "push",
+    env: Annotated[str, typer.Option("--env", "-e", help="variant, e.g. env-1")] = "env-1",
+    seed: Annotated[int, typer.Option("--seed", "-s", help="seed of training (0..2**31-1)")] = 0,
+    profile: ProfileOpt = "smoke",
+    out: OutOpt = Path("results"),
+    old_results: OldResultsOpt = None,
+    overrides: SetOpt = None,
+    algo: AlgoOpt = None,
+    primitives: Annotated[str | None, typer.Option(
+        "--primitives", help="comma-separated primitives for TL/DMF, e.g. p1,p3")] = None,
+    primitives_from: PrimitivesFromOpt = None,
+    resume: ResumeOpt = True,
+    config_file: ConfigOpt = None,
+    variants: VariantsOpt = None,
+    dry_run: DryRunOpt = False,
+) -> None:
+    """Train one method on one variant, evaluated at the profile's checkpoints (Table I's
+    50/100/150/200 unless --set checkpoints=... says otherwise). The primitives a TL or DMF
+    run needs are taken from the results folder's library, copied from --primitives-from or
+    the shipped results/quick, or trained first (the plan says which, and what it costs).
+
+    Example: dmfbench run --method dmf3-mgr --task push --env env-1 --profile smoke
+    """
+    from dmfbench.experiments.grid import plan_run
+    from dmfbench.experiments.primitives import libraries
+    from dmfbench.experiments.runs import execute
+    from dmfbench.experiments.spec import make_spec
+
+    out = _renamed(out, old_results, "--results", "-o/--out")
+    _load_variants(variants)
+    names = _split_list(primitives, [], "--primitives") if primitives is not None else None
+    options = [*([f"algo={algo}"] if algo else []), *_overrides(config_file, overrides)]
+    spec = make_spec(method, task, env, seed, profile, options, names)
+    found = libraries(out, primitives_from or [])
+    jobs = plan_run(spec, out, found)
+    if _show_plan(jobs, out, 1, dry_run, found, always=False):
+        return
+    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
+                                                         resume=resume, jobs=jobs))
+    _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
+    typer.echo(f"results in {folder}")
+
+
+def _grid_spec(methods: str | None, tasks: str | None, envs: str | None, seeds: str,
+               profile: str, overrides: list[str] | None, variants: Path | None,
+               algos: str | None = None, primitives: str | None = None,
+               order: str = "cell", out: Path = Path("results"),
+               primitives_from: Sequence[Path] = ()) -> GridSpec:
+    from dmfbench.experiments.grid import GridSpec
+    from dmfbench.experiments.primitives import libraries
+    from dmfbench.rl.methods import TABLE_METHODS, split_arms
+
+    _load_variants(variants)
+    return GridSpec(methods=split_arms(methods) if methods is not None else list(TABLE_METHODS),
+                    algos=_split_list(algos, [], "--algos"),
+                    primitives=_split_list(primitives, [], "--primitives") or None,
+                    tasks=_split_list(tasks, paper_tasks(), "--tasks"),
+                    envs=_split_list(envs, ["env-1", "env-2", "env-3"], "--envs"),
+                    seeds=_parse_seeds(seeds), profile=profile, overrides=overrides or [],
+                    variants_files=[str(variants.resolve())] if variants else [], order=order,
+                    libraries=libraries(out, primitives_from))
+
+
+def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, address: str | None,
+                  gpus_per_run: float, storage: str, retries: int, resume: bool,
+                  dry_run: bool = False) -> list[Outcome]:
+
+    from dmfbench.experiments.backends import check_backend_options
+    from dmfbench.experiments.grid import plan
+
+    # Before any plan is printed, dry run or not.
+    check_backend_options(backend, workers, gpus_per_run, storage, retries, address)
+    jobs = plan(grid, out)
+    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run, grid.libraries):
+        return []
+    return _run_jobs_cli(jobs, out, workers, backend, address, gpus_per_run, storage, retries,
+                         resume)
+
+
+def _show_plan(jobs: list[Job], out: Path, workers: int, dry_run: bool,
+               libraries: Sequence[Path] = (), always: bool = True) -> bool:
+    """Print what a plan trains and costs: every job on a dry run (then True: train nothing);
+    otherwise the estimate (``always``, or when primitives are to be trained or copied), and a
+    warning for each primitive that overrides re-key."""
+    from dmfbench.experiments.grid import estimate, rekeyed_primitives
+
+    cost = estimate(jobs, out, workers)
+    rekeyed = rekeyed_primitives(jobs, out, libraries)
+    if dry_run:
+        typer.echo(f"plan: {cost}")
+        for job in jobs:
+            state = ("complete" if job.is_complete() else
+                     f"copied from {job.copy_from}" if job.copy_from else "to train")
+            typer.echo(f"  {job.kind:<9} {job.spec.task}/{job.spec.env} {job.label} "
+                       f"s{job.spec.seed}: {job.spec.config.checkpoint_steps()[-1]:,} env steps, "
+                       f"{state}  {job.folder}")
+    elif always or any(j.kind == "primitive" and not j.is_complete() for j in jobs):
+        err_console.print(f"plan: {cost}", highlight=False)
+    for job in rekeyed:
+        err_console.print(
+            f"warning: primitive {job.spec.task}/{job.spec.env} s{job.spec.seed} will be trained "
+            "anew: the overrides change the primitives' recipe, and the library holds it for the "
+            "profile's own; to keep it, set only run options (primitive_set holds the "
+            "primitives' own)", highlight=False)
+    return dry_run
+
+
+# Where stderr is not a terminal (a log file, CI), the bar cannot redraw: a plain line this
+# often says how far the grid is instead.
+LOG_PROGRESS_EVERY_S = 60.0
+
+
+def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int], None]:
+    """A progress hook that, when stderr is not a terminal, prints ``progress: jobs 2/5, env
+    steps 30,000/75,000, elapsed 3:10, ETA 5:00`` once every :data:`LOG_PROGRESS_EVERY_S`."""
+    import time
+
+    start = time.monotonic()
+    last = {"at": start, "steps": -1}
+
+    def clock(seconds: float) -> str:
+        minutes, secs = divmod(int(seconds), 60)
+        return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
+
+    def hook(done: int, total: int) -> None:
+        now = time.monotonic()
+        if err_console.is_terminal or now - last["at"] < LOG_PROGRESS_EVERY_S or \
+                done == last["steps"]:
+            return
+        last.update(at=now, steps=done)
+        elapsed = now - start
+        eta = clock(elapsed * (total - done) / done) if done > 0 else "unknown"
+        err_console.print(f"progress: jobs {finished()}/{jobs}, env steps {done:,}/{total:,}, "
+                          f"elapsed {clock(elapsed)}, ETA {eta}", highlight=False)
+
+    return hook
+
+
+def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
+                  address: str | None, gpus_per_run: float, storage: str, retries: int,
+                  resume: bool) -> list[Outcome]:
+
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from dmfbench.experiments.backends import make_backend
+    from dmfbench.experiments.grid import run_grid
+    from dmfbench.experiments.rundir import refuse_inside_run
+    from dmfbench.experiments.status import running_grid
+    from dmfbench.safe_io import ensure_writable
+
+    refuse_inside_run(out, "-o")
+    ensure_writable(out)
+    runner = make_backend(backend, workers, address, gpus_per_run, storage)
+    err_console.print(f"grid: {len(jobs)} jobs ({sum(j.kind == 'primitive' for j in jobs)} "
+                      f"primitives) on {backend} with {runner.workers} workers")
+    with Progress(TextColumn("grid"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TextColumn("jobs {task.fields[finished]}/{task.fields[jobs]}"),
+                  TextColumn("env steps {task.completed:.0f}/{task.total:.0f}"),
+                  TextColumn("elapsed"), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress, \
+            running_grid(jobs, out):
+        bar = progress.add_task("grid", total=sum(j.spec.config.checkpoint_steps()[-1]
+                                                  for j in jobs), finished=0, jobs=len(jobs))
+        finished = {"n": 0}
+
+        def event(state: str, job: Job, detail: str) -> None:
+            name = escape(job.name)  # an arm's [options] are text, not rich markup
+            if state in ("done", "skipped", "failed"):
+                finished["n"] += 1
+                progress.update(bar, finished=finished["n"])
+            colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow",
+                      "copied": "cyan"}
+            progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
+                                   + (f": {escape(detail)}" if detail else ""), highlight=False)
+
+        log_line = _progress_log(len(jobs), lambda: finished["n"])
+
+        def on_progress(done: int, total: int) -> None:
+            progress.update(bar, completed=done, total=total)
+            log_line(done, total)
+
+        outcomes = run_grid(jobs, runner, retries=retries, resume=resume, on_event=event,
+                            on_progress=on_progress)
+    counts = {state: sum(o.state == state for o in outcomes) for state in ("done", "skipped",
+                                                                          "failed")}
+    err_console.print(f"grid finished: {counts['done']} done, {counts['skipped']} skipped, "
+                      f"{counts['failed']} failed")
+    for o in outcomes:
+        if o.state == "failed":
+            err_console.print(escape(f"  failed {o.job.folder.name}: {o.reason}"), highlight=False)
+    return outcomes
+
+
+@app.command("grid")
+@user_errors
+def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: GridTasks = None,
+                 envs: GridEnvs = None, primitives: GridPrimitives = None,
+                 seeds: SeedsOpt = "1", order: OrderOpt = "cell",
+                 profile: ProfileOpt = "smoke",
+                 out: OutOpt = Path("results"), old_results: OldResultsOpt = None,
+                 workers: Workers = None,
+                 backend: Backend = "local", address: Address = None,
+                 gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
+                 retries: RetriesOpt = 1,
+                 resume: ResumeOpt = True,
+                 overrides: SetOpt = None,
+                 config_file: ConfigOpt = None,
+                 variants: VariantsOpt = None,
+                 primitives_from: PrimitivesFromOpt = None,
+                 dry_run: DryRunOpt = False) -> None:
+    """Run methods x tasks x envs x seeds (and their primitives) on all cores or on Ray.
+
+    Example: dmfbench grid --methods ddpg-her,dmf3-mgr --tasks push --envs env-1,env-2 --seeds 3
+    """
+    out = _renamed(out, old_results, "--results", "-o/--out")
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
+                      variants, algos, primitives, order, out, primitives_from or [])
+    outcomes = _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage,
+                             retries, resume, dry_run)
+    if any(o.state == "failed" for o in outcomes):
+        raise typer.Exit(int(ExitCode.FAILED))
+
+
+@app.command("status")
+@user_errors
+def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
+                   as_json: JsonOpt = False) -> None:
+    """Show the state of the last grid (done, running, queued, failed, interrupted, missing).
+
+    Example: dmfbench status --results results
+    """
+    from dmfbench.analysis.display import steps_text
+    from dmfbench.experiments.jobs import job_name
+    from dmfbench.experiments.status import status_rows
+
+    out = _renamed(results, old_out, "-o/--out", "-r/--results")
+    rows = status_rows(out)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    counts: dict[str, int] = {}
+    table = _table(f"grid status in {out}")
+    errors = any(r["error"] for r in rows)
+    live = any(r.get("steps_per_s") for r in rows)
+    # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
+    for col in ("state", "job", "env steps", *(("rate, left",) if live else ()),
+                *(("error",) if errors else ())):
+        table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
+    for r in rows:
+        counts[r["state"]] = counts.get(r["state"], 0) + 1
+        steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
+        rate = r.get("steps_per_s")
+        left = (f"{rate:.0f}/s, {max(r['total_env_steps'] - r['env_steps'], 0) / rate / 60:.0f} min"
+                if rate else "")
+        name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
+        _add_row(table, r["state"], name, steps, *((left,) if live else ()),
+                 *((r["error"],) if errors else ()))
+    console.print(table)
+    typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
+
+
+@app.command("demo")
+@user_errors
+def demo_command(out: OutOpt = Path("results/demo"), old_results: OldResultsOpt = None,
+                 workers: Workers = None, dry_run: DryRunOpt = False) -> None:
+    """DMF's effect in minutes: scratch, DMF-3 (paper), DMF-3 (critic from p1), p1's critic
+    alone and TL on push env-1, 15k env steps each, from the shipped pretrained primitives
+    (seed 0), side by side, and one line on what they show.
+
+    Example: dmfbench demo
+    """
+
+    from dmfbench.cli.demo import arms, conclusion, plan, table
+    from dmfbench.experiments.backends import check_backend_options
+
+    out = _renamed(out, old_results, "--results", "-o/--out")
+    check_backend_options("local", workers)
+    jobs = plan(out)
+    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run):
+        return
+    err_console.print("demo: push env-1, seed 0, five arms of 15k env steps, from the shipped "
+                      f"primitives ({DEMO_MINUTES} on 2 idle cores)", highlight=False)
+    outcomes = _run_jobs_cli(jobs, out, workers, "local", None, 0.0, "driver", 1, True)
+    result = arms(outcomes)
+    typer.echo("\nSuccess rate (50 evaluation episodes; one seed, so a demonstration, not a "
+               "result: docs/RESULTS.md has the measured table):\n")
+    typer.echo(table(result))
+    typer.echo(conclusion(result))
+    typer.echo(f"\nruns in {out}; `dmfbench report -r {out}` draws their curves")
+    if any(a.outcome == "failed" for a in result):
+        raise typer.Exit(int(ExitCode.FAILED))
+
+
+@app.command("reproduce")
+@user_errors
+def reproduce_command(profile: ProfileOpt = "smoke",
+                      tasks: GridTasks = None, envs: GridEnvs = None, methods: GridMethods = None,
+                      algos: GridAlgos = None,
+                      seeds: SeedsOpt = "1", order: OrderOpt = "cell",
+                      workers: Workers = None, out: OutOpt = Path("results"),
+                      old_results: OldResultsOpt = None,
+                      backend: Backend = "local", address: Address = None,
+                      gpus_per_run: GpusPerRun = 0.0, ray_storage: Storage = "driver",
+                      retries: RetriesOpt = 1,
+                      resume: ResumeOpt = True,
+                      overrides: SetOpt = None,
+                      config_file: ConfigOpt = None, variants: VariantsOpt = None,
+                      primitives_from: PrimitivesFromOpt = None,
+                      dry_run: DryRunOpt = False) -> None:
+    """Train what is missing (primitives, then runs), then write the report and print Table I.
+
+    Example (the smoke profile, minutes on 2 cores): dmfbench reproduce
+
+    Example (the paper's budget on a Ray cluster): dmfbench reproduce --profile paper --seeds 3
+    --backend ray --address auto
+    """
+    from dmfbench.analysis.report import write_report
+    from dmfbench.rl.config import get_profile
+
+    out = _renamed(out, old_results, "--results", "-o/--out")
+
+    get_profile(profile)
+    grid = _grid_spec(methods, tasks, envs, seeds, profile, _overrides(config_file, overrides),
+                      variants, algos, order=order, out=out,
+                      primitives_from=primitives_from or [])
+    _run_grid_cli(grid, out, workers, backend, address, gpus_per_run, ray_storage, retries,
+                  resume, dry_run)
+    if dry_run:
+        return
+    report = write_report(out, None, profile)
+    _print_report(report)
+    if profile != "paper":
+        typer.echo(f"\nNote: the '{profile}' profile is a tiny budget: these numbers are NOT "
+                   "comparable with the paper's. For the paper's budget run:\n"
+                   "  dmfbench reproduce --profile paper --seeds 3")
+    typer.echo(f"report in {report.files[-1].parent}")
+
+
+# What the demo took on 2 idle cores (the README says on which CPU and commit).
+DEMO_MINUTES = "about 5 minutes"
