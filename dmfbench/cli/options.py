@@ -18,7 +18,7 @@ from dmfbench.cli.app import F, console, err_console
 from dmfbench.envs import TASK_SPECS
 from dmfbench.envs.tasks import paper_tasks
 from dmfbench.experiments.exits import exit_code
-from dmfbench.rl.config import ALGOS, PROFILES
+from dmfbench.rl.config import ALGOS, PROFILES, load_profile_file
 
 if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
     from dmfbench.analysis.report import Report
@@ -39,12 +39,23 @@ def _path_option(*decls: str, **options: Any) -> Any:
     return typer.Option(*decls, parser=_path, **options)
 
 
-def _choice(*decls: str, names: Sequence[str], help: str) -> Any:
+def _choice(*decls: str, names: Sequence[str], help: str, **options: Any) -> Any:
     """An option whose value is one of ``names``: listed in --help and completed by shells; the
     library validates it (a one-line error naming the valid ones)."""
     names = list(names)
     return typer.Option(*decls, metavar="[" + "|".join(names) + "]",
-                        autocompletion=lambda: names, help=help)
+                        autocompletion=lambda: names, help=help, **options)
+
+
+def _profile_value(value: str | None) -> str | None:
+    """A profile's name, or a profile file (``--profile my.toml``), registered for this run
+    under the name it gives."""
+    if value is None or value in PROFILES or not value.lower().endswith((".toml", ".yaml", ".yml")):
+        return value
+    try:
+        return load_profile_file(value)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
 
 
 def _method_names() -> list[str]:
@@ -57,9 +68,10 @@ TaskOpt = Annotated[str, _choice("--task", "-t", names=TASK_SPECS, help="the tas
 
 
 ProfileOpt = Annotated[str, _choice(
-    "--profile", "-p", names=PROFILES,
+    "--profile", "-p", names=[*PROFILES, "FILE.toml"], callback=_profile_value,
     help="budget and sizes: smoke (seconds, plumbing only), quick (100k env steps), paper "
-         "(the paper's 1M); docs/USAGE.md 'Profiles'")]
+         "(the paper's 1M), or a profile file (a copy of dmfbench/profiles/*.toml, edited); "
+         "docs/USAGE.md 'Profiles'")]
 
 
 MethodOpt = Annotated[str, typer.Option(

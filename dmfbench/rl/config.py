@@ -10,14 +10,19 @@ polyak 0.95, noise 0.2, 30% random actions); Table I's "episodes" are read as HE
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
 import os
+import re
 import typing
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 from dmfbench.rl.fusion_terms import PAPER_TERMS, check_terms
 from dmfbench.rl.methods import Method, parse_method
@@ -175,26 +180,84 @@ def unread_fields(method: Method | str, algo: str) -> tuple[str, ...]:
     return fields_in(*(s for s in SECTIONS if s not in read))
 
 
-_PAPER = TrainConfig()
-PROFILES: dict[str, TrainConfig] = {
-    # Seconds a run: plumbing checks and demos, not science.
-    "smoke": dataclasses.replace(
-        _PAPER, epoch_steps=4, eval_episodes=3, primitive_steps=800, net_arch=(64, 64),
-        batch_size=64, buffer_size=20_000, learning_starts=100, updates_per_cycle=8),
-    # 100k env steps: where docs/LEARNING.md's curves first separate MGR from sparse DDPG-HER
-    # on push env-1 (~14 min a run on one core; dmf3-mgr, the slowest, ~30 min). Primitives use
-    # MGR: sparse ones have not learned to push by 100k steps, so fusing them would test nothing.
-    # Primitives get their own budget and recipe: 150k env steps of MGR (docs/LEARNING.md: 0.9
-    # success on push env-1 by 50-80k in 2 of 3 seeds without the action penalty), so that DMF
-    # fuses competent models, not half-trained ones; one below 0.9 then trains on, up to 300k
-    # (docs/TABLE.md: at 150k, 7 of the 9 push primitives reach 0.9; p2, the light block on
-    # the slipperier surface, is unstable on two seeds).
-    "quick": dataclasses.replace(
-        _PAPER, epoch_steps=500, eval_episodes=50, primitive_steps=150_000, net_arch=(256, 256),
-        buffer_size=200_000, primitive_reward="mgr", primitive_min_success=0.9,
-        primitive_max_steps=300_000),
-    "paper": _PAPER,
-}
+PROFILE_NAMES = ("smoke", "quick", "paper")
+_PROFILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,39}")
+
+
+@functools.cache
+def _field_types() -> dict[str, Any]:
+    return typing.get_type_hints(TrainConfig)
+
+
+def _typed(name: str, value: Any, source: str) -> Any:
+    """A TOML value as the field's type (an integer where a float belongs is that float, so a
+    profile file names the same run however its numbers are written)."""
+    annotation = _field_types()[name]
+    if isinstance(value, list):
+        return tuple(_typed_item(name, v, source, typing.get_args(annotation)[0]) for v in value)
+    return _typed_item(name, value, source, annotation)
+
+
+def _typed_item(name: str, value: Any, source: str, kind: Any) -> Any:
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise ValueError(f"{source}: {name} = {value!r}: expected {getattr(kind, '__name__', kind)}")
+    return value
+
+
+def config_from_table(data: dict[str, Any], source: str,
+                      base: TrainConfig | None = None) -> TrainConfig:
+    """A config from a profile file's tables (``[budget]``, ``[learner]``, ... as in
+    ``dmfbench/profiles/*.toml``) over ``base`` (default: the paper's values); one-line errors
+    name the file, the table and the field."""
+    changes: dict[str, Any] = {}
+    for section, table in data.items():
+        if section in ("name", "description"):
+            continue
+        if section not in SECTIONS or not isinstance(table, dict):
+            raise ValueError(f"{source}: [{section}]: not a section; valid: {', '.join(SECTIONS)}")
+        valid = fields_in(section)
+        for key, value in table.items():
+            if key not in valid:
+                raise ValueError(f"{source}: [{section}] {key}: unknown field; valid: "
+                                 f"{', '.join(valid)}")
+            changes[key] = _typed(key, value, source)
+    return apply_overrides(base or TrainConfig(), changes)
+
+
+def _builtin_profiles() -> dict[str, TrainConfig]:
+    folder = resources.files("dmfbench").joinpath("profiles")
+    return {name: config_from_table(tomllib.loads(folder.joinpath(f"{name}.toml").read_text()),
+                                    f"profiles/{name}.toml")
+            for name in PROFILE_NAMES}
+
+
+# The shipped profiles are data: dmfbench/profiles/<name>.toml, every field by section.
+PROFILES: dict[str, TrainConfig] = {}
+
+
+def load_profile_file(path: str | Path) -> str:
+    """Register the profile in a TOML file (a copy of one in ``dmfbench/profiles/``, edited;
+    fields it leaves out keep the paper's values) under its ``name``, for this process; returns
+    the name. A shipped profile's name is refused unless the file holds exactly that profile."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"profile file {path} not found")
+    try:
+        data = load_table(path)
+    except (RecordError, OSError) as exc:
+        raise ValueError(f"profile file {exc}") from None
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not _PROFILE_NAME.fullmatch(name):
+        raise ValueError(f"{path}: name = {name!r}: a profile's name is letters, digits, - and _ "
+                         "(it names run folders)")
+    config = config_from_table(data, str(path))
+    if name in PROFILES and PROFILES[name] != config:
+        raise ValueError(f"{path}: name = {name!r} is a profile already, with other values; "
+                         "give the file a name of its own")
+    PROFILES[name] = config
+    return name
 
 
 def get_profile(name: str) -> TrainConfig:
@@ -334,7 +397,7 @@ def validate(config: TrainConfig) -> TrainConfig:
 
 def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) -> TrainConfig:
     """Apply ``key=value`` strings (or a dict of typed values) to a config and validate it."""
-    hints = typing.get_type_hints(TrainConfig)
+    hints = _field_types()
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     changes: dict[str, Any] = {}
     items = overrides.items() if isinstance(overrides, dict) else [
@@ -381,3 +444,4 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     return apply_overrides(TrainConfig(), {k: v for k, v in data.items()})
 
 
+PROFILES.update(_builtin_profiles())
