@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
+import pytest
 import torch
 from stable_baselines3 import DDPG
 
@@ -19,6 +20,7 @@ SMALL = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000,
          "replay_buffer_class": MGRReplayBuffer, "verbose": 0}
 
 
+@pytest.mark.slow
 def test_dmf_and_mgr_on_a_stock_gymnasium_robotics_task() -> None:
     env = MGRWrapper(gym.make("FetchPush-v4"), noise_std=0.0, seed=0)
     obs, info = env.reset(seed=0)

@@ -177,7 +177,7 @@ def test_every_option_has_help_and_choices_are_listed() -> None:
     import typer.main
 
     from dmfbench.envs import TASK_SPECS
-    from dmfbench.rl.config import PROFILES
+    from dmfbench.rl.config import PROFILE_NAMES
 
     group = typer.main.get_command(app)
     missing = [f"{' '.join(path)} {param.opts[0]}" for path, command in _commands(group)
@@ -186,7 +186,7 @@ def test_every_option_has_help_and_choices_are_listed() -> None:
                and param.opts[0] not in ("--help",)]
     assert not missing, missing
     text = runner.invoke(app, ["grid", "--help"], terminal_width=200).output
-    assert f"[{'|'.join(PROFILES)}]" in text and "[local|ray]" in text
+    assert f"[{'|'.join(PROFILE_NAMES)}|FILE.toml]" in text and "[local|ray]" in text
     assert f"of {', '.join(TASK_SPECS)} (default: the paper's, push,slide)" in text
     assert "--dry-run  " in text or "--dry-run\n" in text or "--dry-run " in text
     assert "<bool>" not in text

@@ -101,6 +101,7 @@ def _competent_copy(library: Path, root: Path, success: float) -> Path:
     return target
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("success", "reused"), [(0.96, True), (0.5, False)])
 def test_library_reuses_a_primitive_that_was_already_competent(
         library: Path, tmp_path: Path, success: float, reused: bool) -> None:

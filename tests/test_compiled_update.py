@@ -46,6 +46,7 @@ def _pair(method: str, tmp_path: Path):
     return eager, compiled, eager.replay_buffer.sample(config.batch_size)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["ddpg-her", "dmf2-mgr"])
 def test_compiled_update_equals_eager_within_rounding(method: str, tmp_path: Path) -> None:
     eager, compiled, batch = _pair(method, tmp_path)

@@ -17,6 +17,7 @@ from dmfbench.experiments.rundir import RunFolder
 from .conftest import TINY
 
 
+@pytest.mark.slow
 def test_demo_from_shipped_primitives_into_a_relative_folder(
         library: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)

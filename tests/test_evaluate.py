@@ -22,6 +22,7 @@ from .conftest import TINY
 runner = CliRunner()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("method", "options"), [
     ("ddpg-her-mgr", []), ("tl", []), ("dmf3-mgr", []),
     ("dmf2-mgr", ["dmf_critic_init=fused"])])
@@ -43,6 +44,7 @@ def test_evaluate_reproduces_the_last_checkpoint_from_a_moved_folder(
     assert result.mean("mgr_return") == pytest.approx(rows[-1].mgr_return, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_evaluate_cli_other_variant_csv_and_errors(library: Path, tmp_path: Path) -> None:
     folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), tmp_path,
                         log=lambda _: None)
@@ -83,6 +85,7 @@ def test_a_missing_video_writer_is_named_before_any_episode(tmp_path, monkeypatc
         check_video_writer(tmp_path / "out.gif")  # imageio alone suffices
 
 
+@pytest.mark.slow
 def test_a_redefined_variant_is_named_not_silently_evaluated(tmp_path: Path) -> None:
     """A run trained on a user variant, evaluated where another file defines that name anew
     (mass 0.8 where it trained on 0.4), would meet other physics under the same name: a

@@ -47,6 +47,7 @@ def _run_job(job: Job, tmp: Path, *extra: str) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Path) -> None:
     spec = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
     a, _ = execute(spec, tmp_path / "a", log=lambda _: None)
@@ -57,6 +58,7 @@ def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Pa
     assert (a / "checkpoints.csv").read_text() != (c / "checkpoints.csv").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("method", "options"), [
     ("ddpg-her-mgr", ()), ("dmf2", ()),
     # The other algorithms' own state (TD3's delayed updates, SAC's entropy coefficient and its
@@ -111,6 +113,7 @@ def _tensorboard(folder: Path):
     return accumulator
 
 
+@pytest.mark.slow
 def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) -> None:
     job = _job(library, "ddpg-her", tmp_path / "run")
     with folder_lock(job.folder):
@@ -122,6 +125,7 @@ def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) ->
     assert not (job.folder / "checkpoints.csv").exists()
 
 
+@pytest.mark.slow
 def test_nan_in_training_marks_the_run_failed(tmp_path: Path, library: Path) -> None:
     from dmfbench.rl.errors import TrainingDiverged
 
@@ -147,6 +151,7 @@ def test_unwritable_results_folder(tmp_path: Path) -> None:
     assert "not writable" in result.output and str(blocker) in result.output.replace("\n", "")
 
 
+@pytest.mark.slow
 def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, library: Path,
                                                              monkeypatch) -> None:
     import errno
@@ -194,6 +199,7 @@ def test_a_full_disk_while_snapshotting_names_the_folder(tmp_path: Path, monkeyp
     assert f"cannot write a snapshot into {tmp_path / spec.run_id}" in str(error.value)
 
 
+@pytest.mark.slow
 def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
     from dmfbench.experiments.backends import LocalBackend
     from dmfbench.experiments.grid import GridSpec, plan, run_grid
@@ -219,6 +225,7 @@ def test_corrupted_files_are_detected(tmp_path: Path, library: Path) -> None:
     assert not is_complete(folder)
 
 
+@pytest.mark.slow
 def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
     from dmfbench.experiments.backends import LocalBackend
     from dmfbench.experiments.grid import GridSpec, plan, run_grid
@@ -240,6 +247,7 @@ def test_two_grids_share_work(tmp_path: Path, library: Path) -> None:
     assert all(o.state in ("done", "skipped") for o in first + second)
 
 
+@pytest.mark.slow
 def test_plain_rerun_resumes_and_restart_discards(tmp_path: Path) -> None:
     """A killed `dmfbench run` continues when run again as it was; `--restart` starts over."""
     sets = [x for item in LONGER for x in ("--set", item)]

@@ -72,6 +72,7 @@ def test_branch_weights_start_as_the_primitives_first_layers() -> None:
         torch.testing.assert_close(norm.std, prim.obs_std)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("freeze", [True, False])
 def test_freeze_option_controls_gradients(freeze: bool) -> None:
     prims = _primitives(2)
@@ -155,6 +156,7 @@ def _with_critics(prims: list[PrimitiveWeights], n_q: int, d: int = 32) -> list[
                                                 for _ in range(n_q))) for p in prims]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("algo", "policy", "n_q"), [(DDPG, DMFPolicy, 1), (TD3, DMFPolicy, 2),
                                                      (SAC, DMFSACPolicy, 2)])
 def test_fused_critic_starts_from_the_primitives_critics_and_trains(algo, policy, n_q) -> None:

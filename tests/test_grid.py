@@ -39,6 +39,7 @@ def local_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return results
 
 
+@pytest.mark.slow
 def test_local_grid_completes_then_skips(local_results: Path) -> None:
     results = local_results
     assert len(_checkpoints(results)) == 4
@@ -50,6 +51,7 @@ def test_local_grid_completes_then_skips(local_results: Path) -> None:
     assert [o.state for o in again] == ["skipped"] * 4
 
 
+@pytest.mark.slow
 def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> None:
     results = tmp_path / "faults"
     jobs = plan(GRID, results)
@@ -91,6 +93,7 @@ def ray_local():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) -> None:
     from dmfbench.experiments.backends import RayBackend
 
@@ -105,6 +108,7 @@ def test_ray_grid_matches_local(ray_local, local_results: Path, tmp_path: Path) 
     assert [o.state for o in run_grid(plan(GRID, on_ray), RayBackend(None))] == ["skipped"] * 4
 
 
+@pytest.mark.slow
 def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> None:
     from dmfbench.experiments.backends import RayBackend
 
@@ -116,6 +120,7 @@ def test_ray_shared_storage(ray_local, local_results: Path, tmp_path: Path) -> N
                                       if k.startswith("push_env-1_ddpg-her_")}
 
 
+@pytest.mark.slow
 def test_cli_grid_and_status(tmp_path: Path) -> None:
     args = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-3", "--out",
             str(tmp_path), "--workers", "2"]
@@ -291,6 +296,7 @@ def test_grid_takes_the_primitives_to_fuse(tmp_path: Path) -> None:
     assert "dmf2-mgr [primitives=p2,p3]" in result.output
 
 
+@pytest.mark.slow
 def test_status_reads_exported_records(local_results: Path, tmp_path: Path) -> None:
     """A folder of exported records (no progress.json, no grid plan) still shows its env steps
     from the record and the arm's label, as shipped results and copied primitives are."""

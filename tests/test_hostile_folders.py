@@ -185,6 +185,7 @@ def _commands(results: Path, out: Path) -> dict[str, list[str]]:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("target", "mutation"), CASES, ids=[f"{t}: {m}" for t, m in CASES])
 def test_a_hostile_file_never_breaks_a_command(pristine: Path, tmp_path: Path, target: str,
                                                mutation: str, alarm: None) -> None:
@@ -227,6 +228,7 @@ PARTIAL_FILES = ("config.json", "progress.json", "state.json", "checkpoints.csv"
 RUN_CASES = [(name, mutation) for name in PARTIAL_FILES for mutation in SPECIAL]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "mutation"), RUN_CASES, ids=[f"{n}: {m}" for n, m in RUN_CASES])
 def test_run_on_a_hostile_partial_folder_finishes_with_the_right_result(
         pristine: Path, uninterrupted: str, tmp_path: Path, name: str, mutation: str,
@@ -359,6 +361,7 @@ def _domain_problems(out: Path) -> list[str]:
     return problems
 
 
+@pytest.mark.slow
 @settings(max_examples=int(os.environ.get("DMFBENCH_FUZZ_EXAMPLES", "30")), deadline=None,
           derandomize=os.environ.get("DMFBENCH_FUZZ_EXAMPLES") is None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -151,6 +151,7 @@ def test_yaml_alias_bomb_binary_and_oversized_files(tmp_path: Path) -> None:
         load_variants_file(big)
 
 
+@pytest.mark.slow
 def test_redefined_variant_is_another_run_and_its_spec_is_recorded(tmp_path: Path) -> None:
     mug = tmp_path / "a.toml"
     mug.write_text('[[variant]]\nname = "thing"\ntask = "push"\n'
@@ -245,6 +246,7 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CORRUPTIONS))
 def test_every_corruption_is_detected_skipped_and_retrained(name: str, finished: Path,
                                                             tmp_path: Path) -> None:
@@ -359,6 +361,7 @@ def test_status_and_grid_plan_errors(tmp_path: Path) -> None:
         assert "not a grid plan" in result.output
 
 
+@pytest.mark.slow
 def test_grid_exit_codes(tmp_path: Path) -> None:
     base = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--seeds", "1",
             "-o", str(tmp_path / "ok"), "--workers", "1"]
@@ -372,6 +375,7 @@ def test_grid_exit_codes(tmp_path: Path) -> None:
     assert runner.invoke(app, ["grid", "--methods", "nope"]).exit_code == 2
 
 
+@pytest.mark.slow
 def test_killing_the_grid_stops_its_workers(tmp_path: Path) -> None:
     """Its workers die with it, and it leaves nothing in the temporary folder (the jobs go to
     the workers on their standard input)."""
@@ -426,6 +430,7 @@ def test_mujoco_warnings_go_to_the_run_folder(tmp_path: Path, monkeypatch) -> No
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
+@pytest.mark.slow
 def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) -> None:
     import shutil
 

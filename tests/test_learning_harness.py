@@ -24,6 +24,7 @@ def load_harness() -> ModuleType:
     return module
 
 
+@pytest.mark.slow
 def test_curves_per_seed_resume_and_replot(tmp_path: Path,
                                            capsys: pytest.CaptureFixture[str]) -> None:
     harness = load_harness()

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from dmfbench.cli import app
@@ -37,6 +38,7 @@ def test_pick_is_in_the_suite_and_opens_its_gripper() -> None:
     assert info["obstacle_pos"].shape == (1, 3)
 
 
+@pytest.mark.slow
 def test_dmf_with_mgr_trains_on_pick(tmp_path: Path) -> None:
     folder, rows = execute(make_spec("dmf2-mgr", "pick", "env-3", 0, "smoke", TINY), tmp_path,
                            log=lambda _: None)
@@ -47,6 +49,7 @@ def test_dmf_with_mgr_trains_on_pick(tmp_path: Path) -> None:
     assert len(rows) == 5 and np.isfinite([r.mgr_return for r in rows]).all()
 
 
+@pytest.mark.slow
 def test_pick_joins_grids_and_table_one_without_further_edits(tmp_path: Path) -> None:
     plan = runner.invoke(app, ["grid", "--dry-run", "--tasks", "pick", "--methods",
                                "ddpg-her,dmf3-mgr", "-o", str(tmp_path)])

@@ -3,6 +3,7 @@ and a user's copy, edited, is a profile of its own."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,15 @@ from dmfbench.cli import app
 from dmfbench.rl.config import PROFILE_NAMES, PROFILES, TrainConfig, load_profile_file
 
 PROFILE_DIR = Path(__file__).resolve().parents[1] / "dmfbench" / "profiles"
+
+
+@pytest.fixture(autouse=True)
+def _own_profiles() -> Iterator[None]:
+    """Profiles a test registers stay in that test."""
+    before = dict(PROFILES)
+    yield
+    PROFILES.clear()
+    PROFILES.update(before)
 
 
 def test_the_shipped_profiles_keep_the_shipped_runs_keys() -> None:

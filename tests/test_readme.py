@@ -67,6 +67,14 @@ def _as_test(command: str, workspace: Path) -> list[str]:
         before = args[i - 1] if i > 0 else ""
         if before in ("--profile", "-p") and arg == "quick" and not reads_shipped:
             arg = "smoke"  # a tiny budget for what trains; shipped records keep their profile
+        if before in ("--profile", "-p") and arg.endswith(".toml"):
+            # The docs copy a shipped profile and edit it first (the line above the command):
+            # so does the test, giving the copy the file's name.
+            path = workspace / arg
+            path.write_text((README.parent / "dmfbench" / "profiles" / "quick.toml").read_text()
+                            .replace('name = "quick"', f'name = "{path.stem}"')
+                            .replace("epoch_steps = 500", "epoch_steps = 2000"))
+            arg = str(path)
         if arg == "results" and before in ("-o", "--out", "-r", "--results"):
             arg = results
         elif arg.startswith("results/") and (args[0] == "compare" or (
@@ -95,6 +103,7 @@ def _as_test(command: str, workspace: Path) -> list[str]:
     return out
 
 
+@pytest.mark.slow
 def test_every_readme_command_runs(workspace: Path) -> None:
     """Each as its own process, as a user types it; training first, so that status, report,
     export and render find runs whatever the README's order."""

@@ -32,6 +32,7 @@ def _no_nesting(results: Path) -> None:
     assert not [p for p in results.rglob("results") if p.is_dir()]
 
 
+@pytest.mark.slow
 def test_grid_run_status_and_report_from_a_relative_folder(tmp_path: Path) -> None:
     """The defaults as a newcomer types them: a grid with TL (a primitive first) into
     ``results``, its status, one run into the same folder, and the report."""
@@ -55,6 +56,7 @@ def test_grid_run_status_and_report_from_a_relative_folder(tmp_path: Path) -> No
     assert "3 done" in elsewhere.stdout, elsewhere.stdout
 
 
+@pytest.mark.slow
 def test_primitives_train_and_reproduce_from_a_relative_folder(tmp_path: Path) -> None:
     prims = _dmfbench(tmp_path, "primitives", "train", "--task", "push", "--profile", "smoke",
                       "-o", "lib", *SETS)
@@ -69,6 +71,7 @@ def test_primitives_train_and_reproduce_from_a_relative_folder(tmp_path: Path) -
     _no_nesting(tmp_path / "lib")
 
 
+@pytest.mark.slow
 def test_ray_backend_from_a_relative_folder(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="the ray extra is not installed")
     grid = _dmfbench(tmp_path, "grid", "--methods", "tl", "--tasks", "push", "--envs", "env-1",

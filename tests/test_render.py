@@ -14,6 +14,7 @@ HAVE_GL = bool(os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY")
                or ctypes.util.find_library("OSMesa") or ctypes.util.find_library("EGL"))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
 def test_render_writes_png(tmp_path: Path) -> None:
     out = tmp_path / "bread.png"
@@ -30,6 +31,7 @@ def test_render_writes_png(tmp_path: Path) -> None:
     assert len(set(pixels)) > 50, "a real scene has many colours"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
 def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
     from dmfbench.experiments.runs import execute
@@ -50,6 +52,7 @@ def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
     assert gif.info["duration"] == 40  # milliseconds: 25 frames a second, not 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_GL, reason="no OpenGL backend (install libosmesa6 or EGL)")
 def test_evaluate_writes_an_mp4(tmp_path: Path, library: Path) -> None:
     from dmfbench.experiments.runs import execute
@@ -81,6 +84,7 @@ def test_missing_osmesa_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     assert len(lines) == 1 and "MUJOCO_GL=osmesa" in lines[0] and "libosmesa6" in lines[0]
 
 
+@pytest.mark.slow
 def test_a_gl_backend_that_cannot_start_is_one_line(tmp_path: Path, library: Path) -> None:
     """A backend MuJoCo cannot start here (GLFW without a display) once raised mujoco.FatalError
     from `render --run`, `evaluate --video` and `envs render`: each is now a one-line error,

@@ -55,6 +55,7 @@ def grid(root: Path, levels: dict[str, float], seeds: int = 3, noise: float = 0.
                                                              for c in curve])
 
 
+@pytest.mark.slow
 def test_numbers_equal_a_direct_pandas_computation(tmp_path: Path) -> None:
     grid(tmp_path, {"ddpg-her": 0.4, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7, "dmf3-mgr": 0.8})
     write_report(tmp_path, tmp_path / "out")
@@ -88,6 +89,7 @@ def test_numbers_equal_a_direct_pandas_computation(tmp_path: Path) -> None:
         report.split("## Curves", 1)[1]
 
 
+@pytest.mark.slow
 def test_same_results_same_report(tmp_path: Path) -> None:
     grid(tmp_path, {"ddpg-her": 0.4, "dmf3-mgr": 0.8}, seeds=2)
     write_report(tmp_path, tmp_path / "a")
@@ -122,6 +124,7 @@ EXPECTED_CLAIMS = {("push", c) for c in ("(1)", "(2)", "(3)", "(4)")} | {
     ("slide", c) for c in ("(1)", "(2)", "(3)")}
 
 
+@pytest.mark.slow
 def test_verdicts_supported(tmp_path: Path) -> None:
     # 5 seeds: claim (4) names one cell, where 3 seeds cannot reach p <= 0.05 (1/8 at best).
     status = _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
@@ -134,6 +137,7 @@ def test_verdicts_supported(tmp_path: Path) -> None:
     assert mgr.endswith("p < 0.001") and "p = 0.000" not in mgr
 
 
+@pytest.mark.slow
 def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7, "dmf3-mgr": 0.8},
             seeds=3)
@@ -155,6 +159,7 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     assert "(smallest p 0.125); need more seeds (5 seed pairs over the cells compared)" in fig5
 
 
+@pytest.mark.slow
 def test_verdicts_contradicted(tmp_path: Path) -> None:
     # Every claim reversed (seeds identical, so each reversal is as significant as 5 seeds allow).
     status = _status(tmp_path, {"ddpg-her": 0.6, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
@@ -172,6 +177,7 @@ def test_verdicts_contradicted(tmp_path: Path) -> None:
         in mgr and "p < 0.001 (<= 0.05)" in mgr
 
 
+@pytest.mark.slow
 def test_verdicts_not_enough_data(tmp_path: Path) -> None:
     status = _status(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.7,
                                 "dmf3-mgr": 0.8}, seeds=2)
@@ -191,6 +197,7 @@ def test_latex_table_has_the_papers_rows_and_columns(tmp_path: Path) -> None:
     assert all(line.count("&") == 1 + 16 for line in body)
 
 
+@pytest.mark.slow
 def test_empty_partial_and_mixed_results(tmp_path: Path) -> None:
     with pytest.raises(ResultsError, match="does not exist"):
         write_report(tmp_path / "nowhere")
@@ -234,6 +241,7 @@ def test_a_record_cannot_write_markup_into_the_report(tmp_path: Path) -> None:
     assert "&lt;img src=y&gt;" in (tmp_path / "out" / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_reproduce_end_to_end(tmp_path: Path) -> None:
     from .conftest import TINY
 
@@ -251,6 +259,7 @@ def test_reproduce_end_to_end(tmp_path: Path) -> None:
     assert "0 done, 2 skipped" in again.output
 
 
+@pytest.mark.slow
 def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> None:
     for env in TARGET_ENVS:
         for seed in range(3):
@@ -282,6 +291,7 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
 
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seeds", [1, 3])
 def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
     grid(tmp_path, {"ddpg-her": 0.0, "ddpg-her-mgr": 0.0}, seeds=seeds, noise=0.0)
@@ -299,6 +309,7 @@ def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
     assert "" in budgets and all(b == "" or b.isdigit() for b in budgets)
 
 
+@pytest.mark.slow
 def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -> None:
     from dmfbench.envs import get_variant, register_variant
 
@@ -350,6 +361,7 @@ def test_the_per_seed_table_lists_each_seed_in_order(tmp_path: Path) -> None:
     assert not any("env-1" in line for line in lines)  # cells with no runs are left out
 
 
+@pytest.mark.slow
 def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) -> None:
     """While a screen is under way an arm may have fewer seeds than scratch: it is paired on
     the seeds both have (one pair: no interval), and intervals stay within [-1, 1]."""

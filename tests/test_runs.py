@@ -23,6 +23,7 @@ from dmfbench.rl.training import build_model, make_env
 from .conftest import TINY
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", LISTED)
 def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
     spec = make_spec(method, "push", "env-2", 0, "smoke", TINY)
@@ -81,6 +82,7 @@ def test_tl_of_one_part_leaves_the_other_fresh(library: Path, part: str, fresh: 
     torch.testing.assert_close(model["obs_normalizer.mean"], state["obs_normalizer.mean"])
 
 
+@pytest.mark.slow
 def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
     spec = make_spec("dmf2-mgr", "push", "env-1", 1, "smoke", TINY, ["p1", "p3"])
     # Seed 1 has no primitives yet: they are trained first.
@@ -106,11 +108,13 @@ def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
     np.testing.assert_allclose(action, direct, atol=1e-6)
 
 
-def test_second_execution_reuses_the_run(library: Path) -> None:
-    spec = make_spec("ddpg-her", "push", "env-2", 0, "smoke", TINY)
+def test_second_execution_reuses_the_run(tmp_path: Path) -> None:
+    spec = make_spec("ddpg-her", "push", "env-2", 0, "smoke", [*TINY, "checkpoints=1"])
+    folder, rows = execute(spec, tmp_path, log=lambda _: None)
     messages: list[str] = []
-    execute(spec, library, log=messages.append)
+    again, same = execute(spec, tmp_path, log=messages.append)
     assert any("already complete" in m for m in messages)
+    assert again == folder and same == rows
 
 
 def test_pickle_in_place_of_weights_is_refused(tmp_path: Path) -> None:
@@ -139,6 +143,7 @@ def test_primitive_choice_errors() -> None:
         make_spec("dmf4-mgr", "push", "env-1", 0, "smoke")
 
 
+@pytest.mark.slow
 def test_cli_run_prints_table(library: Path) -> None:
     args = ["run", "--method", "ddpg-her-mgr", "--task", "push", "--env", "env-3", "--out",
             str(library)]
@@ -149,6 +154,7 @@ def test_cli_run_prints_table(library: Path) -> None:
     assert "checkpoint" in result.output and "results in" in result.output
 
 
+@pytest.mark.slow
 def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
     """``run`` is a one-job grid: a folder locked by someone else is waited for (and then
     trained or reused), never trained twice at once."""
@@ -178,6 +184,7 @@ def test_run_waits_for_a_folder_another_process_trains(library: Path) -> None:
     assert len(rows) == 1 + len(spec.config.checkpoints) and (folder / "manifest.json").exists()
 
 
+@pytest.mark.slow
 def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
     """A finished DMF run whose primitives are not in the library (exported results) is reused
     as it is: neither ``run`` nor a grid trains primitives nothing needs."""
@@ -198,6 +205,7 @@ def test_a_complete_run_needs_no_primitives(tmp_path: Path) -> None:
     assert kinds == [("primitive", 1), ("primitive", 1), ("run", 0), ("run", 1)]
 
 
+@pytest.mark.slow
 def test_checkpoint_zero_changes_nothing_that_follows(tmp_path: Path, monkeypatch) -> None:
     """Checkpoint 0 evaluates the initial policy before any update; without that evaluation
     (skipped here) every later checkpoint is the same to the byte: it draws no number

@@ -28,6 +28,7 @@ def _run_folders(profile: str) -> list[Path]:
         if root.is_dir() else []
 
 
+@pytest.mark.slow
 def test_committed_records_verify_and_regenerate_their_report(tmp_path: Path) -> None:
     """Every committed run record verifies, and each profile's records regenerate its committed
     report (the text files) byte for byte. Until a table is committed there is nothing to

@@ -19,6 +19,7 @@ from .conftest import TINY
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
                                                             tmp_path: Path) -> None:
     results = tmp_path / "results"

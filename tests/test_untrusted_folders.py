@@ -158,6 +158,7 @@ def _partial_run(root: Path, spec) -> Path:  # spec: a RunSpec
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["garbage", "changed value", "timing garbage"])
 def test_a_resume_never_seals_rows_changed_since_its_snapshot(tmp_path: Path,
                                                               damage: str) -> None:
@@ -187,6 +188,7 @@ def test_a_resume_never_seals_rows_changed_since_its_snapshot(tmp_path: Path,
         assert any("training it from the start" in line for line in said), said
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("column", "value"), [
     ("success_rate", "1.5"), ("success_rate", "inf"), ("success_rate", "-3"),
     ("env_steps", "-100"), ("eval_episodes", "0"), ("sparse_return", "nan"),
@@ -244,6 +246,7 @@ def _invoke(*args: str):  # -> a typer Result
     return CliRunner().invoke(app, list(args))
 
 
+@pytest.mark.slow
 def test_links_inside_a_results_folder_are_never_written_through(tmp_path: Path) -> None:
     """A planted ``tb``, ``report`` or run-folder link: the command refuses,
     naming the link, and nothing outside the results folder is written."""
@@ -404,6 +407,7 @@ def test_variant_and_config_files_that_are_not_ours_are_one_line_errors(
     assert not results.exists() or not any(results.iterdir())
 
 
+@pytest.mark.slow
 def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
     """Options that were accepted and silently did nothing, or crashed: each a one-line error."""
     from dmfbench.experiments.runs import execute

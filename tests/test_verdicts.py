@@ -43,6 +43,7 @@ def _rate(claim: str, levels: dict[str, float], seeds: int, trials: int = TRIALS
     return counts[SUPPORTED], total
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("claim", "levels", "seeds"), [
     ("(1)", {"ddpg-her": 0.5, "ddpg-her-mgr": 0.5, "dmf2-mgr": 0.5, "dmf3-mgr": 0.5}, 3),
     ("(2)", {"ddpg-her": 0.5, "ddpg-her-mgr": 0.5}, 3),
@@ -63,6 +64,7 @@ def test_false_positive_rate_is_at_most_five_percent(claim: str, levels: dict[st
         assert hits / total <= 0.08, (status, hits, total)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("claim", "levels", "minimum"), [
     ("(1)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.4, "dmf2-mgr": 0.6, "dmf3-mgr": 0.6}, 0.5),
     ("(2)", {"ddpg-her": 0.4, "ddpg-her-mgr": 0.6}, 0.9),
@@ -248,6 +250,7 @@ def test_one_methods_runs_of_different_budgets_are_refused() -> None:
         check_budgets(frame)
 
 
+@pytest.mark.slow
 def test_report_header_and_verdicts_json_carry_budgets_and_numbers(tmp_path: Path) -> None:
     from dmfbench.analysis.report import write_report
 
