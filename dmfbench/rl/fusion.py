@@ -174,13 +174,22 @@ def _normalizer_kwargs(observation_space: spaces.Dict, normalize: bool, obs_clip
     return normalizer
 
 
-class _CheapModeSwitch:
-    """SB3 calls ``set_training_mode`` before every ``predict`` (once per env step), which walks
-    every submodule; skip the walk when the actor and critic are already in that mode."""
+class _GoalPolicy:
+    """What the goal policies add to SB3's: one running normaliser of observation || goal
+    shared by actor and critic, and a cheap mode switch (SB3 calls ``set_training_mode`` before
+    every ``predict``, once per env step, and it walks every submodule; skipped when the actor
+    and critic are already in that mode)."""
 
     training: bool
     actor: Any  # SB3's Actor (TD3) or Actor (SAC): each policy class declares its own
     critic: Any
+    obs_normalizer: RunningNormalizer
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
+                 *args: Any, normalize: bool = True, obs_clip: float = 5.0, **kwargs: Any) -> None:
+        normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)  # type: ignore[call-arg]
+        self.obs_normalizer = normalizer
 
     def set_training_mode(self, mode: bool) -> None:
         """Put the policy in training or evaluation mode (a no-op when it already is)."""
@@ -189,16 +198,10 @@ class _CheapModeSwitch:
         super().set_training_mode(mode)  # type: ignore[misc]
 
 
-class GoalTD3Policy(_CheapModeSwitch, TD3Policy):
+class GoalTD3Policy(_GoalPolicy, TD3Policy):
     """SB3's TD3/DDPG policy on observation || goal, normalised by one shared running normaliser."""
 
     first_layer = "actor.mu.0"  # the actor's first Linear, which DMF fuses
-
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
-                 *args: Any, normalize: bool = True, obs_clip: float = 5.0, **kwargs: Any) -> None:
-        normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        self.obs_normalizer = normalizer
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[Any, Any]:
@@ -235,16 +238,10 @@ class GoalTD3Policy(_CheapModeSwitch, TD3Policy):
         return (out if vectorized else out.squeeze(axis=0)), None
 
 
-class GoalSACPolicy(_CheapModeSwitch, SACPolicy):
+class GoalSACPolicy(_GoalPolicy, SACPolicy):
     """SB3's SAC policy on observation || goal, normalised by one shared running normaliser."""
 
     first_layer = "actor.latent_pi.0"  # the actor's first Linear, which DMF fuses
-
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
-                 *args: Any, normalize: bool = True, obs_clip: float = 5.0, **kwargs: Any) -> None:
-        normalizer = _normalizer_kwargs(observation_space, normalize, obs_clip, kwargs)
-        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-        self.obs_normalizer = normalizer
 
 
 class _DMFMixin:
