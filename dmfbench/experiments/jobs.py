@@ -11,7 +11,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from dmfbench.envs import load_variants_file
 from dmfbench.experiments.arms import ablation_label
@@ -26,9 +26,6 @@ from dmfbench.safe_io import (
     read_text,
     typed,
 )
-
-if TYPE_CHECKING:
-    pass
 
 PROGRESS = "progress.json"
 ERRORS = "errors.log"
