@@ -83,17 +83,18 @@ def test_every_field_declares_its_section_and_methods_read_sections() -> None:
     import dataclasses
 
     from dmfbench.rl.config import SECTIONS, TrainConfig, fields_in, unread_fields
+    from dmfbench.rl.methods import parse_method
 
     for f in dataclasses.fields(TrainConfig):
         assert f.metadata.get("section") in SECTIONS, f.name
     assert sorted(fields_in(*SECTIONS)) == sorted(f.name for f in dataclasses.fields(TrainConfig))
     dmf, tl, prim = set(fields_in("dmf")), set(fields_in("tl")), set(fields_in("primitives"))
-    assert set(unread_fields("ddpg-her", "ddpg")) == dmf | tl | prim
-    assert set(unread_fields("tl-mgr", "ddpg")) == dmf
-    assert set(unread_fields("dmf3", "ddpg")) == tl
+    assert set(unread_fields(parse_method("ddpg-her"), "ddpg")) == dmf | tl | prim
+    assert set(unread_fields(parse_method("tl-mgr"), "ddpg")) == dmf
+    assert set(unread_fields(parse_method("dmf3"), "ddpg")) == tl
     extras = {"random_eps", "action_l2", "clip_return", "target_update"}
-    assert set(unread_fields("dmf3", "td3")) == tl | extras
-    assert set(unread_fields("ddpg-her", "sac")) == dmf | tl | prim | extras | {"noise_std"}
+    assert set(unread_fields(parse_method("dmf3"), "td3")) == tl | extras
+    assert set(unread_fields(parse_method("ddpg-her"), "sac")) == dmf | tl | prim | extras | {"noise_std"}
     with pytest.raises(ValueError, match="unknown config sections"):
         fields_in("nope")
 

@@ -227,3 +227,21 @@ def test_checkpoint_zero_changes_nothing_that_follows(tmp_path: Path, monkeypatc
     assert calls[0] == 0
     later = lambda folder: (folder / "checkpoints.csv").read_text().splitlines()[2:]  # noqa: E731
     assert later(with_zero) == later(without)
+
+
+def test_recorded_spec_reads_a_finished_run_back_as_its_spec():
+    """A shipped record becomes the RunSpec it was made from: same identity, folder name and
+    parsed method, so what reads records takes the method as planning does."""
+    import json
+    from pathlib import Path
+
+    from dmfbench.experiments.spec import recorded_spec
+
+    folder = next(Path(__file__).parents[1].glob("results/quick/push_env-1_dmf3-mgr_s0_quick_*"))
+    record = json.loads((folder / "config.json").read_text())
+    spec = recorded_spec(record)
+    assert spec.run_id == record["run_id"] == folder.name
+    assert spec.parsed_method.init == "dmf" and spec.parsed_method.n_primitives == 3
+    assert spec.identity() == record["identity"]
+    with pytest.raises(KeyError):
+        recorded_spec({k: v for k, v in record.items() if k != "seed"})

@@ -22,9 +22,8 @@ from dmfbench.experiments.grid import plan_run
 from dmfbench.experiments.jobs import Job, Outcome
 from dmfbench.experiments.primitives import libraries
 from dmfbench.experiments.rundir import RunFolder
-from dmfbench.experiments.spec import make_spec
-from dmfbench.rl.config import TrainConfig, get_profile
-from dmfbench.rl.methods import parse_method
+from dmfbench.experiments.spec import RunSpec, make_spec
+from dmfbench.rl.config import get_profile
 
 PROFILE = "quick"
 TASK, ENV, SEED = "push", "env-1", 0
@@ -52,10 +51,10 @@ class Arm:
     carries_critic: bool  # starts from p1's trained critic
 
 
-def carries_primitive_critic(method: str, config: TrainConfig) -> bool:
+def carries_primitive_critic(spec: RunSpec) -> bool:
     """Whether a run starts with a primitive's trained critic (TL of all or of the critic, or
     DMF with ``dmf_critic_init=primitive``)."""
-    init = parse_method(method).init
+    init, config = spec.parsed_method.init, spec.config
     if init == "tl":
         return config.tl_transfer in ("all", "critic")
     return init == "dmf" and config.dmf_critic_init == "primitive"
@@ -89,7 +88,7 @@ def arms(outcomes: Sequence[Outcome]) -> list[Arm]:
     """The demo's arms, in :data:`ARMS`' order, from how the grid's run jobs ended."""
     runs = [o for o in outcomes if o.job.kind == "run"]
     return [Arm(arm_title(o.job.label), o.job.folder, o.state,
-                carries_primitive_critic(o.job.spec.method, o.job.spec.config)) for o in runs]
+                carries_primitive_critic(o.job.spec)) for o in runs]
 
 
 def table(arms: list[Arm]) -> str:

@@ -58,7 +58,7 @@ NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789
 SURFACE_NAME_CHARS = NAME_CHARS | set(" .()+")
 
 
-def _text(value: Any, source: str, where: str, *, allowed: set[str] | None = None,
+def _text(value: object, source: str, where: str, *, allowed: set[str] | None = None,
           allowed_text: str = "", limit: int = MAX_DESCRIPTION, empty: bool = False) -> str:
     """A plain string: no control characters, no markup, limited length; with ``allowed``, only
     those characters (``allowed_text`` says which, for the message)."""
@@ -161,7 +161,7 @@ def _fail(source: str, where: str, message: str) -> VariantError:
     return VariantError(f"{source}: {where}: {message}")
 
 
-def _number(value: Any, source: str, where: str, *, minimum: float | None = None,
+def _number(value: object, source: str, where: str, *, minimum: float | None = None,
             positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise _fail(source, where, f"expected a finite number, got {value!r}")
@@ -172,7 +172,7 @@ def _number(value: Any, source: str, where: str, *, minimum: float | None = None
     return float(value)
 
 
-def _numbers(value: Any, source: str, where: str, count: int | tuple[int, ...],
+def _numbers(value: object, source: str, where: str, count: int | tuple[int, ...],
              positive: bool = False) -> tuple[float, ...]:
     counts = (count,) if isinstance(count, int) else count
     if not isinstance(value, (list, tuple)) or len(value) not in counts:
@@ -181,7 +181,7 @@ def _numbers(value: Any, source: str, where: str, count: int | tuple[int, ...],
     return tuple(_number(v, source, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
 
 
-def _ranged(value: Any, bounds: tuple[float, float], source: str, where: str,
+def _ranged(value: object, bounds: tuple[float, float], source: str, where: str,
             unit: str = "") -> float:
     number = _number(value, source, where)
     low, high = bounds
@@ -199,13 +199,13 @@ def _within(values: tuple[float, ...], bounds: tuple[float, float], source: str,
                                                  f"{unit}, got {v!r}")
 
 
-def _colour(value: Any, source: str, where: str) -> tuple[float, float, float, float]:
+def _colour(value: object, source: str, where: str) -> tuple[float, float, float, float]:
     rgba = _numbers(value, source, where, 4)
     _within(rgba, (0.0, 1.0), source, where, "(colour components)")
     return (rgba[0], rgba[1], rgba[2], rgba[3])
 
 
-def _string(value: Any, source: str, where: str, valid: tuple[str, ...] | None = None) -> str:
+def _string(value: object, source: str, where: str, valid: tuple[str, ...] | None = None) -> str:
     if not isinstance(value, str) or not value:
         raise _fail(source, where, f"expected a non-empty string, got {value!r}")
     if valid is not None and value not in valid:

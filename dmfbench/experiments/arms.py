@@ -11,7 +11,7 @@ from dmfbench.rl.config import (
     get_profile,
     unread_fields,
 )
-from dmfbench.rl.methods import parse_arm, parse_method
+from dmfbench.rl.methods import LISTED, find_method, parse_arm
 
 # Where a run was computed, not what it computed: never part of its label.
 _PLACEMENT_FIELDS = ("device", "torch_threads")
@@ -26,10 +26,10 @@ def ablation_label(record: dict) -> str:
     if profile is None or not isinstance(config, dict):
         return method
     algo = config.get("algo", "ddpg")
-    try:
-        unused = set(unread_fields(method, algo if algo in ALGO_SECTIONS else "ddpg"))
-    except ValueError:
+    parsed = find_method(method)
+    if parsed is None:
         return method
+    unused = set(unread_fields(parsed, algo if algo in ALGO_SECTIONS else "ddpg"))
     reference = profile.to_dict()
     known = set(TrainConfig.__dataclass_fields__)
     changes = [f"{k}={_show(v)}" for k, v in sorted(config.items())
@@ -47,7 +47,9 @@ def arm_label(text: str, profile: str) -> str:
     ``dmf3-mgr[dmf_critic_init=primitive]`` -> ``dmf3-mgr [dmf_critic_init=primitive]``: the
     options are applied to the profile and named as :func:`ablation_label` names a run's."""
     name, options = parse_arm(text)
-    parse_method(name)  # one-line error for an unknown method
+    if find_method(name) is None:
+        raise ValueError(f"unknown method {name!r}; valid: {', '.join(LISTED)} "
+                         "(or dmfN / dmfN-mgr for N >= 2)")
     config = apply_overrides(get_profile(profile), list(options))
     return ablation_label({"method": name, "profile": profile, "config": config.to_dict()})
 

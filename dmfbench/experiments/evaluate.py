@@ -23,10 +23,9 @@ import torch
 from dmfbench.envs import get_variant
 from dmfbench.experiments.render import RenderUnavailable, camera, choose_gl_backend, release
 from dmfbench.experiments.rundir import RunFolder
+from dmfbench.experiments.spec import recorded_spec
 from dmfbench.rl.algorithms import ALGORITHMS
-from dmfbench.rl.config import config_from_dict
 from dmfbench.rl.fusion import PrimitiveWeights
-from dmfbench.rl.methods import parse_method
 from dmfbench.rl.mgr import MGRWrapper
 from dmfbench.rl.models import load_state
 from dmfbench.rl.training import Episode, build_model, rollouts
@@ -108,8 +107,8 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     if problem:
         raise ValueError(f"{folder}: cannot evaluate: {problem}")
     record = run.read_record()
-    config = config_from_dict(record["config"])
-    method = parse_method(record["method"])
+    run_spec = recorded_spec(record)
+    config, method = run_spec.config, run_spec.parsed_method
     spec = get_variant(record["task"], env_name or record["env"])
     if (env_name is None or env_name == record["env"]) and isinstance(record.get("variant"), dict):
         changed = _first_difference(record["variant"], json.loads(json.dumps(spec.to_dict())))

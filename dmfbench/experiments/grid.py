@@ -31,7 +31,7 @@ from dmfbench.experiments.provenance import cpu_model
 from dmfbench.experiments.rundir import CONFIG, TIMING
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
-from dmfbench.rl.methods import parse_arm, parse_method
+from dmfbench.rl.methods import find_method, parse_arm
 from dmfbench.safe_io import load_json_object, read_text
 
 if TYPE_CHECKING:
@@ -230,7 +230,10 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
             record = load_json_object(timing.parent / CONFIG)
             if record.get("profile") != profile:
                 continue
-            init = parse_method(str(record["method"])).init
+            method = find_method(record.get("method"))
+            if method is None:
+                continue
+            init = method.init
             lines = read_text(timing).splitlines()
             rate = float(lines[-1].split(",")[3])
         except (OSError, ValueError, KeyError, IndexError):

@@ -10,12 +10,18 @@ import dataclasses
 import functools
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from dmfbench.envs import get_task, get_variant, primitives
-from dmfbench.rl.config import TrainConfig, apply_overrides, get_profile, unread_fields
+from dmfbench.rl.config import (
+    TrainConfig,
+    apply_overrides,
+    config_from_dict,
+    get_profile,
+    unread_fields,
+)
 from dmfbench.rl.methods import Method, parse_method
 
 
@@ -114,7 +120,6 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
     """Validate every input of a run and return its :class:`RunSpec` (one-line errors)."""
     get_task(task)
     get_variant(task, env)  # validates the env name
-    parsed = parse_method(method, available_primitives=len(primitives(task)))
     config = apply_overrides(get_profile(profile), overrides or [])
     if not 0 <= seed < 2 ** 31:
         raise ValueError(f"--seed {seed}: must be in 0..{2 ** 31 - 1}")
@@ -124,7 +129,23 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
         if not torch.cuda.is_available():
             raise ValueError("device=cuda: no CUDA GPU is available here; use auto or cpu")
     names = tuple(primitive_names) if primitive_names else None
+    spec = RunSpec(method, task, env, seed, profile, config, names)
+    parsed = spec.parsed_method  # validates the method name
     chosen = needed_primitives(parsed, task, config, names)  # validates the primitive choice
     if names is not None and chosen == needed_primitives(parsed, task, config, None):
-        names = None  # the default choice, named: the same run as leaving it out
-    return RunSpec(method, task, env, seed, profile, config, names).frozen()
+        spec = dataclasses.replace(spec, primitives=None)  # the default choice, named: the
+        # same run as leaving it out
+    return spec.frozen()
+
+
+def recorded_spec(record: Mapping[str, Any]) -> RunSpec:
+    """The spec a run's record (its config.json) was made from, with the identity it recorded:
+    how a finished run is read back, so that what follows takes its parsed method and config
+    as a run being planned does. A ValueError or KeyError names what the record lacks."""
+    identity = record.get("identity")
+    primitives = identity.get("primitives") if isinstance(identity, dict) else None
+    return RunSpec(str(record["method"]), str(record["task"]), str(record["env"]),
+                   int(record["seed"]), str(record["profile"]),
+                   config_from_dict(record["config"]),
+                   tuple(primitives) if primitives else None,
+                   json.dumps(identity, sort_keys=True) if isinstance(identity, dict) else "")

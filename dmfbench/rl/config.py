@@ -25,7 +25,7 @@ from typing import Any
 import tomllib
 
 from dmfbench.rl.fusion_terms import PAPER_TERMS, check_terms
-from dmfbench.rl.methods import Method, parse_method
+from dmfbench.rl.methods import Method
 from dmfbench.safe_io import RecordError, load_table
 
 PAPER_CHECKPOINTS = (50, 100, 150, 200)
@@ -171,12 +171,10 @@ def fields_in(*sections: str) -> tuple[str, ...]:
                  if f.metadata["section"] in sections)
 
 
-def unread_fields(method: Method | str, algo: str) -> tuple[str, ...]:
-    """The config fields a run of ``method`` (parsed, or a name read from a record) with
-    ``algo`` never reads: left out of its identity, so changing them (e.g. ``dmf_head`` for a
-    scratch run) forces no rerun."""
-    parsed = method if isinstance(method, Method) else parse_method(method)
-    read = set(parsed.sections) | set(ALGO_SECTIONS[algo])
+def unread_fields(method: Method, algo: str) -> tuple[str, ...]:
+    """The config fields a run of ``method`` with ``algo`` never reads: left out of its
+    identity, so changing them (e.g. ``dmf_head`` for a scratch run) forces no rerun."""
+    read = set(method.sections) | set(ALGO_SECTIONS[algo])
     return fields_in(*(s for s in SECTIONS if s not in read))
 
 

@@ -15,13 +15,14 @@ measured and switched off:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
 from dmfbench.rl.compiled_update import CompiledUpdate
@@ -90,7 +91,9 @@ class HerDDPG(DDPG):
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # Goal-conditioned: the buffer is always a HER (dict) buffer.
+            replay_data = cast(DictReplayBufferSamples, self.replay_buffer.sample(  # type: ignore[union-attr]
+                batch_size, env=self._vec_normalize_env))
             critic_loss, actor_loss = self.gradient_step(replay_data)
             critic_losses.append(critic_loss)
             if actor_loss is not None:
@@ -104,7 +107,7 @@ class HerDDPG(DDPG):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
-    def gradient_step(self, replay_data: Any) -> tuple[float, float | None]:
+    def gradient_step(self, replay_data: DictReplayBufferSamples) -> tuple[float, float | None]:
         """One critic step and (every ``policy_delay`` updates) one actor step on a batch.
 
         Returns the critic loss and the actor loss (None when the actor did not step).
@@ -147,12 +150,12 @@ class HerDDPG(DDPG):
             p.requires_grad_(True)
         return critic_value, actor_loss.item()
 
-    def critic_targets(self, replay_data: Any) -> th.Tensor:
+    def critic_targets(self, replay_data: DictReplayBufferSamples) -> th.Tensor:
         """Bellman targets r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] if asked."""
         return self._targets(replay_data, _BatchFeatures(self, replay_data))
 
     @th.no_grad()
-    def _targets(self, replay_data: Any, features: _BatchFeatures) -> th.Tensor:
+    def _targets(self, replay_data: DictReplayBufferSamples, features: _BatchFeatures) -> th.Tensor:
         next_actions = self.actor_target.mu(features.actor_next)
         if self.target_noise_clip > 0:  # TD3's target smoothing; DDPG's clip is 0 (no noise)
             noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
@@ -183,7 +186,7 @@ class _BatchFeatures:
     same class and normaliser) share one result.
     """
 
-    def __init__(self, model: HerDDPG, replay_data: Any) -> None:
+    def __init__(self, model: HerDDPG, replay_data: DictReplayBufferSamples) -> None:
         cache: dict[Any, th.Tensor] = {}
 
         def features(module: Any, obs: Any) -> th.Tensor:

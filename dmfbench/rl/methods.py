@@ -71,14 +71,17 @@ REPORT_ORDER = (*TABLE_METHODS, "tl", "tl-mgr", "dmf2", "dmf3")
 
 def method_title(name: str) -> str:
     """:attr:`Method.title` of a method name; a name that is no method is shown as written."""
-    try:
-        return parse_method(name).title
-    except ValueError:
-        return name
+    method = find_method(name)
+    return method.title if method is not None else name
 
 
-def parse_method(name: str, available_primitives: int | None = None) -> Method:
-    """Parse a method name; errors name what was wrong and list the valid names."""
+def parse_method(name: str) -> Method:
+    """Parse a method name; errors name what was wrong and list the valid names.
+
+    Names become Methods once, where they enter: ``RunSpec.parsed_method`` for a run (from the
+    command line through ``make_spec``, or from a record through ``recorded_spec``), and
+    :func:`find_method` where a record's name is only shown or grouped. Everything after those
+    takes the Method."""
     if name in _FIXED:
         return _FIXED[name]
     match = _DMF.match(name)
@@ -88,15 +91,26 @@ def parse_method(name: str, available_primitives: int | None = None) -> Method:
     n = int(match.group(1))
     if n < 2:
         raise ValueError(f"method {name!r}: DMF fuses N >= 2 primitives")
-    if available_primitives is not None and n > available_primitives:
-        raise ValueError(f"method {name!r}: needs {n} primitives, but only "
-                         f"{available_primitives} are available for this task")
     return Method(name, "mgr" if match.group(2) else "sparse", "dmf", n)
+
+
+def find_method(name: object) -> Method | None:
+    """The Method a name read from a record names, or None when it names none (a record from
+    another version, or hand-edited): for showing and grouping, which must not fail on it."""
+    try:
+        return parse_method(str(name))
+    except ValueError:
+        return None
+
+
+# The methods ``dmfbench methods list`` shows, and plain DDPG-HER (untrained donors).
+LISTED_METHODS = tuple(parse_method(name) for name in LISTED)
+DDPG_HER = _FIXED["ddpg-her"]
 
 
 def listed_methods() -> list[Method]:
     """The methods ``dmfbench methods list`` shows."""
-    return [parse_method(name) for name in LISTED]
+    return list(LISTED_METHODS)
 
 
 def split_arms(text: str) -> list[str]:

@@ -30,7 +30,7 @@ from dmfbench.rl.fusion import (
     head_from_primitive,
     transfer_parts,
 )
-from dmfbench.rl.methods import Method, parse_method
+from dmfbench.rl.methods import DDPG_HER, Method
 from dmfbench.rl.mgr import MGRReplayBuffer, MGRWrapper
 from dmfbench.rl.models import load_state, save_policy
 
@@ -213,7 +213,7 @@ def untrained_primitives(config: TrainConfig, folder: Path, n: int) -> list[Path
     primitives learned does not matter."""
     folders = []
     for i in range(n):
-        donor = build_model(parse_method("ddpg-her"), config,
+        donor = build_model(DDPG_HER, config,
                             make_env("push", "p1", config, mgr=False, noise_std=0.0), i)
         save_policy(donor.policy, folder / f"p{i}", {"variant": f"p{i}",
                                                      "first_layer": "actor.mu.0"})
