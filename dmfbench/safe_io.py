@@ -31,6 +31,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import tomllib
+import yaml
+
 # The largest record dmfbench writes is a grid's plan (a few MB for thousands of jobs); a variants
 # file of 10,000 variants is ~3 MB. Anything beyond this cannot be one of ours.
 MAX_RECORD_BYTES = 32 << 20
@@ -136,8 +139,6 @@ def typed(value: Any, kind: type) -> Any:
 def _yaml(text: str, path: Path | str) -> Any:
     """``yaml.safe_load`` that refuses anchors and aliases (no alias bombs) and a key given
     twice in one mapping (YAML would keep the last silently)."""
-    import yaml
-
     class StrictLoader(yaml.SafeLoader):
         def compose_node(self, parent: Any, index: Any) -> Any:
             if self.check_event(yaml.events.AliasEvent) or getattr(
@@ -165,8 +166,6 @@ def _yaml(text: str, path: Path | str) -> Any:
 def load_table(path: Path, limit: int = MAX_RECORD_BYTES) -> dict[str, Any]:
     """A TOML (or, by its suffix, YAML) file of tables, read by the rules above (TOML itself
     refuses a key given twice; the YAML reader here does too)."""
-    import tomllib
-
     text = read_text(path, limit)
     if path.suffix.lower() in (".yaml", ".yml"):
         data = parse_text(text, path, lambda t: _yaml(t, path), "YAML") if text.strip() else {}

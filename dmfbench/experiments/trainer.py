@@ -18,7 +18,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
+import stable_baselines3
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -73,9 +75,6 @@ class ProgressCallback(BaseCallback):
 def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], device: str,
                status: str, rows: Sequence[CheckpointResult], wall_s: float) -> dict[str, Any]:
     """The content of ``config.json``."""
-    import mujoco
-    import stable_baselines3
-
     record: dict[str, Any] = {
         "run_id": run.run_id, "status": status, "method": run.method, "task": run.task,
         "env": run.env, "seed": run.seed, "profile": run.profile,
@@ -225,8 +224,6 @@ def run_logger(folder: Path, run: RunSpec, env_steps: int) -> Logger:
 def _log_mujoco_warnings(path: Path) -> None:
     """Send MuJoCo's warnings (unstable simulation, contact buffer full) to the run folder
     instead of ``MUJOCO_LOG.TXT`` in whatever folder the user ran from."""
-    import mujoco
-
     def warn(message: str) -> None:
         append_text(path, f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} {message}\n")
 
