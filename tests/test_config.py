@@ -94,7 +94,8 @@ def test_every_field_declares_its_section_and_methods_read_sections() -> None:
     assert set(unread_fields(parse_method("dmf3"), "ddpg")) == tl
     extras = {"random_eps", "action_l2", "clip_return", "target_update"}
     assert set(unread_fields(parse_method("dmf3"), "td3")) == tl | extras
-    assert set(unread_fields(parse_method("ddpg-her"), "sac")) == dmf | tl | prim | extras | {"noise_std"}
+    sac = set(unread_fields(parse_method("ddpg-her"), "sac"))
+    assert sac == dmf | tl | prim | extras | {"noise_std"}
     with pytest.raises(ValueError, match="unknown config sections"):
         fields_in("nope")
 
