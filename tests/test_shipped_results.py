@@ -17,7 +17,7 @@ ROOT = Path(__file__).parent.parent / "results"
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
-              "table_first_last.md",
+              "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",
               "verdicts.json",
               "verdicts.md", "compute.md", "report.md")
 

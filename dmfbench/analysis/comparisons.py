@@ -25,7 +25,7 @@ def _base_method(label: str) -> str:
     return label.split(" [", 1)[0]
 
 
-def _scratch_for(label: str) -> str:
+def scratch_for(label: str) -> str:
     """The from-scratch arm with the same reward: what transfer must beat."""
     return "ddpg-her-mgr" if _base_method(label).endswith("-mgr") else "ddpg-her"
 
@@ -151,7 +151,7 @@ def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:
                 row: dict[str, Any] = {"task": task, "env": env, "arm": arm,
                                        "checkpoint": checkpoint, "seeds": len(own),
                                        "success": mean, "ci_low": low, "ci_high": high}
-                for column, reference in (("scratch", _scratch_for(arm)),
+                for column, reference in (("scratch", scratch_for(arm)),
                                           ("transfer", _transfer_for(arm)),
                                           ("method", _base_method(arm))):
                     other = {} if reference == arm else _by_seed(at, reference)["cell"]

@@ -32,6 +32,7 @@ from dmfbench.analysis.results import (
     select,
 )
 from dmfbench.analysis.stats import mean_ci, probability_of_improvement, stratified_iqm_ci
+from dmfbench.analysis.transfer_metrics import THRESHOLDS, transfer_metrics, transfer_metrics_markdown
 from dmfbench.analysis.verdicts import (
     CONTRADICTED,
     NO_DATA,
@@ -461,6 +462,10 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("paper_vs_measured.md", _markdown_frame(comparison))
     arms = arm_comparisons(frame)
     write("arms.csv", arms.to_csv(index=False, float_format=_float_text))
+    metrics = transfer_metrics(frame)
+    write("transfer_metrics.csv", metrics.to_csv(index=False, float_format=_float_text))
+    metrics_md = transfer_metrics_markdown(metrics)
+    write("transfer_metrics.md", metrics_md)
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
         f"{budget_line}"
@@ -544,6 +549,16 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "`arms.csv`. One arm's p-value is one test: read many side by side as a screen, not as "
         "verdicts. In one cell with n paired seeds the smallest p-value is 2^-n (0.125 at 3 "
         "seeds, 0.031 at 5): there the interval says more.", "", arms_markdown(arms),
+        "## Transfer metrics (Taylor & Stone 2009)", "",
+        "Each arm against the from-scratch arm of its reward, seed by seed, over the "
+        "checkpoints both have (`transfer_metrics.csv`): jumpstart (success at checkpoint 0, "
+        "the policy before any update on the target, over scratch's), the area under the "
+        "success curve (success averaged over that span), the transfer ratio (area over "
+        "scratch's area, 95% bootstrap interval over paired seeds; it grows without bound as "
+        "scratch's area nears 0), the final checkpoint's difference and how many seeds reach "
+        f"each of {' and '.join(f'{t:g}' for t in THRESHOLDS)} success, and by when (median). "
+        "Differences carry 95% intervals and one-sided permutation p (arm above scratch).", "",
+        metrics_md,
         "## Curves", "", *figure_links("curves"),
         "## Compute", "", compute_markdown(compute),
     ]
