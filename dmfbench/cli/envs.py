@@ -31,37 +31,67 @@ from dmfbench.envs import TASK_SPECS
 def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPECS,
                                                   help="one task (default: all)")] = None,
               as_json: JsonOpt = False,
-              variants: VariantsOpt = None) -> None:
+              variants: VariantsOpt = None,
+              results: Annotated[Path | None, _path_option(
+                  "--results", "-r", help="a results folder whose transfer matrix (`primitives "
+                                          "zero-shot`) adds each target's zero-shot success")]
+              = None) -> None:
     """List every variant: task, name, role, object, surface, contact friction, obstacles.
 
-    Example: dmfbench envs list --task push
+    Example: dmfbench envs list --task push -r results/quick
     """
     from dmfbench.envs import list_variants
+    from dmfbench.experiments.transfer import zero_shot_means
 
     _load_variants(variants)
+    zero_shot = zero_shot_means(results) if results is not None else {}
     rows: list[dict[str, Any]] = [
             {"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
              "surface": v.surface.name, "surface_friction": v.surface.friction,
              "object_friction": v.object.friction,
              "table_contact_friction": v.table_contact_friction,
-             "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description}
+             "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description,
+             **({"zero_shot": zero_shot.get((v.task, v.name), {})} if results is not None
+                else {})}
             for v in list_variants(task)]
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
     table = _table("dmfbench environment suite")
     # Narrow columns, one line a variant in 80 columns; the gym id is in --json and envs show.
-    for col in ("variant", "role", "object", "friction", "surface", "contact", "obstacles"):
+    for col in ("variant", "role", "object", "friction", "surface", "contact", "obst."):
         table.add_column(col, overflow="fold")
     for r in rows:
         _add_row(table, f"{r['task']}/{r['name']}", r["role"], r["object"],
                  f"{r['object_friction']:g}", r["surface"], f"{r['table_contact_friction']:g}",
                  r["obstacles"])
     console.print(table)
+    if results is not None:
+        _print_zero_shot(rows, results)
     console.print("friction: the object's; contact: the object-table friction MuJoCo uses (the "
                   "surface's, set by an explicit contact pair). The object's own friction applies "
-                  "against the gripper and obstacles (MuJoCo takes the larger value there). Gym ids: "
+                  "against the gripper and obstacles (MuJoCo takes the larger value there); obst.: "
+                  "fixed obstacles on the table. Gym ids: "
                   "dmfbench/<Task>-<variant>-v0 (--json lists them).", highlight=False)
+
+
+def _print_zero_shot(rows: list[dict[str, Any]], results: Path) -> None:
+    """The targets' zero-shot success per primitive, as a second table."""
+    measured = [r for r in rows if r["zero_shot"]]
+    if not measured:
+        console.print(f"(no transfer matrix in {results} for these variants: `dmfbench "
+                      "primitives zero-shot -r FOLDER --envs ...` measures one)", highlight=False)
+        return
+    names = list(dict.fromkeys(p for r in measured for p in r["zero_shot"]))
+    table = _table(f"zero-shot success on each target (mean over seeds), from {results}")
+    for col in ("target", *names):
+        table.add_column(col)
+    for r in measured:
+        _add_row(table, f"{r['task']}/{r['name']}",
+                 *(f"{r['zero_shot'][p]:.2f}" if p in r["zero_shot"] else "" for p in names))
+    console.print(table)
+    console.print("Each primitive's deterministic policy before any training on the target "
+                  "(`dmfbench primitives zero-shot` measures it).", highlight=False)
 
 
 @envs_app.command("show")

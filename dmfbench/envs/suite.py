@@ -67,6 +67,35 @@ def _push_variants() -> list[VariantSpec]:
     ]
 
 
+def _push_shift_variants() -> list[VariantSpec]:
+    """Push's second target set, where transfer has something to do (env-1..3 barely change the
+    task for p1, which solves them zero-shot at 0.64-0.86). Chosen by measuring the shipped push
+    primitives' zero-shot success on candidates (docs/ENVIRONMENTS.md): in ``shift-ice`` and
+    ``shift-light`` p1 fails (<= 0.3 on every seed) while p2, trained on a slipperier surface,
+    does not (kind a: DMF's premise, knowledge from several environments); in
+    ``shift-tiny`` and ``shift-lemon`` every primitive fails (kind b)."""
+    return [
+        VariantSpec("shift-ice", "push", "target",
+                    "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
+                    ObjectSpec("box", PUSH_BLOCK.size, mass=1.0, friction=0.5, rgba=BLOCK_RGBA),
+                    SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
+        VariantSpec("shift-light", "push", "target",
+                    "shift (p1 fails, p2 does not): a 0.3 kg block on laminate (friction 0.3)",
+                    ObjectSpec("box", PUSH_BLOCK.size, mass=0.3, friction=0.3, rgba=BLOCK_RGBA),
+                    SurfaceSpec("laminate", 0.3, (0.85, 0.85, 0.8, 1.0))),
+        VariantSpec("shift-tiny", "push", "target",
+                    "shift (every primitive fails): a 2.4 cm, 0.5 kg cube on ice (friction 0.1)",
+                    ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
+                               rgba=BLOCK_RGBA),
+                    SurfaceSpec("ice", 0.1, (0.85, 0.92, 1.0, 1.0))),
+        VariantSpec("shift-lemon", "push", "target",
+                    "shift (every primitive fails): a lemon on ice (friction 0.15)",
+                    ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.5,
+                               rgba=LEMON_RGBA),
+                    SurfaceSpec("ice", 0.15, (0.85, 0.92, 1.0, 1.0))),
+    ]
+
+
 def _slide_variants() -> list[VariantSpec]:
     return [
         VariantSpec("p1", "slide", "primitive",
@@ -112,5 +141,5 @@ def _pick_variants() -> list[VariantSpec]:
 
 def builtin_variants() -> list[VariantSpec]:
     """Every built-in variant, by task (push, slide, pick), each in the documented order
-    (primitives p1, p2, p3 first)."""
-    return _push_variants() + _slide_variants() + _pick_variants()
+    (primitives p1, p2, p3 first, then the paper's targets, then push's shift targets)."""
+    return _push_variants() + _push_shift_variants() + _slide_variants() + _pick_variants()

@@ -57,6 +57,19 @@ def read(results: Path) -> pd.DataFrame | None:
     return table[list(COLUMNS)]
 
 
+def zero_shot_means(results: Path) -> dict[tuple[str, str], dict[str, float]]:
+    """(task, target) -> primitive -> zero-shot success, mean over the primitive's seeds, from
+    a results folder's matrix (empty when it has none)."""
+    table = read(results)
+    if table is None:
+        return {}
+    means = table.groupby(["task", "env", "primitive"]).success_rate.mean()
+    out: dict[tuple[str, str], dict[str, float]] = {}
+    for (task, env, primitive), value in means.items():
+        out.setdefault((str(task), str(env)), {})[str(primitive)] = float(value)
+    return out
+
+
 def _text(value: object) -> str:
     """A value read from a record as report text: plain characters only."""
     text = str(value) if value is not None else "?"
