@@ -25,6 +25,10 @@ VARIANTS = [(v.task, v.name) for v in list_variants() if not v.name.startswith("
 # 20 episodes a variant: "at most 5%" is at most one tipped object.
 EPISODES = 20
 MAX_TIP_RATE = 0.05
+# Push's kind-(b) shift targets, chosen so that no primitive solves them: the scripted pusher,
+# tuned on wood, slides the tiny cube past its goal (or off the table) on ice and pushes the
+# lemon past its goal; whether RL learns them is the shift pilot's (docs/ENVIRONMENTS.md).
+PUSHER_FAILS = {"shift-tiny", "shift-lemon"}
 
 
 @pytest.mark.parametrize(("task", "name"), VARIANTS)
@@ -67,8 +71,11 @@ def test_scripted_pusher_does_not_tip_the_object(task: str, name: str) -> None:
     assert report.tip_rate <= MAX_TIP_RATE, (
         f"{task}/{name}: tipped in {report.tipped} of {on_table} episodes "
         f"(pose offsets {[round(o.pose_offset, 4) for o in report.outcomes]})")
-    if task == "push":  # the probe is a real pusher: it gets objects to their goals
+    if task == "push" and name not in PUSHER_FAILS:
+        # the probe is a real pusher: it gets objects to their goals
         assert report.successes >= EPISODES // 5
+    elif name in PUSHER_FAILS:  # the record of why they are hard, kept honest both ways
+        assert report.successes < EPISODES // 5, f"{name}: the scripted pusher now succeeds"
 
 
 def test_the_probe_detects_an_object_that_tips() -> None:
