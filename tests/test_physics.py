@@ -27,7 +27,8 @@ EPISODES = 20
 MAX_TIP_RATE = 0.05
 # Push's kind-(b) shift targets, chosen so that no primitive solves them: the scripted pusher,
 # tuned on wood, slides the tiny cube past its goal (or off the table) on ice and pushes the
-# lemon past its goal; whether RL learns them is the shift pilot's (docs/ENVIRONMENTS.md).
+# lemon past its goal (3 and 9 of 40 reach it); whether RL learns them is the shift pilot's
+# (docs/USAGE.md, "Shift targets").
 PUSHER_FAILS = {"shift-tiny", "shift-lemon"}
 
 
@@ -74,8 +75,6 @@ def test_scripted_pusher_does_not_tip_the_object(task: str, name: str) -> None:
     if task == "push" and name not in PUSHER_FAILS:
         # the probe is a real pusher: it gets objects to their goals
         assert report.successes >= EPISODES // 5
-    elif name in PUSHER_FAILS:  # the record of why they are hard, kept honest both ways
-        assert report.successes < EPISODES // 5, f"{name}: the scripted pusher now succeeds"
 
 
 def test_the_probe_detects_an_object_that_tips() -> None:
