@@ -92,7 +92,7 @@ def test_every_field_declares_its_section_and_methods_read_sections() -> None:
     assert set(unread_fields(parse_method("ddpg-her"), "ddpg")) == dmf | tl | prim
     assert set(unread_fields(parse_method("tl-mgr"), "ddpg")) == dmf
     assert set(unread_fields(parse_method("dmf3"), "ddpg")) == tl
-    extras = {"random_eps", "action_l2", "clip_return", "target_update"}
+    extras = {"random_eps", "action_l2", "clip_return", "target_update", "critic_warmup"}
     assert set(unread_fields(parse_method("dmf3"), "td3")) == tl | extras
     sac = set(unread_fields(parse_method("ddpg-her"), "sac"))
     assert sac == dmf | tl | prim | extras | {"noise_std"}

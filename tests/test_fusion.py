@@ -19,6 +19,7 @@ from dmfbench.rl.fusion import (
     PrimitiveWeights,
     fusion_of,
 )
+from dmfbench.rl.fusion_terms import PAPER_TERMS
 
 
 def test_fusion_layer_is_eq2() -> None:
@@ -146,6 +147,61 @@ def test_dmf_head_from_primitive_starts_as_the_primitive(library) -> None:
     paper = build_model(parse_method("dmf2"), make_spec("dmf2", "push", "env-1", 0, "smoke",
                                                         TINY).config, env, 0, [p1, p1])
     assert not np.allclose(paper.predict(batch, deterministic=True)[0], a_tl, atol=1e-3)
+
+
+def test_dmf_head_exact_starts_as_the_first_primitive_of_different_ones(library) -> None:
+    """DMF-3 of p1, p2, p3 with ``dmf_head=exact`` acts as p1's actor at step 0 (p1 as TL
+    loads it), though its branches differ; the weights held at zero still get gradients."""
+    import numpy as np
+
+    from dmfbench.experiments.primitives import primitive_dir
+    from dmfbench.experiments.spec import make_spec
+    from dmfbench.rl.fusion import fusion_of
+    from dmfbench.rl.methods import parse_method
+    from dmfbench.rl.training import build_model, make_env
+
+    from .conftest import TINY
+
+    spec = make_spec("dmf3", "push", "env-1", 0, "smoke", [*TINY, "dmf_head=exact"])
+    base = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY).config
+    prims = [primitive_dir(library, "push", p, "smoke", 0, base) for p in ("p1", "p2", "p3")]
+    env = make_env("push", "env-1", spec.config, mgr=False, noise_std=0.0, seed=0)
+    dmf = build_model(parse_method("dmf3"), spec.config, env, 0, prims)
+    tl = build_model(parse_method("tl"), spec.config, env, 0, prims[:1])
+    batch = {k: np.stack([env.reset(seed=s)[0][k] for s in range(6)]) for k in env.reset()[0]}
+    a_dmf, a_tl = (m.predict(batch, deterministic=True)[0] for m in (dmf, tl))
+    np.testing.assert_allclose(a_dmf, a_tl, atol=1e-5)
+    head = make_spec("dmf3", "push", "env-1", 0, "smoke", [*TINY, "dmf_head=primitive"]).config
+    mean = build_model(parse_method("dmf3"), head, env, 0, prims)  # reads the branches' mean
+    assert not np.allclose(mean.predict(batch, deterministic=True)[0], a_tl, atol=1e-3)
+    fusion = fusion_of(dmf.policy)
+    obs = dmf.policy.obs_to_tensor(batch)[0]
+    dmf.policy.actor(obs).sum().backward()
+    d = fusion.branch_features
+    assert fusion.fc.weight.grad is not None and fusion.fc.weight.grad[:, d:].abs().sum() > 0
+    second = next(m for m in dmf.policy.actor.mu if isinstance(m, nn.Linear))
+    assert second.weight.grad is not None and second.weight.grad[:, :d].abs().sum() > 0
+    with pytest.raises(ValueError, match="keep fc"):
+        make_spec("dmf3", "push", "env-1", 0, "smoke", [*TINY, "dmf_head=exact",
+                                                         "dmf_terms=sum,product"])
+
+
+def test_term_norm_scales_each_block_per_sample() -> None:
+    """``dmf_term_norm=layer``: every kept term's block has zero mean and unit variance per
+    sample, whatever the product's scale; ``none`` is Eq. 2 as written."""
+    gen = torch.Generator().manual_seed(0)
+    layers = [nn.Linear(8, 16) for _ in range(3)]
+    for layer in layers:
+        nn.init.normal_(layer.weight, std=3.0, generator=gen)
+    x = torch.randn(5, 8, generator=gen)
+    raw = FusionLayer(layers, nn.ReLU, PAPER_TERMS)(x)
+    fused = FusionLayer(layers, nn.ReLU, PAPER_TERMS, term_norm="layer")
+    out = fused(x).view(5, 3, 16)
+    torch.testing.assert_close(out.mean(-1), torch.zeros(5, 3), atol=1e-5, rtol=0)
+    torch.testing.assert_close(out.var(-1, unbiased=False), torch.ones(5, 3), atol=1e-3, rtol=0)
+    assert raw.view(5, 3, 16)[:, 1].abs().max() > 10  # the product term's scale, unnormalised
+    with pytest.raises(ValueError, match="term_norm"):
+        FusionLayer(layers, nn.ReLU, PAPER_TERMS, term_norm="batch")
 
 
 def _with_critics(prims: list[PrimitiveWeights], n_q: int, d: int = 32) -> list[PrimitiveWeights]:

@@ -138,3 +138,28 @@ def test_gradient_step_equals_sb3_update(penalty: str) -> None:
         assert torch.equal(a, b), name
     assert any(not torch.equal(a, b) for a, b in zip(
         fast.policy.state_dict().values(), _model().policy.state_dict().values()))
+
+
+@pytest.mark.parametrize("target_update", ["cycle", "step"])
+def test_critic_warmup_holds_the_actor_then_releases_it(target_update: str) -> None:
+    """``critic_warmup``: the updates within the first K env steps train the critic and leave
+    the actor (and its target) as they were; later updates train both. The critic's target
+    keeps moving during the warm-up under either target schedule."""
+    model = _model("critic_warmup=300", "learner=eager", f"target_update={target_update}",
+                   "episodes_per_cycle=1", "updates_per_cycle=5")
+
+    def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in module.parameters()]
+
+    actor, actor_target = snapshot(model.actor), snapshot(model.actor_target)
+    critic, critic_target = snapshot(model.critic), snapshot(model.critic_target)
+    model.learn(250)  # five cycles of updates, all within the warm-up
+    assert all(torch.equal(a, b) for a, b in zip(actor, snapshot(model.actor)))
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(actor_target,
+                                                               snapshot(model.actor_target)))
+    assert not all(torch.equal(a, b) for a, b in zip(critic, snapshot(model.critic)))
+    assert not all(torch.equal(a, b) for a, b in zip(critic_target, snapshot(model.critic_target)))
+    model.learn(150, reset_num_timesteps=False)  # past 300 env steps: the actor trains
+    assert not all(torch.equal(a, b) for a, b in zip(actor, snapshot(model.actor)))
+    with pytest.raises(ValueError, match="critic_warmup"):
+        _model("critic_warmup=-1")

@@ -45,7 +45,8 @@ class Algorithm:
 def _ddpg_options(config: TrainConfig) -> dict[str, Any]:
     # The OpenAI HER recipe's extras (dmfbench.rl.ddpg), on SB3's DDPG alone.
     return {"random_eps": config.random_eps, "action_l2": config.action_l2,
-            "clip_return": config.clip_return, "target_update": config.target_update}
+            "clip_return": config.clip_return, "target_update": config.target_update,
+            "critic_warmup": config.critic_warmup}
 
 
 ALGORITHMS: dict[str, Algorithm] = {

@@ -34,6 +34,8 @@ ALGOS = ("ddpg", "td3", "sac")
 TARGET_UPDATES = ("cycle", "step")
 # Which statistics normalise a DMF branch's input: its own primitive's, or the run's.
 BRANCH_NORMS = ("own", "target")
+# How each fused term is scaled before the concatenation (fusion.FusionLayer).
+TERM_NORMS = ("none", "layer")
 
 
 # Which part of the config each field belongs to. A method reads some sections (``methods.py``)
@@ -91,6 +93,10 @@ class TrainConfig:
     action_l2: float = _in("ddpg", 0.0)
     clip_return: bool = _in("ddpg", True)
     target_update: str = _in("ddpg", "cycle")
+    # A critic warm-up: for the first ``critic_warmup`` env steps the updates train the critic
+    # only and hold the actor (0: off). The usual remedy when a transferred actor (TL of the
+    # actor, DMF) meets a fresh critic, whose first gradients would otherwise undo it.
+    critic_warmup: int = _in("ddpg", 0, added_later=True)
     # HER.
     n_sampled_goal: int = _in("her", 4)
     goal_selection_strategy: str = _in("her", "future")
@@ -128,7 +134,13 @@ class TrainConfig:
     # fusion start: from scratch (the paper) or from the first primitive reading the branches'
     # mean (``primitive``: a DMF that starts where the primitives are).
     dmf_terms: tuple[str, ...] = _in("dmf", PAPER_TERMS)
+    # ``exact``: the layers above the fusion are the first primitive's and the FC term starts
+    # passing its branch through, so the fused actor at step 0 acts as that primitive does.
     dmf_head: str = _in("dmf", "scratch")
+    # Scale-aware fusion: ``layer`` normalises each kept term's block per sample (a layer norm
+    # without parameters) before the concatenation, so that the product term's scale (mean
+    # 1.4, p99 37 on push env-1) does not swamp the next layer; ``none`` is Eq. 2 as written.
+    dmf_term_norm: str = _in("dmf", "none", added_later=True)
     # Compute. ``adam_fused`` uses torch's fused Adam kernel: the same update in one pass over
     # memory (~2x faster optimiser steps), equal to the default kernel up to float rounding.
     adam_fused: bool = _in("compute", False)
@@ -291,7 +303,8 @@ _CHOICES = {
     "goal_selection_strategy": ("future", "final", "episode"),
     "dmf_branch_norm": BRANCH_NORMS,
     "dmf_critic_init": ("scratch", "primitive", "fused"),
-    "dmf_head": ("scratch", "primitive"),
+    "dmf_head": ("scratch", "primitive", "exact"),
+    "dmf_term_norm": TERM_NORMS,
     "tl_transfer": ("all", "actor", "critic"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
@@ -382,6 +395,17 @@ def validate(config: TrainConfig) -> TrainConfig:
     check_terms(config.dmf_terms)
     if config.dmf_head == "primitive" and "sum" not in config.dmf_terms:
         raise ValueError("dmf_head=primitive reads the fusion's sum term: keep sum in dmf_terms")
+    if config.dmf_head == "exact" and "fc" not in config.dmf_terms:
+        raise ValueError("dmf_head=exact passes the first branch through the fusion's fc term: "
+                         "keep fc in dmf_terms")
+    if config.dmf_head == "exact" and config.dmf_branch_norm != "own":
+        raise ValueError("dmf_head=exact needs dmf_branch_norm=own: the first branch then reads "
+                         "its input as its primitive did")
+    if config.dmf_head == "exact" and config.dmf_term_norm != "none":
+        raise ValueError("dmf_head=exact passes the first branch through unscaled: use "
+                         "dmf_term_norm=none")
+    if config.critic_warmup < 0:
+        raise ValueError(f"critic_warmup={config.critic_warmup}: must be >= 0 (env steps)")
     if len(config.mgr_alpha) != 3:
         raise ValueError(f"mgr_alpha={config.mgr_alpha}: need 3 weights")
     for name in ("learning_rate", "mgr_mu", "obs_clip"):

@@ -34,13 +34,15 @@ class HerDDPG(DDPG):
     """SB3 DDPG plus random-action exploration, action penalty, return clipping, cycle updates."""
 
     def __init__(self, *args: Any, random_eps: float = 0.0, action_l2: float = 0.0,
-                 clip_return: bool = False, target_update: str = "step", **kwargs: Any) -> None:
+                 clip_return: bool = False, target_update: str = "step", critic_warmup: int = 0,
+                 **kwargs: Any) -> None:
         if target_update not in TARGET_UPDATES:
             raise ValueError(f"target_update {target_update!r}; valid: {', '.join(TARGET_UPDATES)}")
         self.random_eps = float(random_eps)
         self.action_l2 = float(action_l2)
         self.clip_return = bool(clip_return)
         self.target_update = target_update
+        self.critic_warmup = int(critic_warmup)
         # Set by use_compiled_update: the same update as one compiled graph (learner=compiled).
         self.compiled_update: Any = None
         super().__init__(*args, **kwargs)
@@ -98,8 +100,8 @@ class HerDDPG(DDPG):
             critic_losses.append(critic_loss)
             if actor_loss is not None:
                 actor_losses.append(actor_loss)
-                if self.target_update == "step":
-                    self._update_targets()
+            if self.target_update == "step" and (actor_loss is not None or self.holds_actor):
+                self._update_targets()
         if self.target_update == "cycle":
             self._update_targets()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -107,13 +109,20 @@ class HerDDPG(DDPG):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
+    @property
+    def holds_actor(self) -> bool:
+        """Whether the critic warm-up holds the actor now (``critic_warmup`` env steps)."""
+        return self.num_timesteps < self.critic_warmup
+
     def gradient_step(self, replay_data: DictReplayBufferSamples) -> tuple[float, float | None]:
-        """One critic step and (every ``policy_delay`` updates) one actor step on a batch.
+        """One critic step and (every ``policy_delay`` updates, after the critic warm-up) one
+        actor step on a batch.
 
         Returns the critic loss and the actor loss (None when the actor did not step).
         """
         features = _BatchFeatures(self, replay_data)
-        if self.compiled_update is not None:
+        holds_actor = self.holds_actor
+        if self.compiled_update is not None and not holds_actor:  # the warm-up runs eager
             critic_loss_t, actor_loss_t = self.compiled_update(features, replay_data)
             critic_value = critic_loss_t.item()
             if not np.isfinite(critic_value):
@@ -132,7 +141,7 @@ class HerDDPG(DDPG):
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()
-        if self._n_updates % self.policy_delay != 0:
+        if holds_actor or self._n_updates % self.policy_delay != 0:
             return critic_value, None
         # The actor loss needs gradients w.r.t. the actions only: freezing the critic's weights
         # skips computing their gradients (which SB3 computes and then discards).

@@ -28,8 +28,9 @@ from gymnasium import spaces
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
+from torch.nn import functional as F
 
-from dmfbench.rl.config import BRANCH_NORMS
+from dmfbench.rl.config import BRANCH_NORMS, TERM_NORMS
 from dmfbench.rl.fusion_terms import PAPER_TERMS, TERMS, check_terms
 from dmfbench.rl.normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
 
@@ -44,9 +45,12 @@ class FusionLayer(nn.Module):
 
     def __init__(self, first_layers: Sequence[nn.Linear],
                  activation: type[nn.Module] | nn.Module = nn.ReLU,
-                 terms: Sequence[str] = PAPER_TERMS) -> None:
+                 terms: Sequence[str] = PAPER_TERMS, term_norm: str = "none") -> None:
         super().__init__()
         self.terms = check_terms(terms)
+        if term_norm not in TERM_NORMS:
+            raise ValueError(f"term_norm {term_norm!r}; valid: {', '.join(TERM_NORMS)}")
+        self.term_norm = term_norm
         if len(first_layers) < 2:
             raise ValueError(f"DMF fuses at least 2 first layers, got {len(first_layers)}")
         shapes = {(layer.in_features, layer.out_features) for layer in first_layers}
@@ -67,7 +71,10 @@ class FusionLayer(nn.Module):
     def forward(self, x: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
         """h_f = sum || product || FC(concatenation), shape (batch, 3d) (the kept terms only)."""
         h = self.branch_outputs(x)
-        return torch.cat([TERMS[t](torch, h, self.fc) for t in self.terms], dim=-1)
+        blocks = [TERMS[t](torch, h, self.fc) for t in self.terms]
+        if self.term_norm == "layer":  # each block to zero mean, unit variance per sample
+            blocks = [F.layer_norm(b, b.shape[-1:]) for b in blocks]
+        return torch.cat(blocks, dim=-1)
 
 
 class NormalizedFusion(nn.Module):
@@ -255,21 +262,22 @@ class _DMFMixin:
 
     _dmf_terms: tuple[str, ...]
     _dmf_fuse_critic: bool
+    _dmf_term_norm: str
 
     def __init__(self, observation_space: spaces.Dict, action_space: spaces.Box, lr_schedule: Any,
                  *args: Any, primitives: Sequence[PrimitiveWeights] = (),
                  freeze_branches: bool = False, branch_norm: str = "own",
                  terms: Sequence[str] = PAPER_TERMS, fuse_critic: bool = False,
-                 **kwargs: Any) -> None:
+                 term_norm: str = "none", **kwargs: Any) -> None:
         # The DMF options are set before the Goal*Policy's constructor, which builds the actor
         # and critic through make_actor/make_critic below.
-        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic)
+        self._set_dmf(primitives, freeze_branches, branch_norm, terms, fuse_critic, term_norm)
         super().__init__(observation_space, action_space, lr_schedule, *args,  # type: ignore[call-arg]
                          **kwargs)
 
     def _set_dmf(self, primitives: Sequence[PrimitiveWeights], freeze_branches: bool,
                  branch_norm: str, terms: Sequence[str] = PAPER_TERMS,
-                 fuse_critic: bool = False) -> None:
+                 fuse_critic: bool = False, term_norm: str = "none") -> None:
         if len(primitives) < 2:
             raise ValueError(f"DMF needs at least 2 primitives, got {len(primitives)}")
         if branch_norm not in BRANCH_NORMS:
@@ -279,6 +287,7 @@ class _DMFMixin:
         self._dmf_branch_norm = branch_norm
         self._dmf_terms = tuple(terms)
         self._dmf_fuse_critic = fuse_critic
+        self._dmf_term_norm = term_norm
 
     def _fusion(self, q_index: int | None = None) -> tuple[nn.Module, int]:
         """The actor's fusion layer, or (``q_index``) that of the critic's Q-network."""
@@ -287,7 +296,7 @@ class _DMFMixin:
         if self._dmf_freeze:
             for layer in layers:
                 layer.requires_grad_(False)
-        fusion = FusionLayer(layers, nn.ReLU, self._dmf_terms)
+        fusion = FusionLayer(layers, nn.ReLU, self._dmf_terms, self._dmf_term_norm)
         if self._dmf_branch_norm == "own":
             return NormalizedFusion(fusion, [p.normalizer() for p in self._dmf_primitives]), \
                 fusion.out_features
@@ -356,36 +365,48 @@ def critic_from_primitive(policy: nn.Module, primitive_state: dict[str, torch.Te
 
 
 def head_from_primitive(fused_mlp: nn.Sequential, primitive_state: dict[str, torch.Tensor],
-                        prefix: str, n_branches: int) -> None:
-    """Initialise the layers above a fusion from one primitive's actor (``dmf_head=primitive``).
+                        prefix: str, n_branches: int, exact: bool = False) -> None:
+    """Initialise the layers above a fusion from one primitive's actor (``dmf_head=primitive``,
+    or ``exact``).
 
     The primitive's MLP is ``Linear, act, Linear, act, ..., Linear``; the fused one is
     ``fusion, Linear(out, d2), act, ...``. Its second Linear reads the fusion's ``sum`` term
     divided by the number of branches (the branches' mean, each branch being a primitive's first
     layer), with zero weight on the other terms, so the fused actor starts as the primitive's
     actor applied to the mean of the primitives' first-layer features; every later layer is the
-    primitive's."""
+    primitive's. With ``exact`` it reads the ``fc`` term instead, whose FC starts passing the
+    first branch through (identity on it, zero on the others): the fused actor then starts
+    acting as the first primitive (the branch of ``primitive_state``'s actor), up to float
+    rounding; the weights held at zero (the other terms, the other branches) still learn."""
     fusion = fused_mlp[0]
     inner = fusion.fusion if isinstance(fusion, NormalizedFusion) else fusion
+    option = "dmf_head=exact" if exact else "dmf_head=primitive"
     if not isinstance(inner, FusionLayer):
-        raise ValueError("dmf_head=primitive: this MLP does not start with a fusion layer")
-    if "sum" not in inner.terms:
-        raise ValueError("dmf_head=primitive needs the fusion's sum term (dmf_terms)")
+        raise ValueError(f"{option}: this MLP does not start with a fusion layer")
+    read = "fc" if exact else "sum"
+    if read not in inner.terms:
+        raise ValueError(f"{option} needs the fusion's {read} term (dmf_terms)")
+    if exact and inner.term_norm != "none":
+        raise ValueError("dmf_head=exact passes a branch through unscaled: dmf_term_norm=none")
     d = inner.branch_features
     linears = sorted({int(k[len(prefix):].split(".")[0]) for k in primitive_state
                       if k.startswith(prefix) and k.endswith(".weight")})
     fused_linears = [i for i, m in enumerate(fused_mlp) if isinstance(m, nn.Linear)]
     if len(linears) != len(fused_linears) + 1:
-        raise ValueError("dmf_head=primitive: the primitive's actor has another depth")
-    offset = inner.terms.index("sum") * d
+        raise ValueError(f"{option}: the primitive's actor has another depth")
+    offset = inner.terms.index(read) * d
     with torch.no_grad():
+        if exact:  # FC(h_1 || ... || h_n) = h_1
+            inner.fc.weight.zero_()
+            inner.fc.weight[:, :d].copy_(torch.eye(d))
+            inner.fc.bias.zero_()
         for source, target in zip(linears[1:], fused_linears):
             weight = primitive_state[f"{prefix}{source}.weight"]
             layer = fused_mlp[target]
             assert isinstance(layer, nn.Linear)
             if target == fused_linears[0]:
                 layer.weight.zero_()
-                layer.weight[:, offset:offset + d].copy_(weight / n_branches)
+                layer.weight[:, offset:offset + d].copy_(weight if exact else weight / n_branches)
             else:
                 layer.weight.copy_(weight)
             layer.bias.copy_(primitive_state[f"{prefix}{source}.bias"])

@@ -123,7 +123,8 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         policy_kwargs.update(primitives=branches,
                              freeze_branches=config.dmf_freeze_branches,
                              branch_norm=config.dmf_branch_norm, terms=config.dmf_terms,
-                             fuse_critic=config.dmf_critic_init == "fused")
+                             fuse_critic=config.dmf_critic_init == "fused",
+                             term_norm=config.dmf_term_norm)
         policy_class = algorithm.dmf_policy
     common: dict[str, Any] = {
         "learning_rate": config.learning_rate, "buffer_size": config.buffer_size,
@@ -153,13 +154,14 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         state, _ = load_state(primitive_dirs[0])
         if config.dmf_critic_init == "primitive":
             critic_from_primitive(model.policy, state)
-        if config.dmf_head == "primitive":
+        if config.dmf_head in ("primitive", "exact"):
             if not algorithm.primitive_head:
-                raise ValueError(f"dmf_head=primitive is built for deterministic actors "
+                raise ValueError(f"dmf_head={config.dmf_head} is built for deterministic actors "
                                  f"({', '.join(a for a, e in ALGORITHMS.items() if e.primitive_head)}), "
                                  f"not {config.algo}")
             policy: Any = model.policy
-            head_from_primitive(policy.actor.mu, state, "actor.mu.", method.n_primitives)
+            head_from_primitive(policy.actor.mu, state, "actor.mu.", method.n_primitives,
+                                exact=config.dmf_head == "exact")
             policy.actor_target.load_state_dict(policy.actor.state_dict())
     return model
 
