@@ -503,6 +503,11 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     versions = sorted(counts) if len(counts) <= 1 else [
         f"{v} ({n} run{'s' if n != 1 else ''})" for v, n in sorted(counts.items())]
     dated = max((str(r.get("updated_at", "")) for r in records), default="")
+    machines: dict[str, int] = {}
+    for record in records:
+        host = record.get("host")
+        cpu = str(host.get("cpu") or "") if isinstance(host, dict) else ""
+        machines[cpu or "not recorded"] = machines.get(cpu or "not recorded", 0) + 1
     distinct = sorted({str(b) for b in budgets.values()})
     header = [
         f"# dmfbench report: profile `{profile}`", "",
@@ -512,6 +517,13 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
           "- budgets: " + "; ".join(f"{t} {m}: {b}" for (t, m), b in sorted(budgets.items())),),
         f"- code version{'s' if len(versions) > 1 else ''}: {', '.join(versions)}; "
         f"latest result: {dated}",
+        "- machines (CPU, runs): " + "; ".join(
+            f"{md_text(cpu)} ({n} run{'s' if n != 1 else ''})" for cpu, n in sorted(
+                machines.items())) + (" (records made before runs recorded their CPU: "
+                                      "docs/TABLE.md's run log names each grid's machine; "
+                                      "float results differ between CPUs)"
+                                      if "not recorded" in machines else
+                                      " (float results differ between CPUs)"),
     ]
     if profile != "paper":
         header.append(f"- **These numbers come from the `{profile}` profile, a far smaller budget "
