@@ -182,3 +182,31 @@ def test_fast_observations_equal_the_stock_code(task: str, name: str) -> None:
         stock = MujocoFetchEnv.generate_mujoco_observations(base)
         for a, b in zip(ours, stock):
             np.testing.assert_array_equal(np.asarray(a).ravel(), np.asarray(b).ravel())
+
+
+def test_envs_list_shows_a_results_folders_transfer_matrix(tmp_path) -> None:
+    """``envs list -r FOLDER`` adds each target's zero-shot success per primitive from the
+    folder's transfer matrix (here the shipped one), and says when a folder has none."""
+    import json
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+    from dmfbench.experiments.transfer import read
+
+    shipped = Path(__file__).parents[1] / "results" / "quick"
+    table = read(shipped)
+    assert table is not None
+    p1_env1 = table[(table.task == "push") & (table.primitive == "p1") & (table.env == "env-1")]
+    runner = CliRunner()
+    result = runner.invoke(app, ["envs", "list", "-t", "push", "-r", str(shipped), "--json"])
+    assert result.exit_code == 0, result.output
+    rows = {r["name"]: r for r in json.loads(result.output)}
+    assert rows["env-1"]["zero_shot"]["p1"] == pytest.approx(p1_env1.success_rate.mean())
+    assert rows["p1"]["zero_shot"] == {}
+    text = runner.invoke(app, ["envs", "list", "-t", "push", "-r", str(shipped)]).output
+    mean = f"{p1_env1.success_rate.mean():.2f}"
+    assert any(line.startswith("push/env-1") and mean in line for line in text.splitlines())
+    empty = runner.invoke(app, ["envs", "list", "-t", "push", "-r", str(tmp_path)])
+    assert empty.exit_code == 0 and "no transfer matrix" in empty.output
