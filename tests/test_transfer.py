@@ -52,6 +52,17 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
     report = runner.invoke(app, ["report", "-r", str(results), "-o", str(tmp_path / "report")])
     assert report.exit_code == 0, report.output
     assert (tmp_path / "report" / "transfer_matrix.md").read_text() == text
+    # Measuring another target adds its column and keeps the earlier ones, each with its record.
+    again = runner.invoke(app, ["primitives", "zero-shot", "-r", str(results), "-n", "2",
+                                "--envs", "env-2"])
+    assert again.exit_code == 0, again.output
+    both = read(results)
+    assert both is not None and set(both.env) == {"env-1", "env-2", "env-3"}
+    kept = both[both.env != "env-2"].sort_values(["primitive", "seed", "env"])
+    assert kept.reset_index(drop=True).equals(
+        table.sort_values(["primitive", "seed", "env"]).reset_index(drop=True))
+    merged = matrix_markdown(results)
+    assert merged is not None and "env-1, env-3 measured" in merged and "env-2 measured" in merged
 
 
 @pytest.mark.parametrize("content", ["task,primitive\n", "1.5", "<b>p1</b>"])

@@ -92,11 +92,15 @@ def matrix_markdown(results: Path) -> str | None:
         envs = sorted(rows.env.unique())
         found = meta.get(str(task))
         how: dict[str, Any] = found if isinstance(found, dict) else {}
+        measurements = [m for m in how.get("measurements", [how]) if isinstance(m, dict)]
+        when = "; ".join(
+            (f"{', '.join(_text(e) for e in m['envs'])} " if len(measurements) > 1 and
+             isinstance(m.get("envs"), list) else "") +
+            f"measured {_text(m.get('measured_at'))} at {_text(m.get('code_version'))} on "
+            f"{_text((m.get('host') or {}).get('cpu'))}" for m in measurements)
         lines += [f"*{task_title(str(task))}*: "
                   f"{int(rows.episodes.iloc[0])} episodes a cell (seeds "
-                  f"{_text(how.get('episode_seeds'))}), measured {_text(how.get('measured_at'))} "
-                  f"at {_text(how.get('code_version'))} on "
-                  f"{_text((how.get('host') or {}).get('cpu'))}.", "",
+                  f"{_text(how.get('episode_seeds'))}), {when}.", "",
                   "| primitive | seeds | " + " | ".join(envs) + " |",
                   "|---|---|" + "---|" * len(envs)]
         for primitive, mine in rows.groupby("primitive", sort=True):

@@ -11,6 +11,7 @@ import platform
 from collections.abc import Callable, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -25,8 +26,9 @@ from dmfbench.safe_io import atomic_write_text, make_dir
 def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
             log: Callable[[str], None] = lambda _: None) -> Path:
     """Evaluate every complete primitive of ``task`` in ``results``' library on ``envs`` and
-    write the matrix's records; returns the table's path. Rows of other tasks already recorded
-    are kept."""
+    write the matrix's records; returns the table's path. Rows of other tasks, and of this
+    task's other targets, already recorded are kept, each target with the record of how it
+    was measured."""
     folders = sorted(p.parent for p in (results / "primitives" / task).glob("*/*/config.json")
                      if RunFolder(p.parent).is_complete(need_model=True))
     if not folders:
@@ -47,16 +49,34 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     earlier = read(results)
     if earlier is not None:
-        table = pd.concat([earlier[earlier.task != task], table], ignore_index=True)
+        kept = earlier[(earlier.task != task) | ~earlier.env.isin(list(envs))]
+        table = pd.concat([kept, table], ignore_index=True)
     table = table.sort_values(["task", "primitive", "seed", "env"]).reset_index(drop=True)
     out = make_dir(results / FOLDER, results)
     meta = _meta(results)
-    meta[task] = {
+    measurement = {
         "what": "each primitive's success on each target variant before any training there",
         "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
         "deterministic": True, "code_version": code_version(),
         "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
         "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    # How each target still in the table was measured: earlier measurements keep the targets
+    # this one did not measure again (a record without "envs" measured all the task's rows).
+    found = meta.get(task)
+    earlier_task: dict[str, Any] = found if isinstance(found, dict) else {}
+    history = [m for m in earlier_task.get("measurements", [earlier_task] if earlier_task else [])
+               if isinstance(m, dict)]
+    remaining = set(table[table.task == task].env) - set(envs)
+    kept_history = []
+    for old in history:
+        old_envs = old.get("envs") or sorted(set(earlier[earlier.task == task].env)
+                                             if earlier is not None else [])
+        still = [e for e in old_envs if e in remaining]
+        if still:
+            kept_history.append({**{k: v for k, v in old.items() if k != "measurements"},
+                                 "envs": still})
+    meta[task] = {**measurement, "envs": sorted(envs),
+                  "measurements": [*kept_history, {**measurement, "envs": sorted(envs)}]}
     atomic_write_text(out / TABLE, table.to_csv(index=False, lineterminator="\n"))
     atomic_write_text(out / META, json.dumps(meta, indent=2, sort_keys=True))
     return out / TABLE
