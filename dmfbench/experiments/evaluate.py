@@ -9,6 +9,7 @@ from, so a moved results folder, a shipped one or a run trained on Ray evaluates
 from __future__ import annotations
 
 import csv
+import dataclasses
 import importlib.util
 import io
 import json
@@ -98,6 +99,9 @@ def _branches(state: dict[str, torch.Tensor], obs_clip: float) -> list[Any]:
     return out
 
 
+EVAL_BUFFER = 1000  # transitions: 20 episodes of 50 steps
+
+
 def load_trained(folder: Path, env_name: str | None = None, render: bool = False,
                  size: tuple[int, int] = (480, 360)) -> tuple[Any, Any, dict[str, Any]]:
     """(model, evaluation env, record) of a complete run folder; the env is the run's variant
@@ -126,7 +130,10 @@ def load_trained(folder: Path, env_name: str | None = None, render: bool = False
     state, _ = load_state(folder)
 
     fused = _branches(state, config.obs_clip) if method.init == "dmf" else None
-    model = build_model(method, config, env, 0, (), "cpu", fused=fused)
+    # Evaluation never reads the replay buffer: a small one saves building the run's (2 s and
+    # ~100 MB for quick's 200k transitions), for the same policy and the same actions.
+    small = dataclasses.replace(config, buffer_size=min(config.buffer_size, EVAL_BUFFER))
+    model = build_model(method, small, env, 0, (), "cpu", fused=fused)
     model.policy.load_state_dict(state, strict=True)
     return model, env, record
 
