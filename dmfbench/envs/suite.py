@@ -80,9 +80,10 @@ def _push_shift_variants() -> list[VariantSpec]:
                     ObjectSpec("box", PUSH_BLOCK.size, mass=1.0, friction=0.5, rgba=BLOCK_RGBA),
                     SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
         VariantSpec("shift-light", "push", "target",
-                    "shift (p1 fails, p2 does not): a 0.3 kg block on laminate (friction 0.3)",
+                    "shift (p1 fails, p2 does not): a 0.3 kg block on waxed laminate (friction "
+                    "0.25)",
                     ObjectSpec("box", PUSH_BLOCK.size, mass=0.3, friction=0.3, rgba=BLOCK_RGBA),
-                    SurfaceSpec("laminate", 0.3, (0.85, 0.85, 0.8, 1.0))),
+                    SurfaceSpec("waxed-laminate", 0.25, (0.85, 0.85, 0.8, 1.0))),
         VariantSpec("shift-tiny", "push", "target",
                     "shift (every primitive fails): a 2.4 cm, 0.5 kg cube on ice (friction 0.1)",
                     ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
