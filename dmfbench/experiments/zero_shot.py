@@ -29,6 +29,7 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
     write the matrix's records; returns the table's path. Rows of other tasks, and of this
     task's other targets, already recorded are kept, each target with the record of how it
     was measured."""
+    version = code_version()  # the code that measures: read before, not after, the minutes
     folders = sorted(p.parent for p in (results / "primitives" / task).glob("*/*/config.json")
                      if RunFolder(p.parent).is_complete(need_model=True))
     if not folders:
@@ -57,7 +58,7 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
     measurement = {
         "what": "each primitive's success on each target variant before any training there",
         "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
-        "deterministic": True, "code_version": code_version(),
+        "deterministic": True, "code_version": version,
         "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
         "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     # How each target still in the table was measured: earlier measurements keep the targets
