@@ -44,6 +44,19 @@ def test_competence_recipe_extends_the_primitives_budget() -> None:
     assert plain.checkpoints == (1, 2, 3, 4) and plain.stop_success == 0.0
 
 
+def test_run_only_options_leave_the_primitives_alone() -> None:
+    """A DMF arm's critic warm-up (or learner) is the run's: its primitives are the library's."""
+    from dmfbench.experiments.primitives import primitive_key
+    from dmfbench.rl.config import apply_overrides, get_profile
+
+    quick = get_profile("quick")
+    base = primitive_key("push", "p1", "quick", 0, quick)
+    for option in ("critic_warmup=2500", "learner=eager", "dmf_head=exact"):
+        assert primitive_key("push", "p1", "quick", 0, apply_overrides(quick, [option])) == base
+    warmed = apply_overrides(quick, ["primitive_set=critic_warmup=100"])
+    assert primitive_key("push", "p1", "quick", 0, warmed) != base
+
+
 def test_fields_added_later_leave_identities_alone() -> None:
     from dmfbench.experiments.spec import make_spec
 

@@ -25,12 +25,17 @@ from dmfbench.safe_io import copy_file, typed
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
-# primitive_config), and the run's learner. primitive_reward stays: it is the primitive's own method.
+# primitive_config), the run's learner and its critic warm-up. primitive_reward stays: it is the
+# primitive's own method.
 _USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set",
                      "primitive_min_success", "primitive_max_steps",
                      # How the run's own updates are computed (equal up to rounding), not what
                      # its primitives learn: they train with the default learner.
-                     "learner")
+                     "learner",
+                     # A remedy for a transferred actor meeting a fresh critic: the run's, not
+                     # the primitives' (a primitive learns from scratch; to warm one up anyway,
+                     # put critic_warmup=N in primitive_set).
+                     "critic_warmup")
 # A primitive is evaluated at this many evenly spaced checkpoints up to ``primitive_steps`` (its
 # learning curve), and at as many more of the same spacing as the competence rule allows.
 PRIMITIVE_CHECKPOINTS = 4
