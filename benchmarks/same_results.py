@@ -6,6 +6,11 @@ primitives and one run of each method on both code versions, each in its own res
 (its own process, ``PYTHONPATH`` pointing at that version), then diffs the records:
 
     python benchmarks/same_results.py --ref b5765e6
+    python benchmarks/same_results.py --ref b5765e6 --methods ddpg-her,dmf3-mgr \
+        --set learner=compiled --set net_arch=256,256 --set batch_size=256
+
+``--set`` options follow the tiny budget's own, so they can also restore the real sizes (the
+compiled learner, quick's networks and batch) for code whose numbers depend on them.
 
 Both versions run on this machine, so CPU differences cannot explain a mismatch.
 """
@@ -43,10 +48,12 @@ print(json.dumps(out))
 """
 
 
-def train(code: Path, results: Path, methods: list[str]) -> dict[str, str]:
+def train(code: Path, results: Path, methods: list[str], options: list[str]
+          ) -> dict[str, str]:
     """Train ``methods`` with the package in ``code``; their checkpoints.csv by method."""
     env = {**os.environ, "PYTHONPATH": str(code)}
-    done = subprocess.run([sys.executable, "-c", TRAIN, str(results), ",".join(methods), *TINY],
+    done = subprocess.run([sys.executable, "-c", TRAIN, str(results), ",".join(methods), *TINY,
+                           *options],
                           env=env, cwd=results.parent, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"training with {code} failed:\n{done.stderr[-2000:]}")
@@ -57,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ref", required=True, help="the commit to compare with, e.g. HEAD~5")
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config option after the tiny budget's (repeatable)")
     args = parser.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
     with tempfile.TemporaryDirectory(prefix="dmfbench-same-") as tmp:
@@ -64,8 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(old),
                         args.ref], check=True, capture_output=True)
         try:
-            before = train(old, Path(tmp) / "results-ref", methods)
-            after = train(ROOT, Path(tmp) / "results-now", methods)
+            before = train(old, Path(tmp) / "results-ref", methods, args.set)
+            after = train(ROOT, Path(tmp) / "results-now", methods, args.set)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
                            check=False, capture_output=True)

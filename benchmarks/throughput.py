@@ -17,6 +17,9 @@ is stock FetchPush-v4) for the same number of env steps after the same warm-up:
    reference (``learner=eager``);
 4. the roofline (``roofline.py``): the update's GEMMs and FLOPs, the single-thread GEMM speed at
    their shapes, and the share of it the eager and the compiled update reach.
+5. SBX (``sbx-rl``, SB3's API on JAX), the peer a user would pick for speed: its DDPG with SB3's
+   ``HerReplayBuffer`` at plain SB3's settings, when this interpreter has ``sbx`` or
+   ``--sbx-python`` names one that has (install CPU torch in that venv before ``sbx-rl``).
 """
 
 from __future__ import annotations
@@ -102,6 +105,52 @@ def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
     return _timed_learn(model, c, steps, callback=None)
 
 
+def measure_sbx(profile: str, steps: int) -> dict[str, float]:
+    """SBX's DDPG (``sbx-rl``: SB3's API on JAX) + SB3's ``HerReplayBuffer`` on stock
+    FetchPush-v4 with the plain-SB3 path's settings: the peer a user would pick for speed."""
+    import os
+
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
+                                       "intra_op_parallelism_threads=1")  # one core, as the rest
+    import gymnasium as gym
+    import gymnasium_robotics
+    import numpy as np
+    import sbx
+    from sbx.td3.policies import TD3Policy
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    gym.register_envs(gymnasium_robotics)
+    c = _settings(profile)
+    # SBX's DDPG names only "MlpPolicy"; its TD3Policy (the same class, as SBX's TD3 names it
+    # "MultiInputPolicy") flattens dict observations.
+    model = sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), learning_rate=c.learning_rate,
+                     buffer_size=c.buffer_size, learning_starts=c.learning_starts,
+                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                     train_freq=(c.episodes_per_cycle, "episode"),
+                     gradient_steps=c.updates_per_cycle,
+                     action_noise=NormalActionNoise(np.zeros(4), c.noise_std * np.ones(4)),
+                     replay_buffer_class=HerReplayBuffer,
+                     replay_buffer_kwargs={"n_sampled_goal": c.n_sampled_goal,
+                                           "goal_selection_strategy": c.goal_selection_strategy},
+                     policy_kwargs={"net_arch": list(c.net_arch)}, seed=0, verbose=0)
+    return {**_timed_learn(model, c, steps, callback=None), "sbx": sbx.__version__}
+
+
+def _sbx_elsewhere(python: str, profile: str, steps: int) -> dict[str, Any]:
+    """The SBX path in another interpreter (a venv with ``sbx-rl``), its result as JSON."""
+    import json
+    import subprocess
+
+    done = subprocess.run([python, __file__, "--sbx-only", "--profile", profile,
+                           "--steps", str(steps)], capture_output=True, text=True)
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if done.returncode != 0 or not lines:
+        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": f"{python}: {tail}"}
+    return json.loads(lines[-1])
+
+
 def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str, float]:
     cycle = config.episodes_per_cycle * 50
     warmup = ((config.learning_starts + cycle) // cycle + 1) * cycle
@@ -163,7 +212,7 @@ def measure_roofline(profile: str, method: str, learner: str) -> dict[str, Any]:
 
 
 def _child(queue: Any, name: str, args: tuple) -> None:
-    functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3,
+    functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3, "sbx": measure_sbx,
                  "dmfbench": measure_dmfbench, "roofline": measure_roofline}
     try:
         queue.put((name, functions[args[0]](*args[1:])))
@@ -218,16 +267,37 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=1,
                         help="rounds over every path, in turn; each row is the median round (a "
                              "shared or virtual machine's speed drifts: rounds interleave it)")
+    parser.add_argument("--sbx-python", default=None, metavar="PYTHON",
+                        help="an interpreter with sbx-rl installed (a venv with CPU torch "
+                             "installed first, else sbx pulls torch's CUDA build), for SBX's "
+                             "row when this one lacks it")
+    parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.sbx_only:  # the child of --sbx-python: one JSON line
+        import json
+
+        print(json.dumps(measure_sbx(args.profile, args.steps)))
+        return 0
     config = _settings(args.profile)
     limit = run_isolated("limit", "limit", args.profile, args.steps)
     paths: dict[str, tuple[Any, ...]] = {"plain SB3 DDPG+HER": ("plain-sb3", args.profile,
                                                                 args.steps)}
+    import importlib.util
+
+    if importlib.util.find_spec("sbx") is not None:
+        paths["SBX DDPG+HER"] = ("sbx", args.profile, args.steps)
+    elif args.sbx_python:
+        paths["SBX DDPG+HER"] = ("sbx-elsewhere", args.sbx_python, args.profile, args.steps)
     for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
         paths[f"dmfbench {method}"] = ("dmfbench", args.profile, args.steps, method)
         paths[f"dmfbench {method}, learner=eager"] = ("dmfbench", args.profile, args.steps,
                                                       method, {"learner": "eager"})
-    rounds = [{name: run_isolated(name, *spec) for name, spec in paths.items()}
+    def measure(name: str, spec: tuple[Any, ...]) -> dict[str, Any]:
+        if spec[0] == "sbx-elsewhere":
+            return _sbx_elsewhere(*spec[1:])
+        return run_isolated(name, *spec)
+
+    rounds = [{name: measure(name, spec) for name, spec in paths.items()}
               for _ in range(max(1, args.repeat))]
     rows = {name: _median_round([r[name] for r in rounds]) for name in paths}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,

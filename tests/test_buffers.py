@@ -1,5 +1,5 @@
 """HerBuffer draws exactly SB3's HerReplayBuffer minibatches (the same numbers, dtypes and
-shapes, plain and MGR), before and after the buffer wraps."""
+shapes, plain and MGR), before and after the buffer wraps, one at a time or a cycle's at once."""
 
 from __future__ import annotations
 
@@ -16,6 +16,14 @@ from dmfbench.rl.methods import parse_method
 from dmfbench.rl.training import build_model, make_env
 
 
+def _pairs(x, y) -> list:
+    pairs = [(x.actions, y.actions), (x.rewards, y.rewards), (x.dones, y.dones)]
+    for key in x.observations:
+        pairs += [(x.observations[key], y.observations[key]),
+                  (x.next_observations[key], y.next_observations[key])]
+    return pairs
+
+
 def _same_samples(fast: HerBuffer) -> None:
     plain = copy.copy(fast)
     plain.__class__ = HerReplayBuffer  # SB3's own sample() on the very same arrays
@@ -26,11 +34,7 @@ def _same_samples(fast: HerBuffer) -> None:
         np.random.seed(seed)
         b = [plain.sample(64) for _ in range(3)]
         for x, y in zip(a, b):
-            pairs = [(x.actions, y.actions), (x.rewards, y.rewards), (x.dones, y.dones)]
-            for key in x.observations:
-                pairs += [(x.observations[key], y.observations[key]),
-                          (x.next_observations[key], y.next_observations[key])]
-            for ours, theirs in pairs:
+            for ours, theirs in _pairs(x, y):
                 assert ours.dtype == theirs.dtype and ours.shape == theirs.shape
                 assert torch.equal(ours, theirs)
 
@@ -50,3 +54,36 @@ def test_her_buffer_matches_sb3_and_tracks_new_data(method: str) -> None:
     assert buffer.full
     assert not np.array_equal(before, buffer._valid_indices())
     _same_samples(buffer)
+
+
+@pytest.mark.parametrize("method", ["ddpg-her", "ddpg-her-mgr"])
+def test_a_cycles_batches_at_once_equal_one_at_a_time(method: str) -> None:
+    """sample_batches(n) is n sample() calls: the same np.random draws in the same order, and,
+    for MGR with its distance noise on, the same draws of the env's noise generator."""
+    from dmfbench.rl.buffers import split_batches
+
+    config = apply_overrides(get_profile("smoke"), ["buffer_size=420", "learning_starts=100"])
+    parsed = parse_method(method)
+    model = build_model(parsed, config, make_env("push", "p1", config, mgr=parsed.uses_mgr,
+                                                 noise_std=0.01, seed=0), seed=0)
+    model.learn(300)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, HerBuffer)
+    wrapper = buffer.env.envs[0]
+    while not hasattr(wrapper, "noise_rng") and hasattr(wrapper, "env"):
+        wrapper = wrapper.env
+    noise_state = copy.deepcopy(getattr(wrapper, "noise_rng", None))
+    assert (noise_state is not None) == parsed.uses_mgr  # MGR's noise generator is exercised
+    np.random.seed(5)
+    one_by_one = [buffer.sample(64) for _ in range(4)]
+    after = np.random.get_state()[1].copy()
+    if noise_state is not None:  # MGR: rewind its noise generator too
+        wrapper.noise_rng = noise_state
+    np.random.seed(5)
+    stacked = buffer.sample_batches(64, 4)
+    assert np.array_equal(np.random.get_state()[1], after)  # the generator ends where it did
+    assert stacked.actions.shape[0] == 256
+    for x, y in zip(split_batches(stacked, 4), one_by_one):
+        for ours, theirs in _pairs(x, y):
+            assert ours.dtype == theirs.dtype and ours.shape == theirs.shape
+            assert torch.equal(ours, theirs)

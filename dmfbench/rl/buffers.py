@@ -48,6 +48,20 @@ class HerBuffer(HerReplayBuffer):
         numbers, dtypes and shapes (``tests/test_buffers.py``)."""
         if env is not None:  # VecNormalize rescales each part: SB3's own path
             return super().sample(batch_size, env)
+        return self._gather([self._draw(batch_size)], batch_size)
+
+    def sample_batches(self, batch_size: int, n: int) -> DictReplayBufferSamples:
+        """``n`` successive :meth:`sample` calls' batches, stacked: batch ``i`` is rows
+        ``i * batch_size`` to ``(i + 1) * batch_size``, and equals what the ``i``-th call would
+        return. The random draws are made batch by batch in SB3's order (which transitions, then
+        their future goals); the gathering, the relabelled rewards (one ``compute_reward`` call:
+        it is row-wise, and its noise generator is drawn in the same order) and the tensors are
+        made once for all ``n``. A learner that runs a cycle's updates back to back uses it."""
+        return self._gather([self._draw(batch_size) for _ in range(n)], batch_size)
+
+    def _draw(self, batch_size: int) -> tuple[np.ndarray, ...]:
+        """One batch's random draws, as SB3's ``sample`` makes them: the transitions (real rows
+        first in the batch, then the relabelled ones) and the relabelled rows' new goals."""
         valid_indices = self._valid_indices()
         if valid_indices.size == 0:
             raise ValueError("unable to sample before the end of the first episode; raise "
@@ -55,27 +69,41 @@ class HerBuffer(HerReplayBuffer):
         sampled = np.random.choice(valid_indices, size=batch_size, replace=True)
         batch_indices, env_indices = np.unravel_index(sampled, self.ep_length.shape)
         nb_virtual = int(self.her_ratio * batch_size)
-        n_real = batch_size - nb_virtual
         virtual_batch, real_batch = np.split(batch_indices, [nb_virtual])
         virtual_env, real_env = np.split(env_indices, [nb_virtual])
-        rows = np.concatenate((real_batch, virtual_batch))
-        envs = np.concatenate((real_env, virtual_env))
+        new_goals = self._sample_goals(virtual_batch, virtual_env)
+        return real_batch, real_env, virtual_batch, virtual_env, new_goals
+
+    def _gather(self, draws: list[tuple[np.ndarray, ...]], batch_size: int
+                ) -> DictReplayBufferSamples:
+        """The batches of ``draws``, stacked in order, each laid out as SB3's (real rows, then
+        relabelled)."""
+        real_batch, real_env, virtual_batch, virtual_env, new_goals = (
+            np.concatenate(part) for part in zip(*draws))
+        n_real = len(draws[0][0])
+        # Row positions in the stacked batch: each batch's first n_real rows are its real ones.
+        within = np.arange(batch_size) < n_real
+        is_real = np.tile(within, len(draws))
+        rows, envs = np.empty(is_real.size, dtype=np.intp), np.empty(is_real.size, dtype=np.intp)
+        rows[is_real], rows[~is_real] = real_batch, virtual_batch
+        envs[is_real], envs[~is_real] = real_env, virtual_env
         obs = {key: value[rows, envs] for key, value in self.observations.items()}
         next_obs = {key: value[rows, envs] for key, value in self.next_observations.items()}
         infos: Any
         if self.copy_info_dict:
             infos = copy.deepcopy(self.infos[virtual_batch, virtual_env])
         else:
-            infos = [{} for _ in range(nb_virtual)]
-        new_goals = self._sample_goals(virtual_batch, virtual_env)
-        obs["desired_goal"][n_real:] = new_goals
-        next_obs["desired_goal"][n_real:] = new_goals
+            infos = [{} for _ in range(len(virtual_batch))]
+        obs["desired_goal"][~is_real] = new_goals
+        next_obs["desired_goal"][~is_real] = new_goals
         assert self.env is not None, "HerBuffer needs its VecEnv to compute relabelled rewards"
         # The reward of the next achieved goal under the new goal, as SB3 computes it.
-        virtual_rewards = self.env.env_method("compute_reward", next_obs["achieved_goal"][n_real:],
+        virtual_rewards = self.env.env_method("compute_reward",
+                                              next_obs["achieved_goal"][~is_real],
                                               new_goals, infos, indices=[0])[0]
-        rewards = np.concatenate((self.rewards[real_batch, real_env],
-                                  virtual_rewards.astype(np.float32)))
+        rewards = np.empty(is_real.size, dtype=np.float32)
+        rewards[is_real] = self.rewards[real_batch, real_env]
+        rewards[~is_real] = virtual_rewards.astype(np.float32)
         dones = self.dones[rows, envs] * (1 - self.timeouts[rows, envs])
         return DictReplayBufferSamples(
             observations={key: th.from_numpy(value).to(self.device) for key, value in obs.items()},
@@ -85,3 +113,18 @@ class HerBuffer(HerReplayBuffer):
             dones=th.from_numpy(dones.reshape(-1, 1)).to(self.device),
             rewards=th.from_numpy(rewards.reshape(-1, 1)).to(self.device),
         )
+
+
+def split_batches(stacked: DictReplayBufferSamples, n: int) -> list[DictReplayBufferSamples]:
+    """The ``n`` equal batches of a :meth:`HerBuffer.sample_batches` result, as views."""
+
+    def parts(tensor: th.Tensor) -> tuple[th.Tensor, ...]:
+        return th.chunk(tensor, n)
+
+    obs = {key: parts(value) for key, value in stacked.observations.items()}
+    next_obs = {key: parts(value) for key, value in stacked.next_observations.items()}
+    actions, dones, rewards = parts(stacked.actions), parts(stacked.dones), parts(stacked.rewards)
+    return [DictReplayBufferSamples(
+        observations={key: value[i] for key, value in obs.items()}, actions=actions[i],
+        next_observations={key: value[i] for key, value in next_obs.items()},
+        dones=dones[i], rewards=rewards[i]) for i in range(n)]

@@ -95,8 +95,8 @@ class CompiledUpdate:
         torch's Adam does (a tensor each, so the graph is not recompiled as they change)."""
         group = optimizer.param_groups[0]
         beta1, beta2 = group["betas"]
-        for state in states:
-            state["step"] += 1
+        # One kernel launch for every counter (adding 1.0 to each, as torch's Adam does).
+        torch._foreach_add_([state["step"] for state in states], 1)
         step = float(states[0]["step"])
         step_size = group["lr"] / (1 - beta1 ** step)
         bias2_sqrt = math.sqrt(1 - beta2 ** step)

@@ -15,6 +15,7 @@ measured and switched off:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any, cast
 
 import numpy as np
@@ -25,6 +26,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
+from dmfbench.rl.buffers import HerBuffer, split_batches
 from dmfbench.rl.compiled_update import CompiledUpdate
 from dmfbench.rl.config import TARGET_UPDATES
 from dmfbench.rl.errors import TrainingDiverged
@@ -91,12 +93,9 @@ class HerDDPG(DDPG):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
-        for _ in range(gradient_steps):
+        for replay_data, features in self._cycle_batches(gradient_steps, batch_size):
             self._n_updates += 1
-            # Goal-conditioned: the buffer is always a HER (dict) buffer.
-            replay_data = cast(DictReplayBufferSamples, self.replay_buffer.sample(  # type: ignore[union-attr]
-                batch_size, env=self._vec_normalize_env))
-            critic_loss, actor_loss = self.gradient_step(replay_data)
+            critic_loss, actor_loss = self.gradient_step(replay_data, features)
             critic_losses.append(critic_loss)
             if actor_loss is not None:
                 actor_losses.append(actor_loss)
@@ -109,18 +108,42 @@ class HerDDPG(DDPG):
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
+    def _cycle_batches(self, gradient_steps: int, batch_size: int
+                       ) -> Iterator[tuple[DictReplayBufferSamples, _BatchFeatures | None]]:
+        """The cycle's batches and their features, in update order.
+
+        The updates never touch the buffer or ``np.random``, so the cycle's batches can be drawn
+        before its first update: :meth:`HerBuffer.sample_batches` makes the very draws of
+        ``gradient_steps`` successive ``sample`` calls and gathers them, and the (row-wise)
+        features extractors run once on the stack; each update gets views of its rows. The
+        same numbers as sampling before each update (``tests/test_buffers.py``), with one
+        gather, one relabelled-reward call and four feature passes a cycle instead of one each
+        an update."""
+        buffer = self.replay_buffer
+        if isinstance(buffer, HerBuffer) and self._vec_normalize_env is None:
+            stacked = buffer.sample_batches(batch_size, gradient_steps)
+            yield from zip(split_batches(stacked, gradient_steps),
+                           _BatchFeatures(self, stacked).split(gradient_steps))
+            return
+        for _ in range(gradient_steps):  # another buffer: SB3's sample before each update
+            # Goal-conditioned: the buffer is always a HER (dict) buffer.
+            yield cast(DictReplayBufferSamples, buffer.sample(  # type: ignore[union-attr]
+                batch_size, env=self._vec_normalize_env)), None
+
     @property
     def holds_actor(self) -> bool:
         """Whether the critic warm-up holds the actor now (``critic_warmup`` env steps)."""
         return self.num_timesteps < self.critic_warmup
 
-    def gradient_step(self, replay_data: DictReplayBufferSamples) -> tuple[float, float | None]:
+    def gradient_step(self, replay_data: DictReplayBufferSamples,
+                      features: _BatchFeatures | None = None) -> tuple[float, float | None]:
         """One critic step and (every ``policy_delay`` updates, after the critic warm-up) one
-        actor step on a batch.
+        actor step on a batch (its features computed here unless given).
 
         Returns the critic loss and the actor loss (None when the actor did not step).
         """
-        features = _BatchFeatures(self, replay_data)
+        if features is None:
+            features = _BatchFeatures(self, replay_data)
         holds_actor = self.holds_actor
         if self.compiled_update is not None and not holds_actor:  # the warm-up runs eager
             critic_loss_t, actor_loss_t = self.compiled_update(features, replay_data)
@@ -210,3 +233,16 @@ class _BatchFeatures:
         self.actor_obs = features(model.actor, replay_data.observations)
         self.critic_next = features(model.critic_target, replay_data.next_observations)
         self.actor_next = features(model.actor_target, replay_data.next_observations)
+
+    def split(self, n: int) -> list[_BatchFeatures]:
+        """The features of ``n`` equal stacked batches, each as views of its rows (the
+        extractors are row-wise: a row's features do not depend on the rows beside it)."""
+        names = ("critic_obs", "actor_obs", "critic_next", "actor_next")
+        parts = {name: th.chunk(getattr(self, name), n) for name in names}
+        out = []
+        for i in range(n):
+            one = object.__new__(_BatchFeatures)
+            for name in names:
+                setattr(one, name, parts[name][i])
+            out.append(one)
+        return out
