@@ -87,3 +87,28 @@ def test_a_cycles_batches_at_once_equal_one_at_a_time(method: str) -> None:
         for ours, theirs in _pairs(x, y):
             assert ours.dtype == theirs.dtype and ours.shape == theirs.shape
             assert torch.equal(ours, theirs)
+
+
+@pytest.mark.parametrize("method", ["ddpg-her-mgr", "dmf2-mgr"])
+def test_float32_observations_train_the_very_same_weights(method: str, tmp_path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Observations stored as float32 (goals as float64) give the learner the numbers SB3's
+    float64 store gives it: the same weights after training, bit for bit."""
+    from dmfbench.rl.training import untrained_primitives
+
+    config = apply_overrides(get_profile("smoke"), ["buffer_size=420", "learning_starts=100"])
+    parsed = parse_method(method)
+    folders = untrained_primitives(config, tmp_path, parsed.n_primitives)
+    weights = []
+    for dtype in (None, np.float32):
+        monkeypatch.setattr(HerBuffer, "observation_dtype", dtype)
+        model = build_model(parsed, config, make_env("push", "p1", config, mgr=parsed.uses_mgr,
+                                                     noise_std=0.0), 0, folders)
+        store = model.replay_buffer.observations
+        assert store["observation"].dtype == (dtype or np.float64)
+        assert store["desired_goal"].dtype == np.float64
+        model.learn(300)
+        weights.append({k: v.clone() for k, v in model.policy.state_dict().items()})
+    assert weights[0].keys() == weights[1].keys()
+    for key in weights[0]:
+        assert torch.equal(weights[0][key], weights[1][key]), key

@@ -19,12 +19,23 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
 
 class HerBuffer(HerReplayBuffer):
-    """``HerReplayBuffer`` whose valid-transition indices are computed once per buffer change."""
+    """``HerReplayBuffer`` whose valid-transition indices are computed once per buffer change,
+    and whose ``observation`` arrays hold float32."""
+
+    # What the observations (not the goals) are stored as. Every learner reads them as float32
+    # (the features extractors' ``.float()``), so storing them so gives the learner the very
+    # same numbers (float64 -> float32 rounds the same in numpy and torch) in half the memory
+    # and without a conversion at each update. The goals keep the env's float64: relabelled
+    # rewards are computed from them. None keeps SB3's dtype (the equivalence test's reference).
+    observation_dtype: type | None = np.float32
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._valid_key: tuple[int, bool] | None = None
         self._valid: np.ndarray | None = None
+        if self.observation_dtype is not None and "observation" in self.observations:
+            for store in (self.observations, self.next_observations):
+                store["observation"] = store["observation"].astype(self.observation_dtype)
 
     def _valid_indices(self) -> np.ndarray:
         key = (self.pos, self.full)
