@@ -26,11 +26,14 @@ LABELS = (50, 100, 150, 200)
 
 def make_run(root: Path, task: str, env: str, method: str, seed: int, success: list[float],
              profile: str = "quick", digest: str = "abc12345",
-             config: dict | None = None) -> Path:
-    """A run folder as dmfbench writes it, with the given success at each checkpoint."""
+             config: dict | None = None, start: float | None = None) -> Path:
+    """A run folder as dmfbench writes it, with the given success at each checkpoint (and at
+    checkpoint 0, the policy before any update, when ``start`` is given)."""
     folder = root / f"{task}_{env}_{method}_s{seed}_{profile}_{digest}"
     folder.mkdir(parents=True)
     rows = ["label,env_steps,success_rate,sparse_return,mgr_return,eval_episodes"]
+    if start is not None:
+        rows.append(f"0,0,{start},{-50 * (1 - start)},{-20 * (1 - start)},20")
     rows += [f"{label},{label * 300},{s},{-50 * (1 - s)},{-20 * (1 - s)},20"
              for label, s in zip(LABELS, success)]
     (folder / "checkpoints.csv").write_text("\n".join(rows) + "\n")
@@ -540,3 +543,29 @@ def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
     text = compute_markdown(table.reset_index())
     assert "| primitives | 1 | 9,000 | 1.00 | 2 | CPU B |" in text
     assert "In all 4 trainings, 15,000 env steps, 1.0 hours" in text
+
+
+def test_checkpoint_0_is_shown_but_never_judged(tmp_path: Path) -> None:
+    """Records with checkpoint 0 put it in Table I, the per-seed table and the jumpstart; the
+    verdicts, arm comparisons and first/last table read the trained checkpoints alone."""
+    plain, started = tmp_path / "plain", tmp_path / "started"
+    for root, with_start in ((plain, False), (started, True)):
+        for seed in range(3):
+            for method, start, curve in (("ddpg-her-mgr", 0.02, [0.1, 0.5, 0.8, 0.9]),
+                                         ("tl-mgr", 0.8, [0.9, 0.9, 0.95, 0.95])):
+                make_run(root, "push", "env-1", method, seed, curve,
+                         start=start + 0.02 * seed if with_start else None)
+    write_report(plain, tmp_path / "r-plain", profile="quick")
+    write_report(started, tmp_path / "r-started", profile="quick")
+    per_seed = (tmp_path / "r-started" / "table_per_seed.md").read_text()
+    assert "| arm | 0 (start) | 50 (15k steps) |" in per_seed
+    assert "| `tl-mgr` | 0.80 / 0.82 / 0.84 | 0.90 / 0.90 / 0.90 |" in per_seed
+    assert "0 (start)" in (tmp_path / "r-started" / "table.md").read_text()
+    assert "0 (start)" not in (tmp_path / "r-plain" / "table.md").read_text()
+    for name in ("verdicts.json", "arms.csv", "table_first_last.md"):
+        assert (tmp_path / "r-started" / name).read_text() == \
+            (tmp_path / "r-plain" / name).read_text(), name
+    metrics = pd.read_csv(tmp_path / "r-started" / "transfer_metrics.csv")
+    jump = metrics[metrics.arm == "tl-mgr"].jumpstart_diff.iloc[0]
+    assert jump == pytest.approx(0.78)  # its start over scratch's start, seed by seed
+    assert pd.read_csv(tmp_path / "r-plain" / "transfer_metrics.csv").jumpstart_diff.isna().all()

@@ -12,9 +12,10 @@ from dmfbench.experiments.rundir import RunFolder
 
 ROOT = Path(__file__).parent.parent / "results"
 # The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
-# profile of their runs: a profile's table, the DMF screen's ablations and the compiled
-# learner's learning check.
-SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick"}
+# profile of their runs: a profile's table, the DMF screen's ablations, the compiled
+# learner's learning check and the screen of the paper's DMF given a fair chance.
+SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick",
+           "fair-chance": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",

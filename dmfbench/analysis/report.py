@@ -111,10 +111,13 @@ def _cell_text(cells: pd.DataFrame, task: str, env: str, method: str, label: int
 
 def checkpoint_titles(frame: pd.DataFrame, labels: list[int]) -> dict[int, str]:
     """Each checkpoint's column title: its label and, when every run has the same number behind
-    it, the env steps, e.g. ``50 (25k steps)``."""
+    it, the env steps, e.g. ``50 (25k steps)``; checkpoint 0 is ``0 (start)``."""
     titles = {}
     for label in labels:
         steps = {int(s) for s in frame.loc[frame.label == label, "env_steps"]}
+        if label == 0:  # the policy before any update
+            titles[label] = "0 (start)"
+            continue
         titles[label] = (f"{label} ({steps_text(steps.pop())} steps)" if len(steps) == 1
                          else str(label))
     return titles
@@ -435,8 +438,14 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     frame, profile = select(results, profile)
     out = out_dir or results_dir / "report" / profile
     make_dir(out, results_dir)  # a `report` link planted in the results folder is refused
-    cells = cell_statistics(frame)
+    # Checkpoint 0 (the policy before any update) where the records have it: Table I, the
+    # per-seed table, the curves and the transfer metrics (its jumpstart) show it; the
+    # verdicts, the arm comparisons and the aggregates judge the trained checkpoints.
+    start = results.start[results.start.run_id.isin(set(frame.run_id))]
+    shown = pd.concat([start, frame], ignore_index=True) if not start.empty else frame
+    cells = cell_statistics(shown)
     labels = sorted(int(c) for c in cells.checkpoint.unique())
+    trained = [label for label in labels if label != 0]
     methods = [m for m in method_order(sorted(frame.method.unique()))]
     table_methods = [m for m in TABLE_METHODS if m in methods] or methods
     rows = table_envs(frame)
@@ -448,13 +457,15 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         atomic_write_text(path, text)
         files.append(path)
 
-    titles = checkpoint_titles(frame, labels)
+    titles = checkpoint_titles(shown, labels)
+    trained_titles = {label: title for label, title in titles.items() if label != 0}
     md_table = table_markdown(cells, table_methods, labels, rows, titles)
     write("table.md", md_table)
-    beside_paper = beside_paper_markdown(cells, rows, titles)
+    # The paper's checkpoints and the first trained one (where a jump-start shows) with the last.
+    beside_paper = beside_paper_markdown(cells, rows, trained_titles)
     write("table_beside_paper.md", beside_paper)
-    write("table_per_seed.md", per_seed_markdown(frame, rows, titles))
-    write("table_first_last.md", first_last_markdown(cells, rows, titles))
+    write("table_per_seed.md", per_seed_markdown(shown, rows, titles))
+    write("table_first_last.md", first_last_markdown(cells, rows, trained_titles))
     write("table.tex", table_latex(cells, table_methods, labels, rows))
     write("table.csv", cells.to_csv(index=False, float_format=_float_text))
     comparison = compare_with_paper(cells)
@@ -462,7 +473,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("paper_vs_measured.md", _markdown_frame(comparison))
     arms = arm_comparisons(frame)
     write("arms.csv", arms.to_csv(index=False, float_format=_float_text))
-    metrics = transfer_metrics(frame)
+    metrics = transfer_metrics(shown)
     write("transfer_metrics.csv", metrics.to_csv(index=False, float_format=_float_text))
     metrics_md = transfer_metrics_markdown(metrics)
     write("transfer_metrics.md", metrics_md)
@@ -470,12 +481,13 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
         f"{budget_line}"
     # The first checkpoint shows a jump-start, the last where training ends.
-    aggregates = {label: aggregate(frame, label) for label in dict.fromkeys((labels[0], labels[-1]))}
+    aggregates = {label: aggregate(frame, label) for label in dict.fromkeys((trained[0],
+                                                                             trained[-1]))}
     agg = pd.concat([t.assign(checkpoint=label) for label, t in aggregates.items()],
                     ignore_index=True)[["checkpoint", "method", "cells", "seeds", "iqm", "ci_low",
                                         "ci_high"]]
     pooled = ", ".join(f"{task_title(t)} {e}" for t, e in sorted(set(zip(frame.task, frame.env))))
-    figure_data = FigureData(frame, caption, paper_table(), aggregates, pooled)
+    figure_data = FigureData(shown, caption, paper_table(), aggregates, pooled)
     for figure in FIGURES:
         files += figure.draw(figure_data, out)
     poi = improvement_probabilities(frame, labels[-1])
