@@ -16,6 +16,7 @@ measured and switched off:
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
@@ -123,7 +124,7 @@ class HerDDPG(DDPG):
         if isinstance(buffer, HerBuffer) and self._vec_normalize_env is None:
             stacked = buffer.sample_batches(batch_size, gradient_steps)
             yield from zip(split_batches(stacked, gradient_steps),
-                           _BatchFeatures(self, stacked).split(gradient_steps))
+                           _BatchFeatures.of(self, stacked).split(gradient_steps))
             return
         for _ in range(gradient_steps):  # another buffer: SB3's sample before each update
             # Goal-conditioned: the buffer is always a HER (dict) buffer.
@@ -143,7 +144,7 @@ class HerDDPG(DDPG):
         Returns the critic loss and the actor loss (None when the actor did not step).
         """
         if features is None:
-            features = _BatchFeatures(self, replay_data)
+            features = _BatchFeatures.of(self, replay_data)
         holds_actor = self.holds_actor
         if self.compiled_update is not None and not holds_actor:  # the warm-up runs eager
             critic_loss_t, actor_loss_t = self.compiled_update(features, replay_data)
@@ -184,7 +185,7 @@ class HerDDPG(DDPG):
 
     def critic_targets(self, replay_data: DictReplayBufferSamples) -> th.Tensor:
         """Bellman targets r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] if asked."""
-        return self._targets(replay_data, _BatchFeatures(self, replay_data))
+        return self._targets(replay_data, _BatchFeatures.of(self, replay_data))
 
     @th.no_grad()
     def _targets(self, replay_data: DictReplayBufferSamples, features: _BatchFeatures) -> th.Tensor:
@@ -210,6 +211,7 @@ class HerDDPG(DDPG):
         polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
 
+@dataclass(frozen=True)
 class _BatchFeatures:
     """The features of one batch for the actor, critic and their targets, each computed once.
 
@@ -218,7 +220,14 @@ class _BatchFeatures:
     same class and normaliser) share one result.
     """
 
-    def __init__(self, model: HerDDPG, replay_data: DictReplayBufferSamples) -> None:
+    critic_obs: th.Tensor
+    actor_obs: th.Tensor
+    critic_next: th.Tensor
+    actor_next: th.Tensor
+
+    @classmethod
+    def of(cls, model: HerDDPG, replay_data: DictReplayBufferSamples) -> _BatchFeatures:
+        """The features of ``replay_data`` as ``model``'s four networks see them."""
         cache: dict[Any, th.Tensor] = {}
 
         def features(module: Any, obs: Any) -> th.Tensor:
@@ -229,20 +238,14 @@ class _BatchFeatures:
                     cache[key] = module.extract_features(obs, extractor)
             return cache[key]
 
-        self.critic_obs = features(model.critic, replay_data.observations)
-        self.actor_obs = features(model.actor, replay_data.observations)
-        self.critic_next = features(model.critic_target, replay_data.next_observations)
-        self.actor_next = features(model.actor_target, replay_data.next_observations)
+        return cls(features(model.critic, replay_data.observations),
+                   features(model.actor, replay_data.observations),
+                   features(model.critic_target, replay_data.next_observations),
+                   features(model.actor_target, replay_data.next_observations))
 
     def split(self, n: int) -> list[_BatchFeatures]:
         """The features of ``n`` equal stacked batches, each as views of its rows (the
         extractors are row-wise: a row's features do not depend on the rows beside it)."""
-        names = ("critic_obs", "actor_obs", "critic_next", "actor_next")
-        parts = {name: th.chunk(getattr(self, name), n) for name in names}
-        out = []
-        for i in range(n):
-            one = object.__new__(_BatchFeatures)
-            for name in names:
-                setattr(one, name, parts[name][i])
-            out.append(one)
-        return out
+        parts = [th.chunk(t, n) for t in (self.critic_obs, self.actor_obs, self.critic_next,
+                                          self.actor_next)]
+        return [_BatchFeatures(*row) for row in zip(*parts)]
