@@ -1,0 +1,36 @@
+#!/bin/bash
+# The science grids of docs/TABLE.md step 8, as one-worker chains (two of them keep two cores
+# busy; a folder one chain holds, the other waits for and then skips). Run it from a worktree
+# at a fixed commit: the code it trains with is this script's checkout, or CODE's (a worktree
+# of an older commit, to continue a grid begun there).
+#
+#   . .venv/bin/activate
+#   git worktree add ../wt-science <commit> && ../wt-science/scripts/grids/fair_chance.sh vs-tl-a
+#
+# Parts: screen-a / screen-b (the paper's DMF-3 + MGR against each fair-chance option on push
+# env-1 / shift-ice, 5 seeds, checkpoints 0/10/25/50), vs-tl-a / vs-tl-b (fusion against
+# transfer from the best primitive on shift-ice / shift-lemon, 5 seeds, checkpoints
+# 0/10/25/50/100). Results go to ../screen (beside the checkout), which a later call resumes.
+set -euo pipefail
+CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+OUT="${OUT:-$CODE/../screen}"
+mkdir -p "$OUT"
+# The interpreter on PATH (an activated venv with dmfbench's dependencies), or VENV's.
+if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
+export PYTHONPATH="$CODE"
+g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push --workers 1 \
+        --order seed --resume "$@"; }
+SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-mgr[dmf_freeze_branches=true],dmf3-mgr[dmf_head=exact],dmf3-mgr[dmf_head=exact,critic_warmup=2500]'
+# Scratch, TL from p1, TL told the best primitive (p2 on the kind-(a) targets), B (p1's critic).
+VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive]'
+case "${1:-}" in
+  screen-a) g --envs env-1 --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
+  screen-b) g --envs shift-ice --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
+  vs-tl-a|vs-tl-b)
+    env=shift-ice; [ "$1" = vs-tl-b ] && env=shift-lemon
+    g --envs $env --methods "$VS_TL" --seeds 5 --set checkpoints=10,25,50,100
+    # B with the best primitive's critic: its first primitive, whose critic it takes, is p2.
+    g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
+      --seeds 5 --set checkpoints=10,25,50,100 ;;
+  *) echo "usage: $0 screen-a|screen-b|vs-tl-a|vs-tl-b" >&2; exit 2 ;;
+esac
