@@ -20,7 +20,9 @@ if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
 export PYTHONPATH="$CODE"
 g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push --workers 1 \
         --order seed --resume "$@"; }
-SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-mgr[dmf_freeze_branches=true],dmf3-mgr[dmf_head=exact],dmf3-mgr[dmf_head=exact,critic_warmup=2500]'
+# The sixth arm's warm-up ends before the first checkpoint (5k env steps); the seventh holds the
+# actor through checkpoint 25 (12.5k), to show whether a warmed critic keeps the exact start.
+SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-mgr[dmf_freeze_branches=true],dmf3-mgr[dmf_head=exact],dmf3-mgr[dmf_head=exact,critic_warmup=2500],dmf3-mgr[dmf_head=exact,critic_warmup=12500]'
 # Scratch, TL from p1, TL told the best primitive (p2 on the kind-(a) targets), B (p1's critic).
 VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive]'
 case "${1:-}" in
