@@ -81,27 +81,35 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
             "steps_per_s": 1.0 / (t_env + ratio * t_update), "peak_rss_mb": _peak_rss_mb()}
 
 
+def _peer_settings(c: Any) -> dict[str, Any]:
+    """The profile's learning settings as SB3's (and SBX's) DDPG constructor takes them: one
+    place, so plain SB3 and SBX are measured on the same settings."""
+    import numpy as np
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    return {"learning_rate": c.learning_rate, "buffer_size": c.buffer_size,
+            "learning_starts": c.learning_starts, "batch_size": c.batch_size, "tau": c.tau,
+            "gamma": c.gamma, "train_freq": (c.episodes_per_cycle, "episode"),
+            "gradient_steps": c.updates_per_cycle,
+            "action_noise": NormalActionNoise(np.zeros(4), c.noise_std * np.ones(4)),
+            "replay_buffer_class": HerReplayBuffer,
+            "replay_buffer_kwargs": {"n_sampled_goal": c.n_sampled_goal,
+                                     "goal_selection_strategy": c.goal_selection_strategy},
+            "policy_kwargs": {"net_arch": list(c.net_arch)}, "seed": 0, "verbose": 0}
+
+
 def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
     """Plain SB3 DDPG + HerReplayBuffer on stock FetchPush-v4 with the profile's settings."""
     import gymnasium as gym
     import gymnasium_robotics
-    import numpy as np
     import torch
-    from stable_baselines3 import DDPG, HerReplayBuffer
-    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3 import DDPG
 
     torch.set_num_threads(1)
     gym.register_envs(gymnasium_robotics)
     c = _settings(profile)
-    model = DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), learning_rate=c.learning_rate,
-                 buffer_size=c.buffer_size, learning_starts=c.learning_starts,
-                 batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                 train_freq=(c.episodes_per_cycle, "episode"), gradient_steps=c.updates_per_cycle,
-                 action_noise=NormalActionNoise(np.zeros(4), c.noise_std * np.ones(4)),
-                 replay_buffer_class=HerReplayBuffer,
-                 replay_buffer_kwargs={"n_sampled_goal": c.n_sampled_goal,
-                                       "goal_selection_strategy": c.goal_selection_strategy},
-                 policy_kwargs={"net_arch": list(c.net_arch)}, seed=0, verbose=0)
+    model = DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), **_peer_settings(c))
     return _timed_learn(model, c, steps, callback=None)
 
 
@@ -114,26 +122,14 @@ def measure_sbx(profile: str, steps: int) -> dict[str, float]:
                                        "intra_op_parallelism_threads=1")  # one core, as the rest
     import gymnasium as gym
     import gymnasium_robotics
-    import numpy as np
     import sbx
     from sbx.td3.policies import TD3Policy
-    from stable_baselines3 import HerReplayBuffer
-    from stable_baselines3.common.noise import NormalActionNoise
 
     gym.register_envs(gymnasium_robotics)
     c = _settings(profile)
     # SBX's DDPG names only "MlpPolicy"; its TD3Policy (the same class, as SBX's TD3 names it
     # "MultiInputPolicy") flattens dict observations.
-    model = sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), learning_rate=c.learning_rate,
-                     buffer_size=c.buffer_size, learning_starts=c.learning_starts,
-                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                     train_freq=(c.episodes_per_cycle, "episode"),
-                     gradient_steps=c.updates_per_cycle,
-                     action_noise=NormalActionNoise(np.zeros(4), c.noise_std * np.ones(4)),
-                     replay_buffer_class=HerReplayBuffer,
-                     replay_buffer_kwargs={"n_sampled_goal": c.n_sampled_goal,
-                                           "goal_selection_strategy": c.goal_selection_strategy},
-                     policy_kwargs={"net_arch": list(c.net_arch)}, seed=0, verbose=0)
+    model = sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), **_peer_settings(c))
     return {**_timed_learn(model, c, steps, callback=None), "sbx": sbx.__version__}
 
 
