@@ -32,7 +32,13 @@ from torch.nn import functional as F
 
 from dmfbench.rl.config import BRANCH_NORMS, TERM_NORMS
 from dmfbench.rl.fusion_terms import PAPER_TERMS, TERMS, check_terms
-from dmfbench.rl.normalize import GoalObsExtractor, RunningNormalizer, goal_obs_dim
+from dmfbench.rl.normalize import (
+    GOAL_OBS_KEYS,
+    GoalObsExtractor,
+    RunningNormalizer,
+    flatten_goal_obs,
+    goal_obs_dim,
+)
 
 
 class FusionLayer(nn.Module):
@@ -213,30 +219,35 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[Any, Any]:
         """SB3's ``predict`` for a dict observation, without its per-call checks and copies
-        (a third of the cost: it runs at every env step and every evaluation step). The same
-        tensors reach the same ``_predict``, so the actions are the same; anything else (a
-        recurrent state, another observation type) goes to SB3's own."""
-        space = self.observation_space
+        (most of the cost: it runs at every env step and every evaluation step). The actor's
+        input is built in numpy and meets the same normaliser and layers, so the actions are
+        the same bits (``tests/test_fast_paths.py``); anything else (a recurrent state, another
+        observation type, an actor of another kind) goes to SB3's own."""
+        space, actor = self.observation_space, self.actor
         if state is not None or not isinstance(observation, dict) or \
-                not isinstance(space, spaces.Dict) or set(observation) != set(space.spaces):
+                not isinstance(space, spaces.Dict) or observation.keys() != space.spaces.keys() \
+                or type(actor).forward is not Actor.forward or \
+                not isinstance(actor.features_extractor, GoalObsExtractor):
             return super().predict(observation, state, episode_start, deterministic)
         self.set_training_mode(False)
         first = next(iter(space.spaces))
         vectorized = np.ndim(observation[first]) > len(space[first].shape or ())
+        # SB3's Actor.forward is mu(extract_features(obs)), whose preprocessing of a Box
+        # observation is the float() cast GoalObsExtractor does itself: so build its input in
+        # numpy (the same float32 rounding of the same values, concatenated in the same order)
+        # and call the normaliser and mu directly (TD3's actor is deterministic either way).
+        batch = {k: np.asarray(observation[k]).reshape((-1, *(space[k].shape or ())))
+                 for k in GOAL_OBS_KEYS}
+        inputs = flatten_goal_obs(batch).astype(np.float32, copy=False)
+        normalizer = actor.features_extractor.normalizer
         with torch.no_grad():
             # SB3's ``self.device`` walks every module; the normaliser lives with the weights.
             device = self.obs_normalizer.mean.device
-            obs = {k: torch.as_tensor(v, device=device).reshape((-1, *(space[k].shape or ())))
-                   for k, v in observation.items()}
-            actor = self.actor
-            if type(actor).forward is Actor.forward and \
-                    isinstance(actor.features_extractor, GoalObsExtractor):
-                # SB3's Actor.forward is mu(extract_features(obs)), whose preprocessing of a
-                # Box observation is the float() cast GoalObsExtractor does itself: call the
-                # two parts directly (TD3's actor is deterministic either way).
-                actions = actor.mu(actor.features_extractor(obs))
-            else:
-                actions = self._predict(obs, deterministic=deterministic)
+            features = torch.from_numpy(inputs) if device.type == "cpu" else \
+                torch.as_tensor(inputs, device=device)
+            if normalizer is not None:
+                features = normalizer(features)
+            actions = actor.mu(features)
         shape = self.action_space.shape or ()
         out = actions.cpu().numpy().reshape((-1, *shape))
         assert isinstance(self.action_space, spaces.Box)
