@@ -18,6 +18,7 @@ Both versions run on this machine, so CPU differences cannot explain a mismatch.
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
 import subprocess
@@ -33,10 +34,13 @@ TINY = ["epoch_steps=2", "eval_episodes=2", "primitive_steps=400", "learning_sta
 TRAIN = """
 import json, sys
 from pathlib import Path
-try:
+import dmfbench
+# Decided by the checkout's own layout: an editable install of another checkout would answer
+# an import of a subpackage this one lacks, so trying the import cannot tell.
+if (Path(dmfbench.__file__).parent / "experiments").is_dir():
     from dmfbench.experiments.runs import execute
     from dmfbench.experiments.spec import make_spec
-except ImportError:  # the flat layout of commits before the wings (2026-12-18)
+else:  # the flat layout of commits before the wings (2026-12-18)
     from dmfbench.runs import execute, make_spec
 results, methods, options = Path(sys.argv[1]), sys.argv[2].split(","), sys.argv[3:]
 out = {}
@@ -60,6 +64,12 @@ def train(code: Path, results: Path, methods: list[str], options: list[str]
     return dict(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
+def _trained_rows(csv: str) -> list[str]:
+    """The header and the rows of trained checkpoints: commits since 2026-12-18 also evaluate
+    the policy before any update (label 0), which changes no later row."""
+    return [line for line in csv.splitlines() if not line.startswith("0,")]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ref", required=True, help="the commit to compare with, e.g. HEAD~5")
@@ -78,10 +88,15 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
                            check=False, capture_output=True)
-    same = [m for m in methods if before[m] == after[m]]
+    same = [m for m in methods if _trained_rows(before[m]) == _trained_rows(after[m])]
     for method in methods:
-        print(f"{method:<14} {'identical' if method in same else 'DIFFERENT'}")
-    print(f"{len(same)}/{len(methods)} methods give byte-identical checkpoints.csv "
+        note = "" if before[method] == after[method] else " (checkpoint 0 added or dropped)"
+        print(f"{method:<14} {'identical' + note if method in same else 'DIFFERENT'}")
+        if method not in same:
+            print("".join(difflib.unified_diff(before[method].splitlines(True),
+                                               after[method].splitlines(True),
+                                               args.ref, "this tree")), end="")
+    print(f"{len(same)}/{len(methods)} methods give byte-identical trained checkpoints "
           f"({args.ref} vs this tree)")
     return 0 if len(same) == len(methods) else 1
 

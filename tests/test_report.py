@@ -497,6 +497,42 @@ def test_compare_two_arms_written_as_on_the_command_line(tmp_path: Path) -> None
     assert "no complete runs of 'dmf3-mgr'" in missing.output and "present: " in missing.output
 
 
+def test_compare_an_arm_with_its_rerun_in_another_folder(tmp_path: Path) -> None:
+    """`compare A A --reference-results B`: one arm against itself run elsewhere (a rerun on
+    another CPU against shipped records), paired by seed, with the seeds that gave identical
+    success counted and the rerun's mean set against the reference's 95% interval."""
+    shipped, rerun = tmp_path / "shipped", tmp_path / "rerun"
+    for seed in range(3):
+        make_run(shipped, "push", "env-1", "tl-mgr", seed, [0.8, 0.9, 0.9, 0.9 + 0.02 * seed])
+    make_run(rerun, "push", "env-1", "tl-mgr", 0, [0.8, 0.9, 0.9, 0.9])  # to the digit
+    make_run(rerun, "push", "env-1", "tl-mgr", 1, [0.8, 0.9, 0.9, 0.5])
+    make_run(rerun, "push", "env-1", "ddpg-her-mgr", 0, [0.0, 0.1, 0.5, 0.9])
+    runner = CliRunner()
+    result = runner.invoke(app, ["compare", "tl-mgr", "tl-mgr", "-r", str(rerun),
+                                 "--reference-results", str(shipped), "--json"])
+    assert result.exit_code == 0, result.output
+    found = json.loads(result.output)
+    assert found["reference_results"] == str(shipped)
+    first, last = found["rows"][0], found["rows"][-1]
+    assert (first["seeds"], first["identical"]) == (2, 2)  # seed 2 has no rerun: left out
+    assert (last["seeds"], last["identical"], last["seed_list"]) == (2, 1, "0,1")
+    assert last["arm"] == pytest.approx(0.7) and last["reference"] == pytest.approx(0.91)
+    assert last["reference_low"] < 0.91 < last["reference_high"]
+    table = runner.invoke(app, ["compare", "tl-mgr", "tl-mgr", "-r", str(rerun),
+                                "--reference-results", str(shipped)], env={"COLUMNS": "250"})
+    assert table.exit_code == 0, table.output
+    assert "identical seeds" in table.output and "1 of 2" in table.output
+    assert f"from {shipped}" in " ".join(table.output.split())
+    last_row = next(line for line in table.output.splitlines() if "200 (" in line)
+    # 0.70 lies inside [0.24, 1.00]: two seeds of 20 episodes each make a wide interval.
+    assert last_row.rstrip(" │|").endswith("yes")
+    # A shipped folder without the arm: the one-line error names that folder.
+    missing = runner.invoke(app, ["compare", "ddpg-her-mgr", "ddpg-her-mgr", "-r", str(rerun),
+                                  "--reference-results", str(shipped)])
+    assert missing.exit_code != 0 and f"no complete runs of 'ddpg-her-mgr' in {shipped}" in \
+        " ".join(missing.output.split())
+
+
 def test_compare_pools_cells_as_the_verdicts_do(tmp_path: Path) -> None:
     """With two cells, `compare` adds a pooled row per checkpoint: the stratified test over both
     cells' paired seeds (2^-6 at most for six positive pairs, below one cell's floor of 2^-3)."""

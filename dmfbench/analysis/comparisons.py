@@ -80,12 +80,15 @@ def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
         mine, theirs = (cells["cell"] for cells in on_common_seeds({"cell": own},
                                                                      {"cell": other}))
         pooled.setdefault((task, int(label)), {})[env] = (mine, theirs)
+        _, ref_low, ref_high = mean_ci(np.array(list(theirs.values())), episodes=episodes)
         rows.append({"task": task, "env": env, "cells": 1, "checkpoint": int(label),
                      "env_steps": int(at.env_steps.max()), "seeds": pair["seeds"],
                      "seed_list": ",".join(map(str, mine)),
                      "arm": float(np.mean(list(mine.values()))),
                      "reference": float(np.mean(list(theirs.values()))),
-                     **{k: v for k, v in pair.items() if k != "seeds"}})
+                     **{k: v for k, v in pair.items() if k != "seeds"},
+                     "reference_low": ref_low, "reference_high": ref_high,
+                     "identical": sum(mine[s] == theirs[s] for s in mine)})
     for (task, label), cells in pooled.items():
         if len(cells) < 2:
             continue
@@ -99,37 +102,59 @@ def compare_arms(frame: pd.DataFrame, arm: str, reference: str) -> pd.DataFrame:
                      "reference": float(np.mean([np.mean(list(r.values()))
                                                  for _, r in cells.values()])),
                      "diff": result.difference, "low": result.ci_low, "high": result.ci_high,
-                     "p": result.p_value})
+                     "p": result.p_value, "reference_low": float("nan"),
+                     "reference_high": float("nan"),
+                     "identical": sum(o[s] == r[s] for o, r in cells.values() for s in o)})
     return pd.DataFrame(rows)
 
 
 @dataclass(frozen=True)
 class ArmComparison:
-    """Two arms of one results folder, compared (:func:`compare_arms`'s rows)."""
+    """Two arms compared (:func:`compare_arms`'s rows); ``reference_results`` is the folder the
+    reference was read from when it is not the arm's."""
 
     profile: str
     arm: str
     reference: str
     rows: pd.DataFrame
+    reference_results: Path | None = None
 
 
-def compare_results(results: Path, arm: str, reference: str,
-                    profile: str | None = None) -> ArmComparison:
-    """Read ``results`` and compare two arms written as on the command line (``grid
-    --methods``); a one-line error names an arm with no complete runs and lists those present."""
-    frame, profile = select(load_results(results), profile)
+def _label_in(frame: pd.DataFrame, text: str, profile: str, results: Path) -> str:
+    """The label of an arm written as on the command line, checked against a folder's runs."""
+    label = arm_label(text, profile)
     present = sorted(frame.method.unique())
-    labels = []
-    for text in (arm, reference):
-        label = arm_label(text, profile)
-        if label not in present:
-            raise ResultsError(f"no complete runs of {label!r} in {results} (profile {profile}); "
-                               f"present: {'; '.join(present)}")
-        labels.append(label)
-    rows = compare_arms(frame, labels[0], labels[1])
+    if label not in present:
+        raise ResultsError(f"no complete runs of {label!r} in {results} (profile {profile}); "
+                           f"present: {'; '.join(present)}")
+    return label
+
+
+def compare_results(results: Path, arm: str, reference: str, profile: str | None = None,
+                    reference_results: Path | None = None) -> ArmComparison:
+    """Read ``results`` and compare two arms written as on the command line (``grid
+    --methods``); a one-line error names an arm with no complete runs and lists those present.
+
+    With ``reference_results`` the reference is read from that folder instead, so one arm can
+    be set against itself run elsewhere (a rerun on another CPU against the shipped records):
+    the same seeds pair, and the rows say how many seeds gave identical success and whether the
+    arm's mean falls inside the reference's 95% interval."""
+    frame, profile = select(load_results(results), profile)
+    arm_label_ = _label_in(frame, arm, profile, results)
+    if reference_results is None:
+        ref_label = _label_in(frame, reference, profile, results)
+        rows = compare_arms(frame, arm_label_, ref_label)
+    else:
+        other, _ = select(load_results(reference_results), profile)
+        ref_label = _label_in(other, reference, profile, reference_results)
+        # Tagged apart so that an arm compared with itself stays two arms in one frame.
+        mine = frame[frame.method == arm_label_].assign(method="arm")
+        theirs = other[other.method == ref_label].assign(method="reference")
+        rows = compare_arms(pd.concat([mine, theirs], ignore_index=True), "arm", "reference")
     if rows.empty:
-        raise ResultsError(f"{labels[0]!r} and {labels[1]!r} share no cell and seed in {results}")
-    return ArmComparison(profile, labels[0], labels[1], rows)
+        where = results if reference_results is None else f"{results} and {reference_results}"
+        raise ResultsError(f"{arm_label_!r} and {ref_label!r} share no cell and seed in {where}")
+    return ArmComparison(profile, arm_label_, ref_label, rows, reference_results)
 
 
 def arm_comparisons(frame: pd.DataFrame) -> pd.DataFrame:

@@ -102,13 +102,21 @@ def compare_command(arm: Annotated[str, typer.Argument(
                         help="an arm as in grid --methods, e.g. 'dmf3-mgr[dmf_critic_init=primitive]'")],
                     reference: Annotated[str, typer.Argument(help="the arm to compare it with")],
                     results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
+                    reference_results: Annotated[Path | None, _path_option(
+                        "--reference-results", help="read REFERENCE from this folder instead "
+                        "(the same arm elsewhere: a rerun on another CPU against the shipped "
+                        "records)")] = None,
                     profile: OnlyProfileOpt = None,
                     as_json: JsonOpt = False) -> None:
     """ARM against REFERENCE in every cell and checkpoint both have: paired difference of
     success over their common seeds, 95% interval, one-sided permutation p (ARM above); with
     two or more cells of a task, also the cells pooled (cells as strata, as the verdicts test).
+    With --reference-results, also how many seeds gave identical success and whether ARM's
+    mean lies inside REFERENCE's 95% interval (a statistical reproduction).
 
     Example: dmfbench compare "dmf3-mgr[dmf_critic_init=primitive]" tl-mgr --results results/ablations
+
+    Example: dmfbench compare tl-mgr tl-mgr -r results/cross-machine --reference-results results/quick
     """
     import numpy as np
 
@@ -116,24 +124,37 @@ def compare_command(arm: Annotated[str, typer.Argument(
     from dmfbench.analysis.display import p_text, steps_text
 
     results = _renamed(results, old_out, "-o/--out", "-r/--results")
-    found = compare_results(results, arm, reference, profile)
+    found = compare_results(results, arm, reference, profile, reference_results)
     rows = found.rows
+    elsewhere = found.reference_results is not None
     if as_json:
         typer.echo(json.dumps({"profile": found.profile, "arm": found.arm,
-                               "reference": found.reference,
+                               "reference": found.reference, "results": str(results),
+                               "reference_results": str(found.reference_results or results),
                                "rows": json.loads(rows.to_json(orient="records"))}, indent=2))
         return
-    table = _table(f"arm: {found.arm}; ref: {found.reference} (profile {found.profile}; success "
-                   "over paired seeds, one-sided p: arm above ref)")
-    for col in ("cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"):
+    where = f" from {found.reference_results}" if elsewhere else ""
+    table = _table(f"arm: {found.arm}; ref: {found.reference}{where} (profile {found.profile}; "
+                   "success over paired seeds, one-sided p: arm above ref)")
+    columns = ["cell", "checkpoint", "seeds", "arm", "ref", "arm - ref [95% CI]", "p"]
+    if elsewhere:
+        columns += ["identical seeds", "ref's 95% CI", "arm inside"]
+    for col in columns:
         table.add_column(col, no_wrap=True)
     for r in rows.itertuples(index=False):
         interval = (f" [{r.low:+.2f}, {r.high:+.2f}]" if np.isfinite(r.low) else
                     " (1 seed)")
         cell = f"{r.task} {r.env}" if r.cells == 1 else f"{r.task} pooled"
-        _add_row(table, cell, f"{r.checkpoint} ({steps_text(r.env_steps)})",
-                 r.seed_list, f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}",
-                 p_text(r.p, named=False))
+        values = [cell, f"{r.checkpoint} ({steps_text(r.env_steps)})", r.seed_list,
+                  f"{r.arm:.2f}", f"{r.reference:.2f}", f"{r.diff:+.2f}{interval}",
+                  p_text(r.p, named=False)]
+        if elsewhere:
+            known = np.isfinite(r.reference_low)
+            values += [f"{r.identical} of {r.seeds}",
+                       f"[{r.reference_low:.2f}, {r.reference_high:.2f}]" if known else "",
+                       ("yes" if r.reference_low <= r.arm <= r.reference_high else "no")
+                       if known else ""]
+        _add_row(table, *values)
     console.print(table)
 
 
