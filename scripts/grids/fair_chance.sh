@@ -10,7 +10,7 @@
 # Parts: screen-a / screen-b (the paper's DMF-3 + MGR against each fair-chance option on push
 # env-1 / shift-ice, 5 seeds, checkpoints 0/10/25/50), vs-tl-a / vs-tl-b (fusion against
 # transfer from the best primitive on shift-ice / shift-lemon, 5 seeds, checkpoints
-# 0/10/25/50/100). Results go to ../screen (beside the checkout), which a later call resumes.
+# 0/10/25/50/100, seed by seed). Results go to ../screen (beside the checkout), which a later call resumes.
 set -euo pipefail
 CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
 OUT="${OUT:-$CODE/../screen}"
@@ -23,16 +23,20 @@ g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push 
 # The sixth arm's warm-up ends before the first checkpoint (5k env steps); the seventh holds the
 # actor through checkpoint 25 (12.5k), to show whether a warmed critic keeps the exact start.
 SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-mgr[dmf_freeze_branches=true],dmf3-mgr[dmf_head=exact],dmf3-mgr[dmf_head=exact,critic_warmup=2500],dmf3-mgr[dmf_head=exact,critic_warmup=12500]'
-# Scratch, TL from p1, TL told the best primitive (p2 on the kind-(a) targets), B (p1's critic).
-VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive]'
+# Scratch, TL from p1, TL told the best primitive (p2 on the kind-(a) targets), B (p1's critic),
+# DMF-3 fusing the primitives' critics too (told no primitive), and the screen's best option.
+VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive],dmf3-mgr[dmf_critic_init=fused],dmf3-mgr[dmf_head=exact,critic_warmup=2500]'
 case "${1:-}" in
   screen-a) g --envs env-1 --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
   screen-b) g --envs shift-ice --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
   vs-tl-a|vs-tl-b)
     env=shift-ice; [ "$1" = vs-tl-b ] && env=shift-lemon
-    g --envs $env --methods "$VS_TL" --seeds 5 --set checkpoints=10,25,50,100
-    # B with the best primitive's critic: its first primitive, whose critic it takes, is p2.
-    g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
-      --seeds 5 --set checkpoints=10,25,50,100 ;;
+    # Seed by seed, so that an interrupted part leaves every arm with the same seeds.
+    for seed in 0 1 2 3 4; do
+      g --envs $env --methods "$VS_TL" --seeds "$seed," --set checkpoints=10,25,50,100
+      # B with the best primitive's critic: its first primitive, whose critic it takes, is p2.
+      g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
+        --seeds "$seed," --set checkpoints=10,25,50,100
+    done ;;
   *) echo "usage: $0 screen-a|screen-b|vs-tl-a|vs-tl-b" >&2; exit 2 ;;
 esac
