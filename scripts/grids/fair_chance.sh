@@ -10,10 +10,11 @@
 # Parts: screen-a / screen-b (the paper's DMF-3 + MGR against each fair-chance option on push
 # env-1 / shift-ice, 5 seeds, checkpoints 0/10/25/50), vs-tl-a / vs-tl-b (fusion against
 # transfer from the best primitive on shift-ice / shift-lemon, 5 seeds, checkpoints
-# 0/10/25/50/100, seed by seed). Results go to ../screen (beside the checkout), which a later call resumes.
+# 0/10/25/50/100, seed by seed). A later call resumes where one stopped.
 set -euo pipefail
 CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
-OUT="${OUT:-$CODE/../screen}"
+# The screen's records go to ../screen, fusion-vs-TL's to ../vstl (two studies, two reports).
+case "${1:-}" in vs-tl-*) OUT="${OUT:-$CODE/../vstl}" ;; *) OUT="${OUT:-$CODE/../screen}" ;; esac
 mkdir -p "$OUT"
 # The interpreter on PATH (an activated venv with dmfbench's dependencies), or VENV's.
 if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
