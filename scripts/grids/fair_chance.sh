@@ -8,7 +8,8 @@
 #   git worktree add ../wt-science <commit> && ../wt-science/scripts/grids/fair_chance.sh vs-tl-a
 #
 # Parts: screen-a / screen-b (the paper's DMF-3 + MGR against each fair-chance option on push
-# env-1 / shift-ice, 5 seeds, checkpoints 0/10/25/50), vs-tl-a / vs-tl-b (fusion against
+# env-1 / shift-ice, 5 seeds, checkpoints 0/10/25/50), control-a / control-b (TL of p1's actor
+# alone, with and without the critic warm-up, on the same cells), vs-tl-a / vs-tl-b (fusion against
 # transfer from the best primitive on shift-ice / shift-lemon, 5 seeds, checkpoints
 # 0/10/25/50/100, seed by seed). A later call resumes where one stopped.
 set -euo pipefail
@@ -30,6 +31,12 @@ VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primiti
 case "${1:-}" in
   screen-a) g --envs env-1 --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
   screen-b) g --envs shift-ice --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
+  # The control for the seventh arm: p1's whole actor under a fresh critic (TL of the actor
+  # alone), with and without the same warm-up; does the warmed-critic DMF need DMF at all?
+  control-a|control-b)
+    env=env-1; [ "$1" = control-b ] && env=shift-ice
+    g --envs $env --methods 'tl-mgr[tl_transfer=actor],tl-mgr[tl_transfer=actor,critic_warmup=12500]' \
+      --seeds 5 --set checkpoints=10,25,50 ;;
   vs-tl-a|vs-tl-b)
     env=shift-ice; [ "$1" = vs-tl-b ] && env=shift-lemon
     # Seed by seed, so that an interrupted part leaves every arm with the same seeds.
@@ -39,5 +46,5 @@ case "${1:-}" in
       g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
         --seeds "$seed," --set checkpoints=10,25,50,100
     done ;;
-  *) echo "usage: $0 screen-a|screen-b|vs-tl-a|vs-tl-b" >&2; exit 2 ;;
+  *) echo "usage: $0 screen-a|screen-b|control-a|control-b|vs-tl-a|vs-tl-b" >&2; exit 2 ;;
 esac
