@@ -26,8 +26,9 @@ g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push 
 # actor through checkpoint 25 (12.5k), to show whether a warmed critic keeps the exact start.
 SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-mgr[dmf_freeze_branches=true],dmf3-mgr[dmf_head=exact],dmf3-mgr[dmf_head=exact,critic_warmup=2500],dmf3-mgr[dmf_head=exact,critic_warmup=12500]'
 # Scratch, TL from p1, TL told the best primitive (p2 on the kind-(a) targets), B (p1's critic),
-# DMF-3 fusing the primitives' critics too (told no primitive), and the screen's best option.
-VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive],dmf3-mgr[dmf_critic_init=fused],dmf3-mgr[dmf_head=exact,critic_warmup=12500]'
+# DMF-3 fusing the primitives' critics too (told no primitive), the screen's best option, and its
+# control (p1's actor alone with the same warm-up), which beat it on the screen's cells.
+VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive],dmf3-mgr[dmf_critic_init=fused],dmf3-mgr[dmf_head=exact,critic_warmup=12500],tl-mgr[tl_transfer=actor,critic_warmup=12500]'
 case "${1:-}" in
   screen-a) g --envs env-1 --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
   screen-b) g --envs shift-ice --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
