@@ -141,16 +141,13 @@ def compare_results(results: Path, arm: str, reference: str, profile: str | None
     arm's mean falls inside the reference's 95% interval."""
     frame, profile = select(load_results(results), profile)
     arm_label_ = _label_in(frame, arm, profile, results)
-    if reference_results is None:
-        ref_label = _label_in(frame, reference, profile, results)
-        rows = compare_arms(frame, arm_label_, ref_label)
-    else:
-        other, _ = select(load_results(reference_results), profile)
-        ref_label = _label_in(other, reference, profile, reference_results)
-        # Tagged apart so that an arm compared with itself stays two arms in one frame.
-        mine = frame[frame.method == arm_label_].assign(method="arm")
-        theirs = other[other.method == ref_label].assign(method="reference")
-        rows = compare_arms(pd.concat([mine, theirs], ignore_index=True), "arm", "reference")
+    other = frame if reference_results is None else \
+        select(load_results(reference_results), profile)[0]
+    ref_label = _label_in(other, reference, profile, reference_results or results)
+    # Tagged apart, so that an arm compared with itself (run elsewhere) stays two arms.
+    mine = frame[frame.method == arm_label_].assign(method="arm")
+    theirs = other[other.method == ref_label].assign(method="reference")
+    rows = compare_arms(pd.concat([mine, theirs], ignore_index=True), "arm", "reference")
     if rows.empty:
         where = results if reference_results is None else f"{results} and {reference_results}"
         raise ResultsError(f"{arm_label_!r} and {ref_label!r} share no cell and seed in {where}")
