@@ -228,7 +228,17 @@ def run_isolated(name: str, *args: Any) -> dict[str, Any]:
     queue = ctx.Queue()
     proc = ctx.Process(target=_child, args=(queue, name, args))
     proc.start()
-    _, result = queue.get()
+    import queue as queues
+
+    while True:  # a child that dies without reporting (a crash, an import error) is an error row
+        try:
+            _, result = queue.get(timeout=5.0)
+            break
+        except queues.Empty:
+            if not proc.is_alive():
+                result = {"error": f"its process exited with code {proc.exitcode} "
+                                   "before reporting"}
+                break
     proc.join()
     return result
 
@@ -296,6 +306,14 @@ def main(argv: list[str] | None = None) -> int:
     rounds = [{name: measure(name, spec) for name, spec in paths.items()}
               for _ in range(max(1, args.repeat))]
     rows = {name: _median_round([r[name] for r in rounds]) for name in paths}
+    # On a machine whose speed drifts, a ratio of two paths is steadier within one round (the
+    # paths run back to back) than across rounds: each row's ratio to plain SB3 is the median
+    # of its per-round ratios, and the rows list every round's.
+    plain_name = "plain SB3 DDPG+HER"
+    ratios = {name: sorted(r[name]["steps_per_s"] / r[plain_name]["steps_per_s"]
+                           for r in rounds if "error" not in r[name] and
+                           "error" not in r[plain_name])
+              for name in paths}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
                                              learner)
              for method in ("ddpg-her", "dmf3-mgr") for learner in ("eager", "compiled")}
@@ -309,26 +327,31 @@ def main(argv: list[str] | None = None) -> int:
         f"{config.updates_per_cycle} updates per {config.episodes_per_cycle} episodes "
         f"({limit['updates_per_step']:.2f} per env step), buffer {config.buffer_size}, "
         f"{args.steps} timed env steps after warm-up, 1 torch thread, median of {args.repeat} "
-        f"interleaved round(s). torch {info['torch']}, "
+        f"interleaved round(s) (env steps/s: the median round; ratios to plain SB3: the median "
+        f"of each round's ratio, every round's listed). torch {info['torch']}, "
         f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
         f"CPU: {info['cpu']} ({info['isa']}).",
         "",
         f"Limit: t_env {limit['t_env_ms']:.2f} ms, t_update {limit['t_update_ms']:.2f} ms -> "
         f"{limit['steps_per_s']:.0f} env steps/s.",
         "",
-        "| path | env steps/s | vs plain SB3 | vs limit | vs eager ddpg-her | warm-up (s) | "
-        "peak RSS (MB) |",
-        "|---|---|---|---|---|---|---|",
+        "| path | env steps/s | vs plain SB3 | vs plain SB3 by round | vs limit | "
+        "vs eager ddpg-her | warm-up (s) | peak RSS (MB) |",
+        "|---|---|---|---|---|---|---|---|",
         f"| limit (eager update) | {limit['steps_per_s']:.0f} | "
-        f"{limit['steps_per_s'] / plain:.2f}x | 1.00 | – | – | {limit['peak_rss_mb']:.0f} |",
+        f"{limit['steps_per_s'] / plain:.2f}x | – | 1.00 | – | – | "
+        f"{limit['peak_rss_mb']:.0f} |",
     ]
     for name, row in rows.items():
         if "error" in row:
-            lines.append(f"| {name} | error: {row['error']} | | | | |")
+            lines.append(f"| {name} | error: {row['error']} | | | | | | |")
             continue
         sps = row["steps_per_s"]
         learner = f" ({row['learner']})" if "learner" in row and "learner=" not in name else ""
-        lines.append(f"| {name}{learner} | {sps:.0f} | {sps / plain:.2f}x | "
+        paired = ratios[name]
+        median = paired[(len(paired) - 1) // 2] if paired else float("nan")
+        lines.append(f"| {name}{learner} | {sps:.0f} | {median:.2f}x | "
+                     f"{' / '.join(f'{x:.2f}' for x in paired)} | "
                      f"{sps / limit['steps_per_s']:.2f} | {sps / base:.2f} | "
                      f"{row.get('warmup_s', float('nan')):.1f} | {row['peak_rss_mb']:.0f} |")
     lines += ["", "The update against the roofline (single-thread GEMM speed at the update's own "
