@@ -101,8 +101,9 @@ def _get_numpy_global(_: OffPolicy) -> list:
 
 
 def _set_numpy_global(_: OffPolicy, state: list) -> None:
-    kind, keys, *rest = state
-    np.random.set_state((kind, np.asarray(keys, dtype=np.uint32), *rest))
+    kind, keys, pos, has_gauss, cached_gaussian = state
+    np.random.set_state((str(kind), np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss),
+                         float(cached_gaussian)))
 
 
 def _get_python_random(_: OffPolicy) -> list:
