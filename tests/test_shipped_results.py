@@ -15,7 +15,7 @@ ROOT = Path(__file__).parent.parent / "results"
 # profile of their runs: a profile's table, the DMF screen's ablations, the compiled
 # learner's learning check and the screen of the paper's DMF given a fair chance.
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick",
-           "fair-chance": "quick"}
+           "fair-chance": "quick", "fusion-vs-tl": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",

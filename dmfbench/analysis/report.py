@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dmfbench.analysis.best_transfer import best_transfer_markdown, fusion_against_best_transfer
 from dmfbench.analysis.comparisons import arm_comparisons, arms_markdown
 from dmfbench.analysis.display import (
     arm_title,
@@ -31,7 +32,12 @@ from dmfbench.analysis.results import (
     primitive_records,
     select,
 )
-from dmfbench.analysis.stats import mean_ci, probability_of_improvement, stratified_iqm_ci
+from dmfbench.analysis.stats import (
+    ALPHA,
+    mean_ci,
+    probability_of_improvement,
+    stratified_iqm_ci,
+)
 from dmfbench.analysis.transfer_metrics import THRESHOLDS, transfer_metrics, transfer_metrics_markdown
 from dmfbench.analysis.verdicts import (
     CONTRADICTED,
@@ -473,6 +479,11 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("paper_vs_measured.md", _markdown_frame(comparison))
     arms = arm_comparisons(frame)
     write("arms.csv", arms.to_csv(index=False, float_format=_float_text))
+    # Only where a cell has TL from two or more primitives (a study of fusion against the best).
+    against_best = fusion_against_best_transfer(frame, start)
+    if len(against_best):
+        write("fusion_vs_best_tl.csv", against_best.to_csv(index=False, float_format=_float_text))
+        write("fusion_vs_best_tl.md", best_transfer_markdown(against_best))
     metrics = transfer_metrics(shown)
     write("transfer_metrics.csv", metrics.to_csv(index=False, float_format=_float_text))
     metrics_md = transfer_metrics_markdown(metrics)
@@ -573,6 +584,16 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         "`arms.csv`. One arm's p-value is one test: read many side by side as a screen, not as "
         "verdicts. In one cell with n paired seeds the smallest p-value is 2^-n (0.125 at 3 "
         "seeds, 0.031 at 5): there the interval says more.", "", arms_markdown(arms),
+        *([] if not len(against_best) else [
+            "## Fusion against TL from the best primitive", "",
+            "In each cell with TL from two or more primitives, the TL arm that starts highest "
+            "(its source primitive's zero-shot success) is TL from the best primitive; every "
+            "fusion arm of the same reward against it on the area under the success curve "
+            "(each seed's success averaged over the trained checkpoints), paired by seed, "
+            f"one-sided sign-flip p either way, judged as the claims are (supported or "
+            f"contradicted at p <= {ALPHA}; `fusion_vs_best_tl.csv`). An arm told a primitive "
+            "other than the first had to be told which one is best.", "",
+            best_transfer_markdown(against_best)]),
         "## Transfer metrics (Taylor & Stone 2009)", "",
         "Each arm against the from-scratch arm of its reward, seed by seed, over the "
         "checkpoints both have (`transfer_metrics.csv`): jumpstart (success at checkpoint 0, "
