@@ -33,7 +33,7 @@ BEST = "tl-mgr [tl_source=p2]"
     ("ddpg-her-mgr", ""),
 ])
 def test_each_arm_names_the_primitive_it_takes_as_it_is(label: str, primitive: str) -> None:
-    assert draws_on(label) == primitive
+    assert draws_on(label, "push", "quick") == primitive
 
 
 def test_the_best_transfer_is_the_tl_arm_that_starts_highest_in_the_shipped_records() -> None:
@@ -52,7 +52,7 @@ def _frame(arm_scores: dict[str, list[float]], starts: dict[str, float]
     for method, scores in arm_scores.items():
         for seed, score in enumerate(scores):
             base = {"task": "push", "env": "shift-x", "method": method, "seed": seed,
-                    "eval_episodes": 50}
+                    "profile": "quick", "eval_episodes": 50}
             rows += [{**base, "label": label, "success_rate": score} for label in (10, 50)]
             start.append({**base, "label": 0, "success_rate": starts[method]})
     return pd.DataFrame(rows), pd.DataFrame(start)

@@ -35,12 +35,11 @@ from dmfbench.analysis.verdicts import (
     NOT_SUPPORTED,
     SUPPORTED,
 )
-from dmfbench.envs import task_title
+from dmfbench.envs import primitives, task_title
+from dmfbench.rl.config import get_profile
 from dmfbench.rl.methods import parse_arm
 
 _TL_METHODS = ("tl", "tl-mgr")
-# Options that make an arm take one primitive's network; the value is what it is given.
-_DEFAULT_SOURCE = "p1"
 
 
 def _options(label: str) -> tuple[str, dict[str, str]]:
@@ -58,15 +57,22 @@ def _reward(label: str) -> str:
     return "mgr" if parse_arm(label)[0].endswith("-mgr") else "sparse"
 
 
-def draws_on(label: str) -> str:
+def first_primitive(task: str) -> str:
+    """The primitive an arm takes unless told another: the task's first."""
+    return primitives(task)[0].name
+
+
+def draws_on(label: str, task: str, profile: str) -> str:
     """The primitive whose network an arm takes as it is, or "" for an arm that takes none or
-    fuses them all: TL's source; DMF's first primitive where its critic or head comes from it."""
+    fuses them all: TL's source (the profile's unless the label names one); DMF's first
+    primitive (the task's first unless the label orders them) where its critic or head comes
+    from it."""
     name, options = _options(label)
     if name in _TL_METHODS:
-        return options.get("tl_source", _DEFAULT_SOURCE)
+        return options.get("tl_source", get_profile(profile).tl_source)
     takes_one = options.get("dmf_critic_init") == "primitive" or options.get("dmf_head") == "exact"
     if name.startswith("dmf") and takes_one:
-        return options.get("primitives", _DEFAULT_SOURCE).split(",")[0]
+        return options.get("primitives", first_primitive(task)).split(",")[0]
     return ""
 
 
@@ -100,12 +106,15 @@ def fusion_against_best_transfer(frame: pd.DataFrame, start: pd.DataFrame) -> pd
         starts = start[(start.task == task) & (start.env == env)]
         arms = [m for m in method_order(sorted(cell.method.unique()))
                 if m.startswith("dmf") and _reward(m) == reward]
+        profile = str(cell.profile.iloc[0])
         for arm in arms:
             own, other = on_common_seeds({env: _auc(cell, arm)}, {env: _auc(cell, reference)})
             pairs = len(own.get(env, {}))
             row: dict[str, Any] = {"task": task, "env": env, "arm": arm,
-                                   "arm_draws_on": draws_on(arm), "best_transfer": reference,
-                                   "best_draws_on": draws_on(reference), "seeds": pairs,
+                                   "arm_draws_on": draws_on(arm, task, profile),
+                                   "best_transfer": reference,
+                                   "best_draws_on": draws_on(reference, task, profile),
+                                   "first_primitive": first_primitive(task), "seeds": pairs,
                                    "first": labels[0], "last": labels[-1]}
             row["start_arm"] = float(starts[starts.method == arm].success_rate.mean())
             row["start_best"] = float(starts[starts.method == reference].success_rate.mean())
@@ -144,10 +153,10 @@ def fusion_against_best_transfer(frame: pd.DataFrame, start: pd.DataFrame) -> pd
     return pd.DataFrame(rows)
 
 
-def _source_text(primitive: str) -> str:
+def _source_text(primitive: str, first: str) -> str:
     if not primitive:
         return "none (fuses all)"
-    return primitive if primitive == _DEFAULT_SOURCE else f"{primitive} (told)"
+    return primitive if primitive == first else f"{primitive} (told)"
 
 
 def best_transfer_markdown(table: pd.DataFrame) -> str:
@@ -157,18 +166,19 @@ def best_transfer_markdown(table: pd.DataFrame) -> str:
         first = cell.iloc[0]
         out += [f"**{task_title(task)} {env}**: TL from the best primitive is "
                 f"`{first.best_transfer}` (starts at {fmt(first.start_best, 2)}; takes "
-                f"{_source_text(first.best_draws_on)})", "",
+                f"{_source_text(first.best_draws_on, first.first_primitive)})", "",
                 f"| fusion arm | takes one primitive's network | seeds | start | area under the "
                 f"curve, arm / best TL | difference [95% CI] | p (arm ahead) | p (best TL "
                 f"ahead) | at checkpoint {first['first']} | at {first['last']} | verdict |",
                 "|---|---|---|---|---|---|---|---|---|---|---|"]
         for row in cell.itertuples(index=False):
             if not row.seeds:
-                out.append(f"| {row.arm} | {_source_text(row.arm_draws_on)} | 0 | | | | | | | "
-                           f"| {row.verdict} |")
+                source = _source_text(row.arm_draws_on, row.first_primitive)
+                out.append(f"| {row.arm} | {source} | 0 | | | | | | | | {row.verdict} |")
                 continue
             out.append(
-                f"| {row.arm} | {_source_text(row.arm_draws_on)} | {row.seeds} | "
+                f"| {row.arm} | {_source_text(row.arm_draws_on, row.first_primitive)} | "
+                f"{row.seeds} | "
                 f"{fmt(row.start_arm, 2)} | {fmt(row.auc_arm, 2)} / {fmt(row.auc_best, 2)} | "
                 f"{row.diff:+.2f} [{fmt(row.low, 2)}, {fmt(row.high, 2)}] | "
                 f"{p_text(row.p_arm_ahead, named=False)} | "
@@ -178,4 +188,5 @@ def best_transfer_markdown(table: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
-__all__ = ["best_transfer", "best_transfer_markdown", "draws_on", "fusion_against_best_transfer"]
+__all__ = ["best_transfer", "best_transfer_markdown", "draws_on", "first_primitive",
+           "fusion_against_best_transfer"]
