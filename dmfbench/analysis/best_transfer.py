@@ -153,6 +153,10 @@ def fusion_against_best_transfer(frame: pd.DataFrame, start: pd.DataFrame) -> pd
     return pd.DataFrame(rows)
 
 
+def _signed(value: float) -> str:
+    return f"{value:+.2f}" if np.isfinite(value) else "–"
+
+
 def _source_text(primitive: str, first: str) -> str:
     if not primitive:
         return "none (fuses all)"
@@ -180,7 +184,7 @@ def best_transfer_markdown(table: pd.DataFrame) -> str:
                 f"| {row.arm} | {_source_text(row.arm_draws_on, row.first_primitive)} | "
                 f"{row.seeds} | "
                 f"{fmt(row.start_arm, 2)} | {fmt(row.auc_arm, 2)} / {fmt(row.auc_best, 2)} | "
-                f"{row.diff:+.2f} [{fmt(row.low, 2)}, {fmt(row.high, 2)}] | "
+                f"{row.diff:+.2f} [{_signed(row.low)}, {_signed(row.high)}] | "
                 f"{p_text(row.p_arm_ahead, named=False)} | "
                 f"{p_text(row.p_best_ahead, named=False)} | "
                 f"{row.diff_first:+.2f} | {row.diff_last:+.2f} | {row.verdict} |")
