@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from dmfbench.analysis.comparisons import scratch_for
 from dmfbench.analysis.display import fmt, method_order, p_text
 from dmfbench.analysis.stats import ALPHA, compare, on_common_seeds
 from dmfbench.analysis.verdicts import (
@@ -54,7 +55,8 @@ def _is_full_transfer(label: str) -> bool:
 
 
 def _reward(label: str) -> str:
-    return "mgr" if parse_arm(label)[0].endswith("-mgr") else "sparse"
+    """The arm's reward, named by its from-scratch arm (``comparisons.scratch_for``)."""
+    return "mgr" if scratch_for(label) == "ddpg-her-mgr" else "sparse"
 
 
 def first_primitive(task: str) -> str:
