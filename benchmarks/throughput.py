@@ -3,6 +3,7 @@ against the physics limit, with the same learning settings.
 
     python benchmarks/throughput.py --profile quick --steps 3000
     python benchmarks/throughput.py --profile paper --steps 2000 --append docs/PERFORMANCE.md
+    python benchmarks/throughput.py --methods dmf3-mgr --repeat 3   # one method's two learners
 
 Measured, each in its own process (so peak RSS is per run), on the same variant (push p1, which
 is stock FetchPush-v4) for the same number of env steps after the same warm-up:
@@ -33,6 +34,15 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
+
+# The dmfbench paths, and those whose update the roofline rows measure (DDPG's and DMF-3's).
+_METHODS = ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr")
+_ROOFLINE_METHODS = ("ddpg-her", "dmf3-mgr")
+
+
+def _ratio(value: float, base: float) -> str:
+    """``value / base`` as a table cell, "–" when the base was not measured."""
+    return f"{value / base:.2f}" if base == base else "–"  # base != base: NaN
 
 
 def _settings(profile: str) -> Any:
@@ -277,8 +287,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="an interpreter with sbx-rl installed (a venv with CPU torch "
                              "installed first, else sbx pulls torch's CUDA build), for SBX's "
                              "row when this one lacks it")
+    parser.add_argument("--methods", default=",".join(_METHODS), metavar="LIST",
+                        help="dmfbench methods to time, each with its default and its eager "
+                             f"learner (default: {','.join(_METHODS)}); the roofline rows follow "
+                             f"({', '.join(_ROOFLINE_METHODS)} among them)")
     parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in _METHODS]
+    if not methods or unknown:
+        parser.error(f"--methods {args.methods!r}: valid methods are {', '.join(_METHODS)}")
     if args.sbx_only:  # the child of --sbx-python: one JSON line
         import json
 
@@ -294,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         paths["SBX DDPG+HER"] = ("sbx", args.profile, args.steps)
     elif args.sbx_python:
         paths["SBX DDPG+HER"] = ("sbx-elsewhere", args.sbx_python, args.profile, args.steps)
-    for method in ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr"):
+    for method in methods:
         paths[f"dmfbench {method}"] = ("dmfbench", args.profile, args.steps, method)
         paths[f"dmfbench {method}, learner=eager"] = ("dmfbench", args.profile, args.steps,
                                                       method, {"learner": "eager"})
@@ -316,9 +334,11 @@ def main(argv: list[str] | None = None) -> int:
               for name in paths}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
                                              learner)
-             for method in ("ddpg-her", "dmf3-mgr") for learner in ("eager", "compiled")}
+             for method in _ROOFLINE_METHODS if method in methods
+             for learner in ("eager", "compiled")}
     plain = rows["plain SB3 DDPG+HER"].get("steps_per_s", float("nan"))
-    base = rows["dmfbench ddpg-her, learner=eager"].get("steps_per_s", float("nan"))
+    # The column "vs eager ddpg-her" needs that path: NaN (printed "–") when it was not timed.
+    base = rows.get("dmfbench ddpg-her, learner=eager", {}).get("steps_per_s", float("nan"))
     info = versions()
     lines = [
         f"### {args.profile} profile, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
@@ -352,24 +372,26 @@ def main(argv: list[str] | None = None) -> int:
         median = paired[(len(paired) - 1) // 2] if paired else float("nan")
         lines.append(f"| {name}{learner} | {sps:.0f} | {median:.2f}x | "
                      f"{' / '.join(f'{x:.2f}' for x in paired)} | "
-                     f"{sps / limit['steps_per_s']:.2f} | {sps / base:.2f} | "
+                     f"{sps / limit['steps_per_s']:.2f} | {_ratio(sps, base)} | "
                      f"{row.get('warmup_s', float('nan')):.1f} | {row['peak_rss_mb']:.0f} |")
-    lines += ["", "The update against the roofline (single-thread GEMM speed at the update's own "
-              "shapes, the better of torch and numpy for each; fixed batch, median of 100):", "",
-              "| method | learner | GEMMs | MFLOP | update (ms) | GFLOP/s | roofline (ms) | "
-              "of roofline |", "|---|---|---|---|---|---|---|---|"]
-    for (method, learner), roof in roofs.items():
-        if "error" in roof:
-            lines.append(f"| {method} | {learner} | error: {roof['error']} | | | | | |")
-            continue
-        lines.append(f"| {method} | {learner} | {roof['gemms']} | {roof['mflop']:.1f} | "
-                     f"{roof['t_update_ms']:.2f} | {roof['achieved_gflops']:.0f} | "
-                     f"{roof['roofline_ms']:.2f} | {roof['of_roofline']:.2f} |")
-    first = next(iter(roofs.values()))
-    if "error" not in first:
-        lines += ["", f"Single-thread fp32 GEMM 256x256x256: torch "
-                      f"{first['gemm256_torch_gflops']:.0f} GFLOP/s, numpy "
-                      f"{first['gemm256_numpy_gflops']:.0f} GFLOP/s."]
+    if roofs:
+        lines += ["", "The update against the roofline (single-thread GEMM speed at the update's "
+                  "own shapes, the better of torch and numpy for each; fixed batch, median of "
+                  "100):", "",
+                  "| method | learner | GEMMs | MFLOP | update (ms) | GFLOP/s | roofline (ms) | "
+                  "of roofline |", "|---|---|---|---|---|---|---|---|"]
+        for (method, learner), roof in roofs.items():
+            if "error" in roof:
+                lines.append(f"| {method} | {learner} | error: {roof['error']} | | | | | |")
+                continue
+            lines.append(f"| {method} | {learner} | {roof['gemms']} | {roof['mflop']:.1f} | "
+                         f"{roof['t_update_ms']:.2f} | {roof['achieved_gflops']:.0f} | "
+                         f"{roof['roofline_ms']:.2f} | {roof['of_roofline']:.2f} |")
+        first = next(iter(roofs.values()))
+        if "error" not in first:
+            lines += ["", f"Single-thread fp32 GEMM 256x256x256: torch "
+                          f"{first['gemm256_torch_gflops']:.0f} GFLOP/s, numpy "
+                          f"{first['gemm256_numpy_gflops']:.0f} GFLOP/s."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.append:

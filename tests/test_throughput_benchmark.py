@@ -1,0 +1,51 @@
+"""The throughput benchmark (``benchmarks/throughput.py``) runs end to end on a tiny budget.
+
+Only that it measures and reports, never how fast: timings belong to the benchmark on idle
+cores, not to the tests."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).parent.parent / "benchmarks" / "throughput.py"
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+                          timeout=600, cwd=SCRIPT.parent.parent)
+
+
+@pytest.mark.slow
+def test_one_method_is_timed_beside_plain_sb3_and_appended(tmp_path: Path) -> None:
+    out = tmp_path / "perf.md"
+    out.write_text("# earlier measurements\n")
+    done = _run("--profile", "smoke", "--steps", "60", "--methods", "ddpg-her-mgr",
+                "--append", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert text.startswith("# earlier measurements\n")  # appended, not overwritten
+    assert "### smoke profile" in text and "CPU: " in text
+    rows = {m.group(1).strip(): float(m.group(2))
+            for m in re.finditer(r"^\| ([^|]+) \| (\d+) \|", text, flags=re.M)}
+    # The peer, the method with the learner a run gets by default, and its eager reference.
+    assert set(rows) >= {"plain SB3 DDPG+HER", "dmfbench ddpg-her-mgr (eager)",
+                         "dmfbench ddpg-her-mgr, learner=eager", "limit (eager update)"}
+    assert all(value > 0 for value in rows.values())
+    assert "dmfbench ddpg-her," not in text and "dmf3-mgr" not in text  # only what was asked
+    # No roofline for a method it does not cover, and no ratio to a path that did not run.
+    assert "of roofline" not in text
+    eager_row = next(line for line in text.splitlines()
+                     if line.startswith("| dmfbench ddpg-her-mgr, learner=eager |"))
+    assert eager_row.split(" | ")[5] == "–"
+
+
+def test_an_unknown_method_is_refused_in_one_line() -> None:
+    done = _run("--methods", "ddpg-her,td4")
+    assert done.returncode == 2
+    last = done.stderr.strip().splitlines()[-1]
+    assert "--methods 'ddpg-her,td4'" in last and "ddpg-her, ddpg-her-mgr, dmf3-mgr" in last
