@@ -328,9 +328,11 @@ def main(argv: list[str] | None = None) -> int:
     # paths run back to back) than across rounds: each row's ratio to plain SB3 is the median
     # of its per-round ratios, and the rows list every round's.
     plain_name = "plain SB3 DDPG+HER"
-    ratios = {name: sorted(r[name]["steps_per_s"] / r[plain_name]["steps_per_s"]
-                           for r in rounds if "error" not in r[name] and
-                           "error" not in r[plain_name])
+    # In round order, so that two rows' k-th entries come from the same round (NaN where either
+    # path failed in that round); the median is over the rounds that have one.
+    ratios = {name: [r[name]["steps_per_s"] / r[plain_name]["steps_per_s"]
+                     if "error" not in r[name] and "error" not in r[plain_name] else float("nan")
+                     for r in rounds]
               for name in paths}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
                                              learner)
@@ -369,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
         sps = row["steps_per_s"]
         learner = f" ({row['learner']})" if "learner" in row and "learner=" not in name else ""
         paired = ratios[name]
-        median = paired[(len(paired) - 1) // 2] if paired else float("nan")
+        finite = sorted(x for x in paired if x == x)
+        median = finite[(len(finite) - 1) // 2] if finite else float("nan")
         lines.append(f"| {name}{learner} | {sps:.0f} | {median:.2f}x | "
                      f"{' / '.join(f'{x:.2f}' for x in paired)} | "
                      f"{sps / limit['steps_per_s']:.2f} | {_ratio(sps, base)} | "
