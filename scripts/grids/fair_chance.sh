@@ -29,6 +29,16 @@ SCREEN='dmf3-mgr,dmf3-mgr[dmf_term_norm=layer],dmf3-mgr[dmf_terms=sum,fc],dmf3-m
 # DMF-3 fusing the primitives' critics too (told no primitive), the screen's best option, and its
 # control (p1's actor alone with the same warm-up), which beat it on the screen's cells.
 VS_TL='ddpg-her-mgr,tl-mgr,tl-mgr[tl_source=p2],dmf3-mgr[dmf_critic_init=primitive],dmf3-mgr[dmf_critic_init=fused],dmf3-mgr[dmf_head=exact,critic_warmup=12500],tl-mgr[tl_transfer=actor,critic_warmup=12500]'
+# One arm a line: the commas between arms, not those inside an arm's [options].
+split_arms() {
+  local s="$1" cur="" c depth=0 k
+  for ((k = 0; k < ${#s}; k++)); do
+    c=${s:k:1}
+    case $c in "[") depth=$((depth + 1)) ;; "]") depth=$((depth - 1)) ;; esac
+    if [ "$c" = , ] && [ "$depth" = 0 ]; then printf '%s\n' "$cur"; cur=""; else cur+=$c; fi
+  done
+  printf '%s\n' "$cur"
+}
 case "${1:-}" in
   screen-a) g --envs env-1 --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
   screen-b) g --envs shift-ice --methods "$SCREEN" --seeds 5 --set checkpoints=10,25,50 ;;
@@ -47,5 +57,19 @@ case "${1:-}" in
       g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
         --seeds "$seed," --set checkpoints=10,25,50,100
     done ;;
-  *) echo "usage: $0 screen-a|screen-b|control-a|control-b|vs-tl-a|vs-tl-b" >&2; exit 2 ;;
+  # The same runs from the other end (seeds 4 down to 0, arms in reverse): a third chain, once
+  # one cell's chain is done, shares the other cell's seeds and meets its chain at most once
+  # (a grid skips what is done and waits only for a run another process holds).
+  vs-tl-a-rev|vs-tl-b-rev)
+    env=shift-ice; [ "$1" = vs-tl-b-rev ] && env=shift-lemon
+    mapfile -t arms < <(split_arms "$VS_TL")
+    for seed in 4 3 2 1 0; do
+      g --envs $env --primitives p2,p1,p3 --methods "dmf3-mgr[dmf_critic_init=primitive]" \
+        --seeds "$seed," --set checkpoints=10,25,50,100
+      for ((i = ${#arms[@]} - 1; i >= 0; i--)); do
+        g --envs $env --methods "${arms[i]}" --seeds "$seed," --set checkpoints=10,25,50,100
+      done
+    done ;;
+  *) echo "usage: $0 screen-a|screen-b|control-a|control-b|vs-tl-a|vs-tl-b|vs-tl-a-rev|vs-tl-b-rev" >&2
+     exit 2 ;;
 esac
