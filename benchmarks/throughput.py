@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import platform
 import resource
 import sys
@@ -125,11 +126,10 @@ def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
 
 def measure_sbx(profile: str, steps: int) -> dict[str, float]:
     """SBX's DDPG (``sbx-rl``: SB3's API on JAX) + SB3's ``HerReplayBuffer`` on stock
-    FetchPush-v4 with the plain-SB3 path's settings: the peer a user would pick for speed."""
-    import os
-
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
-                                       "intra_op_parallelism_threads=1")  # one core, as the rest
+    FetchPush-v4 with the plain-SB3 path's settings: the peer a user would pick for speed.
+    Its process is pinned to one core (``pin_to_one_core``): XLA's flags alone do not keep it
+    on one."""
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
     import gymnasium as gym
     import gymnasium_robotics
     import sbx
@@ -201,8 +201,6 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     model = build_model(parsed, config, env, 0, folders)
     learner = resolve_learner(config, "cpu")
     if learner == "compiled":  # as trainer.train_run does
-        import os
-
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()
     return {**_timed_learn(model, config, steps, callback=NormalizerCallback()),
@@ -217,7 +215,22 @@ def measure_roofline(profile: str, method: str, learner: str) -> dict[str, Any]:
     return roofline.measure(profile, method, overrides={"learner": learner})
 
 
+def pin_to_one_core() -> int | None:
+    """Bind this process, every thread it has or starts, to one core (the last it may use).
+
+    "1 torch thread" does not make a path single-core: XLA's CPU client runs its own thread
+    pool whatever ``XLA_FLAGS`` say (measured: SBX's JAX took ~1.7 cores of an idle pair), so
+    a wall-clock comparison of SBX with one-thread torch paths would favour SBX. Pinned, every
+    path gets the same one core. Returns the core, or None where affinity cannot be set."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    core = max(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})
+    return core
+
+
 def _child(queue: Any, name: str, args: tuple) -> None:
+    pin_to_one_core()
     functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3, "sbx": measure_sbx,
                  "dmfbench": measure_dmfbench, "roofline": measure_roofline}
     try:
@@ -300,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.sbx_only:  # the child of --sbx-python: one JSON line
         import json
 
+        pin_to_one_core()
         print(json.dumps(measure_sbx(args.profile, args.steps)))
         return 0
     config = _settings(args.profile)
@@ -342,13 +356,16 @@ def main(argv: list[str] | None = None) -> int:
     # The column "vs eager ddpg-her" needs that path: NaN (printed "–") when it was not timed.
     base = rows.get("dmfbench ddpg-her, learner=eager", {}).get("steps_per_s", float("nan"))
     info = versions()
+    pinned = (f"each path pinned to core {max(os.sched_getaffinity(0))}"
+              if hasattr(os, "sched_getaffinity") else "paths not pinned (no affinity here)")
     lines = [
         f"### {args.profile} profile, {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
         "",
         f"net_arch {list(config.net_arch)}, batch {config.batch_size}, "
         f"{config.updates_per_cycle} updates per {config.episodes_per_cycle} episodes "
         f"({limit['updates_per_step']:.2f} per env step), buffer {config.buffer_size}, "
-        f"{args.steps} timed env steps after warm-up, 1 torch thread, median of {args.repeat} "
+        f"{args.steps} timed env steps after warm-up, 1 torch thread, {pinned}, median of "
+        f"{args.repeat} "
         f"interleaved round(s) (env steps/s: the median round; ratios to plain SB3: the median "
         f"of each round's ratio, every round's listed). torch {info['torch']}, "
         f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
