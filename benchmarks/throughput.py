@@ -110,8 +110,9 @@ def _peer_settings(c: Any) -> dict[str, Any]:
             "policy_kwargs": {"net_arch": list(c.net_arch)}, "seed": 0, "verbose": 0}
 
 
-def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
-    """Plain SB3 DDPG + HerReplayBuffer on stock FetchPush-v4 with the profile's settings."""
+def build_plain_sb3(profile: str) -> tuple[Any, Any, Any]:
+    """Plain SB3 DDPG + HerReplayBuffer on stock FetchPush-v4 with the profile's settings:
+    (model, config, callback)."""
     import gymnasium as gym
     import gymnasium_robotics
     import torch
@@ -120,15 +121,19 @@ def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
     torch.set_num_threads(1)
     gym.register_envs(gymnasium_robotics)
     c = _settings(profile)
-    model = DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), **_peer_settings(c))
-    return _timed_learn(model, c, steps, callback=None)
+    return DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), **_peer_settings(c)), c, None
 
 
-def measure_sbx(profile: str, steps: int) -> dict[str, float]:
+def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
+    """Plain SB3's env steps per second (``build_plain_sb3``)."""
+    return _timed_learn(*build_plain_sb3(profile), steps=steps)
+
+
+def build_sbx(profile: str) -> tuple[Any, Any, Any]:
     """SBX's DDPG (``sbx-rl``: SB3's API on JAX) + SB3's ``HerReplayBuffer`` on stock
-    FetchPush-v4 with the plain-SB3 path's settings: the peer a user would pick for speed.
-    Its process is pinned to one core (``pin_to_one_core``): XLA's flags alone do not keep it
-    on one."""
+    FetchPush-v4 with the plain-SB3 path's settings, the peer a user would pick for speed:
+    (model, config, callback). Pin its process to one core (``pin_to_one_core``): XLA's flags
+    alone do not keep it on one."""
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
     import gymnasium as gym
     import gymnasium_robotics
@@ -139,8 +144,14 @@ def measure_sbx(profile: str, steps: int) -> dict[str, float]:
     c = _settings(profile)
     # SBX's DDPG names only "MlpPolicy"; its TD3Policy (the same class, as SBX's TD3 names it
     # "MultiInputPolicy") flattens dict observations.
-    model = sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), **_peer_settings(c))
-    return {**_timed_learn(model, c, steps, callback=None), "sbx": sbx.__version__}
+    return sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), **_peer_settings(c)), c, None
+
+
+def measure_sbx(profile: str, steps: int) -> dict[str, float]:
+    """SBX's env steps per second (``build_sbx``)."""
+    import sbx
+
+    return {**_timed_learn(*build_sbx(profile), steps=steps), "sbx": sbx.__version__}
 
 
 def _sbx_elsewhere(python: str, profile: str, steps: int) -> dict[str, Any]:
@@ -157,12 +168,19 @@ def _sbx_elsewhere(python: str, profile: str, steps: int) -> dict[str, Any]:
     return json.loads(lines[-1])
 
 
-def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str, float]:
+def warm_up(model: Any, config: Any, callback: Any) -> float:
+    """Train past ``learning_starts`` and one cycle of updates (a compiled learner compiles
+    here); the seconds it took."""
     cycle = config.episodes_per_cycle * 50
     warmup = ((config.learning_starts + cycle) // cycle + 1) * cycle
     start = time.perf_counter()
-    model.learn(warmup, callback=callback)  # a compiled learner compiles here
-    warmup_s = time.perf_counter() - start
+    model.learn(warmup, callback=callback)
+    return time.perf_counter() - start
+
+
+def _timed_learn(model: Any, config: Any, callback: Any, steps: int) -> dict[str, float]:
+    cycle = config.episodes_per_cycle * 50
+    warmup_s = warm_up(model, config, callback)
     steps = max(cycle, steps // cycle * cycle)
     start = time.perf_counter()
     model.learn(steps, callback=callback, reset_num_timesteps=False)
@@ -171,9 +189,10 @@ def _timed_learn(model: Any, config: Any, steps: int, callback: Any) -> dict[str
             "peak_rss_mb": _peak_rss_mb()}
 
 
-def measure_dmfbench(profile: str, steps: int, method: str,
-                     overrides: dict[str, Any] | None = None) -> dict[str, float]:
-    """dmfbench's training path (build_model + its callbacks) for ``method`` on push p1."""
+def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None = None
+                   ) -> tuple[Any, Any, Any]:
+    """dmfbench's training path (build_model + its callbacks) for ``method`` on push p1, with
+    the learner a run of it gets: (model, config, callback)."""
     import tempfile
 
     import torch
@@ -203,8 +222,20 @@ def measure_dmfbench(profile: str, steps: int, method: str,
     if learner == "compiled":  # as trainer.train_run does
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()
-    return {**_timed_learn(model, config, steps, callback=NormalizerCallback()),
-            "learner": learner}
+    return model, config, NormalizerCallback()
+
+
+def measure_dmfbench(profile: str, steps: int, method: str,
+                     overrides: dict[str, Any] | None = None) -> dict[str, float]:
+    """dmfbench's env steps per second (``build_dmfbench``)."""
+    model, config, callback = build_dmfbench(profile, method, overrides)
+    return {**_timed_learn(model, config, callback, steps=steps),
+            "learner": learner_of(model)}
+
+
+def learner_of(model: Any) -> str:
+    """Which learner a dmfbench model updates with (``use_compiled_update`` sets it)."""
+    return "compiled" if getattr(model, "compiled_update", None) is not None else "eager"
 
 
 def measure_roofline(profile: str, method: str, learner: str) -> dict[str, Any]:
