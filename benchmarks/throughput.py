@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 # The dmfbench paths, and those whose update the roofline rows measure (DDPG's and DMF-3's).
-_METHODS = ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr")
+METHODS = ("ddpg-her", "ddpg-her-mgr", "dmf3-mgr")
 _ROOFLINE_METHODS = ("ddpg-her", "dmf3-mgr")
 
 
@@ -331,16 +331,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="an interpreter with sbx-rl installed (a venv with CPU torch "
                              "installed first, else sbx pulls torch's CUDA build), for SBX's "
                              "row when this one lacks it")
-    parser.add_argument("--methods", default=",".join(_METHODS), metavar="LIST",
+    parser.add_argument("--methods", default=",".join(METHODS), metavar="LIST",
                         help="dmfbench methods to time, each with its default and its eager "
-                             f"learner (default: {','.join(_METHODS)}); the roofline rows follow "
+                             f"learner (default: {','.join(METHODS)}); the roofline rows follow "
                              f"({', '.join(_ROOFLINE_METHODS)} among them)")
     parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in _METHODS]
+    unknown = [m for m in methods if m not in METHODS]
     if not methods or unknown:
-        parser.error(f"--methods {args.methods!r}: valid methods are {', '.join(_METHODS)}")
+        parser.error(f"--methods {args.methods!r}: valid methods are {', '.join(METHODS)}")
     if args.sbx_only:  # the child of --sbx-python: one JSON line
         import json
 

@@ -49,3 +49,35 @@ def test_an_unknown_method_is_refused_in_one_line() -> None:
     assert done.returncode == 2
     last = done.stderr.strip().splitlines()[-1]
     assert "--methods 'ddpg-her,td4'" in last and "ddpg-her, ddpg-her-mgr, dmf3-mgr" in last
+
+
+INTERLEAVED = SCRIPT.parent / "interleaved.py"
+
+
+@pytest.mark.slow
+def test_interleaved_paths_take_turns_in_one_process(tmp_path: Path) -> None:
+    out = tmp_path / "perf.md"
+    done = subprocess.run([sys.executable, str(INTERLEAVED), "--profile", "smoke", "--rounds",
+                           "3", "--methods", "ddpg-her-mgr", "--append", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert "interleaved" in text and "3 rounds" in text and "CPU: " in text
+    rows = {m.group(1): (float(m.group(2)), float(m.group(3)))
+            for m in re.finditer(r"^\| ([^|]+?) \| (\d+) \| ([\d.]+)x \|", text, flags=re.M)}
+    assert list(rows) == ["plain SB3 DDPG+HER", "dmfbench ddpg-her-mgr (eager)",
+                          "dmfbench ddpg-her-mgr, learner=eager"]
+    assert rows["plain SB3 DDPG+HER"][1] == 1.0
+    plain_rate = rows["plain SB3 DDPG+HER"][0]
+    for rate, ratio in rows.values():  # the ratio is the rows' rates over plain SB3's
+        assert rate > 0 and abs(ratio - rate / plain_rate) < 0.02 + 0.01 * ratio
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--rounds", "1"], "need at least 2 rounds"),
+    (["--methods", "sac"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
+])
+def test_interleaved_refuses_bad_input_in_one_line(args: list[str], says: str) -> None:
+    done = subprocess.run([sys.executable, str(INTERLEAVED), *args], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2 and says in done.stderr.strip().splitlines()[-1]
