@@ -132,14 +132,9 @@ def main(argv: list[str] | None = None) -> int:
              f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC", "",
              f"One process {where}, 1 torch thread; {args.rounds} rounds, each path "
              f"{args.cycles} training cycle(s) a turn in rotating order, after its warm-up "
-             f"({time.perf_counter() - started:.0f} s in all). torch {info['torch']}, SB3 "
-             f"{info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
-             f"CPU: {info['cpu']} ({info['isa']}).", "", *table(turns)]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.append:
-        with args.append.open("a") as handle:
-            handle.write("\n" + text)
+             f"({time.perf_counter() - started:.0f} s in all). "
+             f"{throughput.versions_text(info)}", "", *table(turns)]
+    throughput.emit(lines, args.append)
     return 0
 
 

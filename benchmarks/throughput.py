@@ -297,6 +297,21 @@ def run_isolated(name: str, *args: Any) -> dict[str, Any]:
     return result
 
 
+def emit(lines: list[str], append: Path | None) -> None:
+    """Print a measurement's Markdown and, given a file, append it there."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if append:
+        with append.open("a") as handle:
+            handle.write("\n" + text)
+
+
+def versions_text(info: dict[str, str]) -> str:
+    """The libraries and the CPU, as every measurement's header states them."""
+    return (f"torch {info['torch']}, SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, "
+            f"Python {info['python']}, CPU: {info['cpu']} ({info['isa']}).")
+
+
 def versions() -> dict[str, str]:
     """Library versions and the CPU."""
     import mujoco
@@ -398,9 +413,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.steps} timed env steps after warm-up, 1 torch thread, {pinned}, median of "
         f"{args.repeat} "
         f"interleaved round(s) (env steps/s: the median round; ratios to plain SB3: the median "
-        f"of each round's ratio, every round's listed). torch {info['torch']}, "
-        f"SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, Python {info['python']}, "
-        f"CPU: {info['cpu']} ({info['isa']}).",
+        f"of each round's ratio, every round's listed). {versions_text(info)}",
         "",
         f"Limit: t_env {limit['t_env_ms']:.2f} ms, t_update {limit['t_update_ms']:.2f} ms -> "
         f"{limit['steps_per_s']:.0f} env steps/s.",
@@ -443,11 +456,7 @@ def main(argv: list[str] | None = None) -> int:
             lines += ["", f"Single-thread fp32 GEMM 256x256x256: torch "
                           f"{first['gemm256_torch_gflops']:.0f} GFLOP/s, numpy "
                           f"{first['gemm256_numpy_gflops']:.0f} GFLOP/s."]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.append:
-        with args.append.open("a") as handle:
-            handle.write("\n" + text)
+    emit(lines, args.append)
     return 0
 
 
