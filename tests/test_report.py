@@ -448,6 +448,22 @@ def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
                                                                          "2.5M"]
 
 
+def test_a_budget_of_many_checkpoints_is_said_in_one_line() -> None:
+    """A pilot's forty checkpoints are named by their multiple and ends, not one by one; a
+    budget whose steps are no multiple of the labels, or a short one, lists every checkpoint."""
+    from dmfbench.analysis.results import Budget
+
+    pilot = Budget(steps=((0, 0), *((k, 500 * k) for k in range(50, 2001, 50))),
+                   eval_episodes=50)
+    assert str(pilot) == ("checkpoint k is k x 500 env steps (40 checkpoints, 50 = 25,000 to "
+                          "2000 = 1,000,000); 50 eval episodes")
+    table = Budget(steps=((0, 0), (50, 25_000), (100, 50_000)), eval_episodes=50)
+    assert str(table) == "env steps at checkpoint 0 = 0, 50 = 25,000, 100 = 50,000; 50 eval episodes"
+    uneven = Budget(steps=tuple((k, 500 * k + (k == 80)) for k in range(10, 90, 10)),
+                    eval_episodes=10)
+    assert str(uneven).startswith("env steps at checkpoint 10 = 5,000, 20 = 10,000, ")
+
+
 def test_a_p_value_below_0001_is_never_written_as_zero() -> None:
     from dmfbench.analysis.display import p_text
 

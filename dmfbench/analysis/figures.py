@@ -21,7 +21,7 @@ import pandas as pd
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 
-from dmfbench.analysis.display import arm_title, method_order, seeds_text
+from dmfbench.analysis.display import arm_title, method_order, seeds_text, steps_text
 from dmfbench.analysis.stats import mean_ci
 from dmfbench.envs import TASK_SPECS, task_title
 
@@ -125,7 +125,9 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
         ax.set_title(_panel_title(frame[(frame.task == task) & (frame.env == env)], task, env),
                      fontsize=10)
         ax.set_xlabel("env steps")
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:,.0f}"))
+        # 200k, 1M: a pilot's long axis keeps its ticks apart where 1,000,000 would not.
+        ax.xaxis.set_major_formatter(FuncFormatter(
+            lambda x, _: steps_text(round(x)) if x >= 0 else f"{x:,.0f}"))
         ax.set_ylabel(ylabel)
         if value == "success_rate":
             ax.set_ylim(-0.02, 1.02)

@@ -185,8 +185,18 @@ class Budget:
     eval_episodes: int
 
     def __str__(self) -> str:
+        episodes = f"{self.eval_episodes} eval episodes"
+        # A pilot's forty checkpoints listed one by one would fill a figure's title; when the
+        # env steps are a fixed multiple of the labels, the multiple and the ends say it all.
+        trained = [(label, value) for label, value in self.steps if label]
+        if len(self.steps) > 6 and trained:
+            first, last = trained[0], trained[-1]
+            per = first[1] // first[0]
+            if all(value == label * per for label, value in self.steps):
+                return (f"checkpoint k is k x {per:,} env steps ({len(trained)} checkpoints, "
+                        f"{first[0]} = {first[1]:,} to {last[0]} = {last[1]:,}); {episodes}")
         steps = ", ".join(f"{label} = {value:,}" for label, value in self.steps)
-        return f"env steps at checkpoint {steps}; {self.eval_episodes} eval episodes"
+        return f"env steps at checkpoint {steps}; {episodes}"
 
 
 def method_budgets(frame: pd.DataFrame) -> dict[tuple[str, str], Budget]:
