@@ -621,3 +621,21 @@ def test_checkpoint_0_is_shown_but_never_judged(tmp_path: Path) -> None:
     jump = metrics[metrics.arm == "tl-mgr"].jumpstart_diff.iloc[0]
     assert jump == pytest.approx(0.78)  # its start over scratch's start, seed by seed
     assert pd.read_csv(tmp_path / "r-plain" / "transfer_metrics.csv").jumpstart_diff.isna().all()
+
+
+def test_every_label_a_report_prints_can_be_asked_for() -> None:
+    """A report labels runs of `grid --primitives p2,p1,p3` with `primitives=p2,p1,p3`; `compare`
+    takes that label back as written, and a malformed list is refused in one line."""
+    from dmfbench.experiments.arms import ablation_label, arm_label
+    from dmfbench.rl.config import get_profile
+
+    config = get_profile("quick").to_dict() | {"dmf_critic_init": "primitive"}
+    printed = ablation_label({"method": "dmf3-mgr", "profile": "quick", "config": config,
+                              "identity": {"primitives": ["p2", "p1", "p3"]}})
+    assert printed == "dmf3-mgr [dmf_critic_init=primitive, primitives=p2,p1,p3]"
+    assert arm_label("dmf3-mgr[dmf_critic_init=primitive,primitives=p2,p1,p3]", "quick") == printed
+    assert arm_label(printed, "quick") == printed
+    assert arm_label("dmf3-mgr[dmf_critic_init=primitive]", "quick") == \
+        "dmf3-mgr [dmf_critic_init=primitive]"
+    with pytest.raises(ValueError, match="primitives=',p1'"):
+        arm_label("dmf3-mgr[primitives=,p1]", "quick")

@@ -45,13 +45,21 @@ def ablation_label(record: dict) -> str:
 def arm_label(text: str, profile: str) -> str:
     """The label a report gives the runs of an arm written as on the command line, e.g.
     ``dmf3-mgr[dmf_critic_init=primitive]`` -> ``dmf3-mgr [dmf_critic_init=primitive]``: the
-    options are applied to the profile and named as :func:`ablation_label` names a run's."""
+    options are applied to the profile and named as :func:`ablation_label` names a run's.
+    ``primitives=p2,p1,p3``, which a report adds to the label of runs made with ``grid
+    --primitives``, names those runs too, so that any label a report prints can be asked for."""
     name, options = parse_arm(text)
     if find_method(name) is None:
         raise ValueError(f"unknown method {name!r}; valid: {', '.join(LISTED)} "
                          "(or dmfN / dmfN-mgr for N >= 2)")
+    primitives = [o.partition("=")[2] for o in options if o.partition("=")[0].strip() == "primitives"]
+    options = tuple(o for o in options if o.partition("=")[0].strip() != "primitives")
+    names = [n.strip() for n in primitives[-1].split(",")] if primitives else []
+    if primitives and not all(names):
+        raise ValueError(f"primitives={primitives[-1]!r}: expected names such as p2,p1,p3")
     config = apply_overrides(get_profile(profile), list(options))
-    return ablation_label({"method": name, "profile": profile, "config": config.to_dict()})
+    return ablation_label({"method": name, "profile": profile, "config": config.to_dict(),
+                           "identity": {"primitives": names} if names else {}})
 
 
 def _show(value: object) -> str:
