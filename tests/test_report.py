@@ -639,3 +639,8 @@ def test_every_label_a_report_prints_can_be_asked_for() -> None:
         "dmf3-mgr [dmf_critic_init=primitive]"
     with pytest.raises(ValueError, match="primitives=',p1'"):
         arm_label("dmf3-mgr[primitives=,p1]", "quick")
+    # A legend names the primitive the arm takes its critic from: the first of those it fuses.
+    from dmfbench.analysis.display import arm_title
+
+    assert arm_title(printed) == "DMF-3 + MGR, critic from p2, primitives=p2,p1,p3"
+    assert arm_title("dmf3-mgr [dmf_critic_init=primitive]") == "DMF-3 + MGR, critic from p1"

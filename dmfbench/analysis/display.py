@@ -25,11 +25,15 @@ OPTION_TITLES = {"dmf_critic_init=primitive": "critic from p1",
 
 def arm_title(arm: str) -> str:
     """An arm as a reader names it: ``dmf3-mgr [dmf_critic_init=primitive]`` is "DMF-3 + MGR,
-    critic from p1"; an unknown method or option is shown as written."""
+    critic from p1"; an unknown method or option is shown as written. With ``primitives=p2,...``
+    (runs of ``grid --primitives``) what the arm takes from "p1" it takes from the first listed."""
     method, _, rest = arm.partition(" [")
     # Options are joined by ", " (a value's own commas have no space: dmf_terms=sum,fc).
     options = [o.strip() for o in rest.rstrip("]").split(", ") if o.strip()] if rest else []
-    words = [OPTION_TITLES.get(o.replace(" ", ""), o) for o in options]
+    first = next((o.partition("=")[2].split(",")[0] for o in options
+                  if o.startswith("primitives=")), "p1")
+    words = [OPTION_TITLES[o.replace(" ", "")].replace("from p1", f"from {first}")
+             if o.replace(" ", "") in OPTION_TITLES else o for o in options]
     return ", ".join([method_title(method), *words])
 
 
