@@ -644,3 +644,15 @@ def test_every_label_a_report_prints_can_be_asked_for() -> None:
 
     assert arm_title(printed) == "DMF-3 + MGR, critic from p2, primitives=p2,p1,p3"
     assert arm_title("dmf3-mgr [dmf_critic_init=primitive]") == "DMF-3 + MGR, critic from p1"
+
+
+def test_table_one_shows_the_papers_cells_only_for_a_table_grid() -> None:
+    """Results holding any of the paper's cells show every one (an empty cell is a gap to fill);
+    results of other targets alone show only the cells they hold."""
+    from dmfbench.analysis.report import table_envs
+
+    shift = pd.DataFrame({"task": ["push", "push"], "env": ["shift-lemon", "shift-ice"]})
+    assert table_envs(shift) == {"push": ["shift-ice", "shift-lemon"]}
+    table = pd.DataFrame({"task": ["push", "push"], "env": ["env-1", "shift-ice"]})
+    assert table_envs(table) == {"push": ["env-1", "env-2", "env-3", "shift-ice"],
+                                 "slide": ["env-1", "env-2", "env-3"]}
