@@ -29,11 +29,10 @@ def arm_title(arm: str) -> str:
     (runs of ``grid --primitives``) what the arm takes from "p1" it takes from the first listed."""
     method, _, rest = arm.partition(" [")
     # Options are joined by ", " (a value's own commas have no space: dmf_terms=sum,fc).
-    options = [o.strip() for o in rest.rstrip("]").split(", ") if o.strip()] if rest else []
+    options = [o.replace(" ", "") for o in rest.rstrip("]").split(", ") if o.strip()] if rest else []
     first = next((o.partition("=")[2].split(",")[0] for o in options
                   if o.startswith("primitives=")), "p1")
-    words = [OPTION_TITLES[o.replace(" ", "")].replace("from p1", f"from {first}")
-             if o.replace(" ", "") in OPTION_TITLES else o for o in options]
+    words = [OPTION_TITLES.get(o, o).replace("from p1", f"from {first}") for o in options]
     return ", ".join([method_title(method), *words])
 
 

@@ -52,12 +52,13 @@ def arm_label(text: str, profile: str) -> str:
     if find_method(name) is None:
         raise ValueError(f"unknown method {name!r}; valid: {', '.join(LISTED)} "
                          "(or dmfN / dmfN-mgr for N >= 2)")
-    primitives = [o.partition("=")[2] for o in options if o.partition("=")[0].strip() == "primitives"]
-    options = tuple(o for o in options if o.partition("=")[0].strip() != "primitives")
-    names = [n.strip() for n in primitives[-1].split(",")] if primitives else []
-    if primitives and not all(names):
-        raise ValueError(f"primitives={primitives[-1]!r}: expected names such as p2,p1,p3")
-    config = apply_overrides(get_profile(profile), list(options))
+    pairs = [(key.strip(), value) for key, _, value in (o.partition("=") for o in options)]
+    listed = [value for key, value in pairs if key == "primitives"]
+    names = [n.strip() for n in listed[-1].split(",")] if listed else []
+    if listed and not all(names):
+        raise ValueError(f"primitives={listed[-1]!r}: expected names such as p2,p1,p3")
+    config = apply_overrides(get_profile(profile),
+                             [o for o, (key, _) in zip(options, pairs) if key != "primitives"])
     return ablation_label({"method": name, "profile": profile, "config": config.to_dict(),
                            "identity": {"primitives": names} if names else {}})
 

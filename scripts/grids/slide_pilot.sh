@@ -23,10 +23,10 @@ if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
 export PYTHONPATH="$CODE"
 CK=$(seq -s, 50 50 2000)  # quick's epoch is 500 env steps: checkpoint 50 = 25k, 2000 = 1M
 CK_SCREEN=$(seq -s, 50 50 1000)  # to 500k
-g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks slide --workers 1 \
-        --order seed --resume --set "checkpoints=$CK" "$@"; }
-gs() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks slide --workers 1 \
-        --order seed --resume --set "checkpoints=$CK_SCREEN" "$@"; }
+grid() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks slide --workers 1 \
+        --order seed --resume "$@"; }
+g() { grid --set "checkpoints=$CK" "$@"; }
+gs() { grid --set "checkpoints=$CK_SCREEN" "$@"; }
 RECIPE='ddpg-her-mgr[action_l2=1,buffer_size=1000000,net_arch=256,256,256]'
 CHANGES='ddpg-her-mgr[action_l2=1],ddpg-her-mgr[buffer_size=1000000],ddpg-her-mgr[net_arch=256,256,256],ddpg-her-mgr[n_sampled_goal=8]'
 case "${1:-}" in
