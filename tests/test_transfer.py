@@ -63,9 +63,45 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
         table.sort_values(["primitive", "seed", "env"]).reset_index(drop=True))
     merged = matrix_markdown(results)
     assert merged is not None and "env-1, env-3 measured" in merged and "env-2 measured" in merged
+    # Each row names its primitive's library key: two primitives of one seed stay apart.
+    assert set(both.key) == {p.name for p in complete}
 
 
-@pytest.mark.parametrize("content", ["task,primitive\n", "1.5", "<b>p1</b>"])
+@pytest.mark.slow
+def test_the_matrix_holds_the_primitives_the_folders_runs_took(library: Path,
+                                                                tmp_path: Path) -> None:
+    """A library can hold two primitives of a variant and seed (one superseded by a recipe
+    change); the matrix a folder's runs are judged against is of those they took."""
+    from dmfbench.experiments.primitives import primitive_dir
+    from dmfbench.experiments.transfer import read_used, used_primitives
+
+    results = tmp_path / "results"
+    spec = make_spec("tl", "push", "env-1", 0, "smoke", TINY)
+    for variant in ("p1", "p2", "p3"):  # the fixture's seed-0 primitives, and only those
+        folder = primitive_dir(library, "push", variant, "smoke", 0, spec.config)
+        shutil.copytree(folder, results / folder.relative_to(library))
+    p1 = primitive_dir(results, "push", "p1", "smoke", 0, spec.config)
+    shutil.copytree(p1, p1.parent / "0123456789ab")  # a second p1 of the same seed
+    assert runner.invoke(app, ["primitives", "zero-shot", "-r", str(results), "-n", "2",
+                               "--envs", "env-1"]).exit_code == 0
+    whole = read(results)
+    assert whole is not None and set(whole.key) == {p1.name, "0123456789ab",
+                                                    *(primitive_dir(results, "push", v, "smoke",
+                                                                    0, spec.config).name
+                                                      for v in ("p2", "p3"))}
+    # No run yet: the whole library, and the seed's two p1 runs are counted, not hidden.
+    first, none_left_out = read_used(results)
+    assert first is not None and first.equals(whole) and none_left_out == 0
+    assert "| p1 | 0 (2 runs) |" in (matrix_markdown(results) or "")
+    execute(spec, results, log=lambda _: None)
+    assert used_primitives(results) == {("push", "p1", p1.name)}
+    mine, left_out = read_used(results)
+    assert mine is not None and list(mine.key) == [p1.name] and left_out == 3
+    text = matrix_markdown(results) or ""
+    assert "| p1 | 0 |" in text and "| p2 |" not in text and f"{left_out} rows" in text
+
+
+@pytest.mark.parametrize("content", ["task,primitive\n", "1.5", "<b>p1</b>", "../x"])
 def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: str) -> None:
     folder = tmp_path / FOLDER
     folder.mkdir()
@@ -74,6 +110,8 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
         row += "push,p1,0,env-1,2,1.5,-1,-1\n"
     elif content.startswith("<"):
         row += f"push,{content},0,env-1,2,0.5,-1,-1\n"
+    elif content == "../x":  # a key is 12 hex digits, never a path
+        row = row.replace("seed,", "seed,key,") + "push,p1,0,../x,env-1,2,0.5,-1,-1\n"
     else:
         row = content
     (folder / TABLE).write_text(row)

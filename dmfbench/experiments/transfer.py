@@ -7,6 +7,11 @@ on the target variants (the runs' evaluation seeds, deterministic actions) and r
 in the results folder
 (``transfer/zero_shot.csv``, with ``zero_shot.json`` saying how, where and by which code it was
 measured), so that a report regenerates the matrix from records alone (``matrix_markdown``).
+
+A library can hold more than one primitive of a variant and seed (one trained before a recipe
+change, one after), so each row names the primitive's library key, and the matrix a folder's
+runs are judged against holds only the primitives those runs used (``used_primitives``): a
+superseded primitive's skill says nothing about the runs' starts.
 """
 
 from __future__ import annotations
@@ -24,8 +29,9 @@ from dmfbench.safe_io import load_json_object, read_text
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 FOLDER = "transfer"
 TABLE, META = "zero_shot.csv", "zero_shot.json"
-COLUMNS = ("task", "primitive", "seed", "env", "episodes", "success_rate", "sparse_return",
-           "mgr_return")
+_KEY = re.compile(r"[0-9a-f]{12}")  # a library key (dmfbench.experiments.primitives)
+COLUMNS = ("task", "primitive", "seed", "key", "env", "episodes", "success_rate",
+           "sparse_return", "mgr_return")
 
 
 def _meta(results: Path) -> dict[str, Any]:
@@ -41,9 +47,11 @@ def read(results: Path) -> pd.DataFrame | None:
     if not path.exists():
         return None
     try:
-        table = pd.read_csv(io.StringIO(read_text(path)))
+        table = pd.read_csv(io.StringIO(read_text(path)), dtype={"key": str})
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise ValueError(f"{path}: not a zero-shot table ({exc})") from None
+    if "key" not in table.columns:  # measured before rows named their primitive: any run's
+        table["key"] = ""
     missing = [c for c in COLUMNS if c not in table.columns]
     if missing or not pd.to_numeric(table["success_rate"], errors="coerce").between(0, 1).all():
         raise ValueError(f"{path}: not a zero-shot table (columns {list(COLUMNS)}, success in "
@@ -54,13 +62,49 @@ def read(results: Path) -> pd.DataFrame | None:
         if bad:
             raise ValueError(f"{path}: {column} {bad[0][:40]!r} may hold only letters, digits, "
                              "- and _")
+    keys = table["key"].fillna("").astype(str)
+    bad = [k for k in keys if k and not _KEY.fullmatch(k)]
+    if bad:
+        raise ValueError(f"{path}: key {bad[0][:40]!r} is not a library key (12 hex digits)")
+    table["key"] = keys
     return table[list(COLUMNS)]
+
+
+def used_primitives(results: Path) -> set[tuple[str, str, str]]:
+    """(task, variant, key) of every primitive a run directly under ``results`` took (its
+    record's ``primitives``: ``primitives/<task>/<variant>/<key>``); empty when no run took one.
+    A record that cannot be read, or an entry that is not such a path, counts for nothing."""
+    used: set[tuple[str, str, str]] = set()
+    for config in results.glob("*/config.json"):
+        try:
+            record = load_json_object(config)
+        except (OSError, ValueError):
+            continue
+        entries = record.get("primitives")
+        for entry in entries if isinstance(entries, list) else ():
+            parts = entry.split("/") if isinstance(entry, str) else []
+            if len(parts) == 4 and parts[0] == "primitives" and _KEY.fullmatch(parts[3]) and \
+                    all(_NAME.fullmatch(p) for p in parts[1:3]):
+                used.add((parts[1], parts[2], parts[3]))
+    return used
+
+
+def read_used(results: Path) -> tuple[pd.DataFrame | None, int]:
+    """The recorded matrix restricted to the primitives ``results``' runs used, and how many of
+    its rows were left out; the whole matrix when no run took a primitive, or when its rows do
+    not name their primitives (measured by an older dmfbench)."""
+    table = read(results)
+    used = used_primitives(results)
+    if table is None or not used or not table.key.astype(bool).all():
+        return table, 0
+    mine = [(t, p, k) in used for t, p, k in zip(table.task, table.primitive, table.key)]
+    return table[mine].reset_index(drop=True), len(table) - sum(mine)
 
 
 def zero_shot_means(results: Path) -> dict[tuple[str, str], dict[str, float]]:
     """(task, target) -> primitive -> zero-shot success, mean over the primitive's seeds, from
-    a results folder's matrix (empty when it has none)."""
-    table = read(results)
+    a results folder's matrix of the primitives its runs used (empty when it has none)."""
+    table, _ = read_used(results)
     if table is None:
         return {}
     means = table.groupby(["task", "env", "primitive"]).success_rate.mean()
@@ -78,8 +122,9 @@ def _text(value: object) -> str:
 
 def matrix_markdown(results: Path) -> str | None:
     """Per task, a row per primitive and a column per target variant: the mean zero-shot
-    success over the primitive's seeds, with the lowest and highest seed; None without records."""
-    table = read(results)
+    success over the primitive's seeds (those the folder's runs took, ``read_used``), with the
+    lowest and highest seed; None without records."""
+    table, left_out = read_used(results)
     if table is None or table.empty:
         return None
     meta = _meta(results)
@@ -87,7 +132,10 @@ def matrix_markdown(results: Path) -> str | None:
     lines = ["**Transfer matrix**: zero-shot success of each primitive on each target. "
              "Each primitive's deterministic policy on the target variant before any training "
              "there, on the runs' own evaluation seeds; mean over the primitive's seeds, their "
-             "lowest and highest in brackets (`dmfbench primitives zero-shot`).", ""]
+             "lowest and highest in brackets (`dmfbench primitives zero-shot`)." +
+             (f" Only the primitives this folder's runs took ({left_out} rows of other "
+              "primitives of the library, superseded or unused, left out)." if left_out else ""),
+             ""]
     for task, rows in table.groupby("task", sort=True):
         envs = sorted(rows.env.unique())
         found = meta.get(str(task))
@@ -110,6 +158,9 @@ def matrix_markdown(results: Path) -> str | None:
                 cells.append(f"{values.mean():.2f} [{values.min():.2f}-{values.max():.2f}]"
                              if len(values) else "–")
             seeds = ",".join(str(s) for s in sorted(mine.seed.unique()))
+            runs = mine[mine.key != ""].groupby(["seed", "key"]).ngroups
+            if runs > mine.seed.nunique():  # a seed with two primitives: say so, not hide it
+                seeds += f" ({runs} runs)"
             lines.append(f"| {primitive} | {seeds} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

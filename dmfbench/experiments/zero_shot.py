@@ -41,18 +41,18 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
         for env in envs:
             result = evaluate_run(folder, env, episodes, True, EVAL_SEED_BASE)
             rows.append({"task": task, "primitive": record["env"], "seed": record["seed"],
-                         "env": env, "episodes": episodes,
+                         "key": folder.name, "env": env, "episodes": episodes,
                          "success_rate": round(result.success_rate, 6),
                          "sparse_return": round(result.mean("sparse_return"), 6),
                          "mgr_return": round(result.mean("mgr_return"), 6)})
-            log(f"{task}/{record['env']} s{record['seed']} on {env}: success "
+            log(f"{task}/{record['env']} s{record['seed']} ({folder.name}) on {env}: success "
                 f"{result.success_rate:.2f}")
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     earlier = read(results)
     if earlier is not None:
         kept = earlier[(earlier.task != task) | ~earlier.env.isin(list(envs))]
         table = pd.concat([kept, table], ignore_index=True)
-    table = table.sort_values(["task", "primitive", "seed", "env"]).reset_index(drop=True)
+    table = table.sort_values(["task", "primitive", "seed", "key", "env"]).reset_index(drop=True)
     out = make_dir(results / FOLDER, results)
     meta = _meta(results)
     measurement = {
