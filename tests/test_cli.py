@@ -270,3 +270,24 @@ def test_old_spellings_work_for_one_release_with_a_warning(tmp_path) -> None:
     assert report.exit_code == 2
     report = runner.invoke(app, ["report", "-r", str(tmp_path), "-o", str(tmp_path)])
     assert report.exit_code == 2 and "holds runs, not a report" in report.output, report.output
+
+
+def test_the_logged_eta_of_a_resumed_grid_counts_only_steps_trained_since_it_began(
+        monkeypatch) -> None:
+    """A resumed run reports its snapshot's steps at once; counting them as trained in the first
+    minute promised an ETA of minutes for an hour's work."""
+    import io
+    import itertools
+
+    from rich.console import Console
+
+    from dmfbench.cli import runs
+
+    clock = itertools.count(0.0, 100.0)  # every call to the clock is 100 s later
+    monkeypatch.setattr("time.monotonic", lambda: next(clock))
+    out = io.StringIO()
+    monkeypatch.setattr(runs, "err_console", Console(file=out, force_terminal=False))
+    hook = runs._progress_log(1, lambda: 0)
+    hook(250_000, 500_000)  # the snapshot's steps, reported at the start
+    hook(260_000, 500_000)  # 10,000 trained in 100 s: 240,000 left take 2,400 s
+    assert "ETA 0:40:00" in out.getvalue(), out.getvalue()

@@ -265,6 +265,12 @@ def test_plain_rerun_resumes_and_restart_discards(tmp_path: Path) -> None:
         return next(tmp_path.glob("push_env-1_ddpg-her_*"))
 
     folder = kill_after_first_snapshot()
+    # The plan counts what is left to train, not what the snapshot already holds.
+    plan = subprocess.run([*args, "--dry-run"], capture_output=True, text=True, timeout=300)
+    assert plan.returncode == 0 and "more resumed from snapshots" in plan.stdout, plan.stdout
+    over = subprocess.run([*args, "--dry-run", "--restart"], capture_output=True, text=True,
+                          timeout=300)
+    assert over.returncode == 0 and "resumed" not in over.stdout, over.stdout
     again = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert "resuming" in again.stderr and "after checkpoint" in again.stderr

@@ -135,7 +135,7 @@ def run_command(
     spec = make_spec(method, task, env, seed, profile, options, names)
     found = libraries(out, primitives_from or [])
     jobs = plan_run(spec, out, found)
-    if _show_plan(jobs, out, 1, dry_run, found, always=False):
+    if _show_plan(jobs, out, 1, dry_run, found, always=False, resume=resume):
         return
     folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
                                                          resume=resume, jobs=jobs))
@@ -173,20 +173,21 @@ def _run_grid_cli(grid: GridSpec, out: Path, workers: int | None, backend: str, 
     # Before any plan is printed, dry run or not.
     check_backend_options(backend, workers, gpus_per_run, storage, retries, address)
     jobs = plan(grid, out)
-    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run, grid.libraries):
+    if _show_plan(jobs, out, workers or os.cpu_count() or 1, dry_run, grid.libraries,
+                  resume=resume):
         return []
     return _run_jobs_cli(jobs, out, workers, backend, address, gpus_per_run, storage, retries,
                          resume)
 
 
 def _show_plan(jobs: list[Job], out: Path, workers: int, dry_run: bool,
-               libraries: Sequence[Path] = (), always: bool = True) -> bool:
+               libraries: Sequence[Path] = (), always: bool = True, resume: bool = True) -> bool:
     """Print what a plan trains and costs: every job on a dry run (then True: train nothing);
     otherwise the estimate (``always``, or when primitives are to be trained or copied), and a
     warning for each primitive that overrides re-key."""
     from dmfbench.experiments.grid import estimate, rekeyed_primitives
 
-    cost = estimate(jobs, out, workers)
+    cost = estimate(jobs, out, workers, resume)
     rekeyed = rekeyed_primitives(jobs, out, libraries)
     if dry_run:
         typer.echo(f"plan: {cost}")
@@ -219,6 +220,9 @@ def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int]
 
     start = time.monotonic()
     last = {"at": start, "steps": -1}
+    # The rate counts only the steps trained since this grid began: a resumed run reports the
+    # steps its snapshot holds at once, and counting them would promise an ETA of minutes.
+    first: dict[str, float] = {}
 
     def clock(seconds: float) -> str:
         minutes, secs = divmod(int(seconds), 60)
@@ -226,12 +230,15 @@ def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int]
 
     def hook(done: int, total: int) -> None:
         now = time.monotonic()
+        first.setdefault("steps", done)
+        first.setdefault("at", now)
         if err_console.is_terminal or now - last["at"] < LOG_PROGRESS_EVERY_S or \
                 done == last["steps"]:
             return
         last.update(at=now, steps=done)
         elapsed = now - start
-        eta = clock(elapsed * (total - done) / done) if done > 0 else "unknown"
+        trained, spent = done - first["steps"], now - first["at"]
+        eta = clock(spent * (total - done) / trained) if trained > 0 and spent > 0 else "unknown"
         err_console.print(f"progress: jobs {finished()}/{jobs}, env steps {done:,}/{total:,}, "
                           f"elapsed {clock(elapsed)}, ETA {eta}", highlight=False)
 

@@ -32,6 +32,7 @@ from dmfbench.experiments.rundir import CONFIG, TIMING
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
 from dmfbench.rl.methods import find_method, parse_arm
+from dmfbench.rl.snapshot import read_pointer
 from dmfbench.safe_io import load_json_object, read_text
 
 if TYPE_CHECKING:
@@ -200,6 +201,7 @@ class Estimate:
     measured: bool  # rates from this folder's timing.csv files, else the defaults
     stoppable: int = 0  # jobs whose stopping rule may end them early: the steps are at most
     same_cpu: bool = False  # the measured rates are those of runs on this machine's CPU
+    resumed: int = 0  # env steps the jobs' snapshots hold: resumed, not trained again
 
     def __str__(self) -> str:
         source = ("the reference machine" if not self.measured else
@@ -207,8 +209,9 @@ class Estimate:
                   "this results folder's timing.csv")
         rates = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.rates.items()))
         most = f" (at most: {self.stoppable} stop once competent)" if self.stoppable else ""
+        held = f" to train, {self.resumed:,} more resumed from snapshots" if self.resumed else ""
         return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env "
-                f"steps{most}: "
+                f"steps{held}{most}: "
                 f"~{self.core_hours:.1f} core-hours, ~{self.wall_hours:.1f} h on {self.workers} "
                 f"workers (env steps/s a core, from {source}: {rates})")
 
@@ -248,22 +251,33 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
     return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
 
 
-def estimate(jobs: Sequence[Job], results: Path, workers: int) -> Estimate:
-    """Core-hours and wall time of the jobs not yet complete, from measured throughput."""
+def _resumable_steps(job: Job) -> int:
+    """Env steps of ``job`` its folder's snapshot holds (0 without a valid one): a resumed job
+    trains only the rest."""
+    pointer = read_pointer(job.folder)
+    return 0 if pointer is None else min(pointer["label"] * job.spec.config.epoch_steps,
+                                         job.spec.config.checkpoint_steps()[-1])
+
+
+def estimate(jobs: Sequence[Job], results: Path, workers: int, resume: bool = True) -> Estimate:
+    """Core-hours and wall time of the jobs not yet complete, from measured throughput; with
+    ``resume``, less what their snapshots hold."""
     profile = jobs[0].spec.profile if jobs else ""
     measured, same_cpu = measured_rates(results, profile) if results.is_dir() else ({}, False)
     rates = {**DEFAULT_STEPS_PER_S, **measured}
     todo = [j for j in jobs if not j.is_complete() and j.copy_from is None]
-    seconds = {j.key: j.spec.config.checkpoint_steps()[-1] / rates[_init_of(j)] for j in todo}
+    held = {j.key: _resumable_steps(j) if resume else 0 for j in todo}
+    left = {j.key: j.spec.config.checkpoint_steps()[-1] - held[j.key] for j in todo}
+    seconds = {j.key: left[j.key] / rates[_init_of(j)] for j in todo}
     core = sum(seconds.values())
     # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
     chain = max((seconds[j.key] + max((seconds.get(str(d), 0.0) for d in j.depends_on),
                                       default=0.0) for j in todo), default=0.0)
     wall = max(core / max(workers, 1), chain)
-    return Estimate(len(todo), sum(j.kind == "primitive" for j in todo),
-                    sum(j.spec.config.checkpoint_steps()[-1] for j in todo), core / 3600,
-                    wall / 3600, workers, rates, bool(measured),
-                    sum(j.spec.config.stop_success > 0 for j in todo), same_cpu)
+    return Estimate(len(todo), sum(j.kind == "primitive" for j in todo), sum(left.values()),
+                    core / 3600, wall / 3600, workers, rates, bool(measured),
+                    sum(j.spec.config.stop_success > 0 for j in todo), same_cpu,
+                    sum(held.values()))
 
 
 class _Schedule:
