@@ -193,10 +193,10 @@ def test_envs_list_shows_a_results_folders_transfer_matrix(tmp_path) -> None:
     from typer.testing import CliRunner
 
     from dmfbench.cli import app
-    from dmfbench.experiments.transfer import read
+    from dmfbench.experiments.transfer import read_used
 
     shipped = Path(__file__).parents[1] / "results" / "quick"
-    table = read(shipped)
+    table, _ = read_used(shipped)
     assert table is not None
     p1_env1 = table[(table.task == "push") & (table.primitive == "p1") & (table.env == "env-1")]
     runner = CliRunner()
@@ -210,3 +210,16 @@ def test_envs_list_shows_a_results_folders_transfer_matrix(tmp_path) -> None:
     assert any(line.startswith("push/env-1") and mean in line for line in text.splitlines())
     empty = runner.invoke(app, ["envs", "list", "-t", "push", "-r", str(tmp_path)])
     assert empty.exit_code == 0 and "no transfer matrix" in empty.output
+
+
+def test_envs_list_prints_every_variant_name_whole_in_80_columns() -> None:
+    """A name is what the other commands take: folded over two lines it cannot be copied."""
+    from typer.testing import CliRunner
+
+    from dmfbench.cli import app
+    from dmfbench.envs import list_variants
+
+    text = CliRunner().invoke(app, ["envs", "list"], terminal_width=80).output
+    names = {line.split()[0] for line in text.splitlines() if "/" in line.split(" ")[0]}
+    assert names >= {f"{v.task}/{v.name}" for v in list_variants()}
+    assert max(len(line) for line in text.splitlines()) <= 80

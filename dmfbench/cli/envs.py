@@ -59,7 +59,9 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
         return
     table = _table("dmfbench environment suite")
     # Narrow columns, one line a variant in 80 columns; the gym id is in --json and envs show.
-    for col in ("variant", "role", "object", "friction", "surface", "contact", "obst."):
+    # The variant's name whole (it is what commands take); a long surface name folds instead.
+    table.add_column("variant", no_wrap=True)
+    for col in ("role", "object", "fric.", "surface", "contact", "obst."):
         table.add_column(col, overflow="fold")
     for r in rows:
         _add_row(table, f"{r['task']}/{r['name']}", r["role"], r["object"],
@@ -68,7 +70,7 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
     console.print(table)
     if results is not None:
         _print_zero_shot(rows, results)
-    console.print("friction: the object's; contact: the object-table friction MuJoCo uses (the "
+    console.print("fric.: the object's friction; contact: the object-table friction MuJoCo uses (the "
                   "surface's, set by an explicit contact pair). The object's own friction applies "
                   "against the gripper and obstacles (MuJoCo takes the larger value there); obst.: "
                   "fixed obstacles on the table. Gym ids: "

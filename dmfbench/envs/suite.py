@@ -70,15 +70,20 @@ def _push_variants() -> list[VariantSpec]:
 def _push_shift_variants() -> list[VariantSpec]:
     """Push's second target set, where transfer has something to do (env-1..3 barely change the
     task for p1, which solves them zero-shot at 0.64-0.86). Chosen by measuring the shipped push
-    primitives' zero-shot success on candidates (docs/ENVIRONMENTS.md): in ``shift-ice`` and
-    ``shift-light`` p1 fails (<= 0.3 on every seed) while p2, trained on a slipperier surface,
-    does not (kind a: DMF's premise, knowledge from several environments); in
-    ``shift-tiny`` and ``shift-lemon`` every primitive fails (kind b)."""
+    primitives' zero-shot success on candidates (docs/USAGE.md, "Shift targets"): in
+    ``shift-ice`` and ``shift-stock`` (p1's own block: only the surface changed) p1 fails
+    (<= 0.3 on every seed) while p2, trained on a slipperier surface, does not (kind a: DMF's
+    premise, knowledge from several environments); ``shift-light`` was chosen as kind (a) too,
+    but one seed's p2 is below 0.5 on it; in ``shift-tiny`` and ``shift-lemon`` every
+    primitive fails (kind b)."""
     return [
         VariantSpec("shift-ice", "push", "target",
                     "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
                     ObjectSpec("box", PUSH_BLOCK.size, mass=1.0, friction=0.5, rgba=BLOCK_RGBA),
                     SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
+        VariantSpec("shift-stock", "push", "target",
+                    "shift (p1 fails, p2 does not): p1's own 2 kg block on ice (friction 0.2)",
+                    PUSH_BLOCK, SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
         VariantSpec("shift-light", "push", "target",
                     "shift (p1 fails, p2 does not): a 0.3 kg block on waxed laminate (friction "
                     "0.25)",
