@@ -196,8 +196,9 @@ def test_envs_list_shows_a_results_folders_transfer_matrix(tmp_path) -> None:
     from dmfbench.experiments.transfer import read_used
 
     shipped = Path(__file__).parents[1] / "results" / "quick"
-    table, _ = read_used(shipped)
-    assert table is not None
+    used = read_used(shipped)
+    assert used is not None
+    table = used.table
     p1_env1 = table[(table.task == "push") & (table.primitive == "p1") & (table.env == "env-1")]
     runner = CliRunner()
     result = runner.invoke(app, ["envs", "list", "-t", "push", "-r", str(shipped), "--json"])

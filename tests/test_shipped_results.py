@@ -44,8 +44,10 @@ def test_committed_records_verify_and_regenerate_their_report(tmp_path: Path) ->
             continue
         report = write_report(ROOT / name, tmp_path / name, profile=profile)
         assert not report.skipped, report.skipped
-        # The transfer matrix where the folder records one (transfer/zero_shot.csv).
-        extra = ("transfer_matrix.md",) if (ROOT / name / "transfer").is_dir() else ()
+        # The transfer matrix where the folder or the shipped library records one for the
+        # folder's primitives (transfer/zero_shot.csv).
+        extra = ("transfer_matrix.md",) if (tmp_path / name / "transfer_matrix.md").exists() or \
+            (committed / "transfer_matrix.md").exists() else ()
         for text in (*TEXT_FILES, *extra):
             assert (tmp_path / name / text).read_text() == (committed / text).read_text(), text
 

@@ -90,15 +90,31 @@ def test_the_matrix_holds_the_primitives_the_folders_runs_took(library: Path,
                                                                     0, spec.config).name
                                                       for v in ("p2", "p3"))}
     # No run yet: the whole library, and the seed's two p1 runs are counted, not hidden.
-    first, none_left_out = read_used(results)
-    assert first is not None and first.equals(whole) and none_left_out == 0
+    first = read_used(results)
+    assert first is not None and first.table.equals(whole) and first.left_out == 0
     assert "| p1 | 0 (2 runs) |" in (matrix_markdown(results) or "")
     execute(spec, results, log=lambda _: None)
     assert used_primitives(results) == {("push", "p1", p1.name)}
-    mine, left_out = read_used(results)
-    assert mine is not None and list(mine.key) == [p1.name] and left_out == 3
+    mine = read_used(results)
+    assert mine is not None and list(mine.table.key) == [p1.name] and mine.left_out == 3
     text = matrix_markdown(results) or ""
-    assert "| p1 | 0 |" in text and "| p2 |" not in text and f"{left_out} rows" in text
+    assert "| p1 | 0 |" in text and "| p2 |" not in text and "3 rows" in text
+
+
+def test_an_exported_folder_is_judged_against_the_shipped_librarys_matrix() -> None:
+    """The shipped study folders keep only their runs' records (the primitives, and the matrix
+    measured on them, are the shipped library's): their matrix is the library's rows of the
+    primitives their runs took, one per primitive and seed."""
+    from dmfbench.experiments.transfer import read_used, used_primitives
+
+    root = Path(__file__).parents[1] / "results"
+    for name in ("fusion-vs-tl", "fair-chance", "ablations"):
+        mine = read_used(root / name)
+        assert mine is not None and mine.source == root / "quick", name
+        took = used_primitives(root / name)
+        assert set(zip(mine.table.task, mine.table.primitive, mine.table.key)) == took, name
+        assert not mine.table.duplicated(["task", "primitive", "seed", "env"]).any(), name
+        assert "shipped primitive library" in (matrix_markdown(root / name) or ""), name
 
 
 @pytest.mark.parametrize("content", ["task,primitive\n", "1.5", "<b>p1</b>", "../x"])

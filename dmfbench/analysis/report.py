@@ -518,7 +518,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     records = [r for r in results.records.values() if r.get("profile") == profile]
     compute = compute_table(records, primitive_records(results_dir, profile))
     write("compute.md", compute_markdown(compute))
-    transfer = matrix_markdown(results_dir)  # where the folder records the zero-shot matrix
+    transfer = matrix_markdown(results_dir)  # the zero-shot matrix of the runs' primitives
     if transfer is not None:
         write("transfer_matrix.md", transfer)
     seeds = sorted({int(s) for s in frame.seed.unique()})
@@ -598,6 +598,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
             f"contradicted at p <= {ALPHA}; `fusion_vs_best_tl.csv`). An arm told a primitive "
             "other than the first had to be told which one is best.", "",
             best_transfer_markdown(against_best)]),
+        # What each arm's start owes to its primitives' own skill on the target.
+        *([] if transfer is None else ["## Transfer matrix", "", transfer]),
         "## Transfer metrics (Taylor & Stone 2009)", "",
         "Each arm against the from-scratch arm of its reward, seed by seed, over the "
         "checkpoints both have (`transfer_metrics.csv`): jumpstart (success at checkpoint 0, "

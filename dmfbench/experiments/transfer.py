@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import io
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
 from dmfbench.envs import task_title
+from dmfbench.experiments.primitives import shipped_library
 from dmfbench.safe_io import load_json_object, read_text
 
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -89,25 +91,44 @@ def used_primitives(results: Path) -> set[tuple[str, str, str]]:
     return used
 
 
-def read_used(results: Path) -> tuple[pd.DataFrame | None, int]:
-    """The recorded matrix restricted to the primitives ``results``' runs used, and how many of
-    its rows were left out; the whole matrix when no run took a primitive, or when its rows do
-    not name their primitives (measured by an older dmfbench)."""
-    table = read(results)
+@dataclass(frozen=True)
+class UsedMatrix:
+    """The matrix a folder's runs are judged against."""
+
+    table: pd.DataFrame
+    left_out: int  # rows of the library's other primitives (superseded or unused)
+    source: Path  # the folder whose records hold it: the folder itself or the shipped library
+
+
+def read_used(results: Path) -> UsedMatrix | None:
+    """The recorded matrix restricted to the primitives ``results``' runs took: the folder's
+    own, else the shipped library's (``results/quick``) where the runs took their primitives
+    from it (a grid copies them with their keys; an exported folder keeps only the records);
+    None when neither holds those primitives. The whole matrix when no run took a primitive,
+    or when its rows do not name their primitives (measured by an older dmfbench)."""
     used = used_primitives(results)
-    if table is None or not used or not table.key.astype(bool).all():
-        return table, 0
-    mine = [(t, p, k) in used for t, p, k in zip(table.task, table.primitive, table.key)]
-    return table[mine].reset_index(drop=True), len(table) - sum(mine)
+    shipped = shipped_library()
+    sources = [results, *([shipped] if shipped is not None and used and
+                          shipped.resolve() != results.resolve() else [])]
+    for source in sources:
+        table = read(source)
+        if table is None:
+            continue
+        if not used or not table.key.astype(bool).all():
+            return UsedMatrix(table, 0, source) if source == results else None
+        mine = [(t, p, k) in used for t, p, k in zip(table.task, table.primitive, table.key)]
+        if any(mine):
+            return UsedMatrix(table[mine].reset_index(drop=True), len(table) - sum(mine), source)
+    return None
 
 
 def zero_shot_means(results: Path) -> dict[tuple[str, str], dict[str, float]]:
     """(task, target) -> primitive -> zero-shot success, mean over the primitive's seeds, from
     a results folder's matrix of the primitives its runs used (empty when it has none)."""
-    table, _ = read_used(results)
-    if table is None:
+    used = read_used(results)
+    if used is None:
         return {}
-    means = table.groupby(["task", "env", "primitive"]).success_rate.mean()
+    means = used.table.groupby(["task", "env", "primitive"]).success_rate.mean()
     out: dict[tuple[str, str], dict[str, float]] = {}
     for (task, env, primitive), value in means.items():
         out.setdefault((str(task), str(env)), {})[str(primitive)] = float(value)
@@ -124,17 +145,20 @@ def matrix_markdown(results: Path) -> str | None:
     """Per task, a row per primitive and a column per target variant: the mean zero-shot
     success over the primitive's seeds (those the folder's runs took, ``read_used``), with the
     lowest and highest seed; None without records."""
-    table, left_out = read_used(results)
-    if table is None or table.empty:
+    used = read_used(results)
+    if used is None or used.table.empty:
         return None
-    meta = _meta(results)
+    table, left_out, meta = used.table, used.left_out, _meta(used.source)
     # No headings: the text is quoted inside other documents.
     lines = ["**Transfer matrix**: zero-shot success of each primitive on each target. "
              "Each primitive's deterministic policy on the target variant before any training "
              "there, on the runs' own evaluation seeds; mean over the primitive's seeds, their "
              "lowest and highest in brackets (`dmfbench primitives zero-shot`)." +
              (f" Only the primitives this folder's runs took ({left_out} rows of other "
-              "primitives of the library, superseded or unused, left out)." if left_out else ""),
+              "primitives of the library, superseded or unused, left out)." if left_out else "") +
+             ("" if used.source == results else
+              " Measured in the shipped primitive library (`results/quick`), where these runs "
+              "took their primitives from."),
              ""]
     for task, rows in table.groupby("task", sort=True):
         envs = sorted(rows.env.unique())
