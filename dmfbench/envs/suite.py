@@ -74,8 +74,9 @@ def _push_shift_variants() -> list[VariantSpec]:
     ``shift-ice`` and ``shift-stock`` (p1's own block: only the surface changed) p1 fails
     (<= 0.3 on every seed) while p2, trained on a slipperier surface, does not (kind a: DMF's
     premise, knowledge from several environments); ``shift-light`` was chosen as kind (a) too,
-    but one seed's p2 is below 0.5 on it; in ``shift-tiny`` and ``shift-lemon`` every
-    primitive fails (kind b)."""
+    but one seed's p2 is below 0.5 on it; in ``shift-tiny``, ``shift-cube`` (the same cube on
+    a less slippery ice, which scratch learns within 200k env steps where ``shift-tiny`` does
+    not) and ``shift-lemon`` every primitive fails (kind b)."""
     return [
         VariantSpec("shift-ice", "push", "target",
                     "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
@@ -94,6 +95,11 @@ def _push_shift_variants() -> list[VariantSpec]:
                     ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
                                rgba=BLOCK_RGBA),
                     SurfaceSpec("ice", 0.1, (0.85, 0.92, 1.0, 1.0))),
+        VariantSpec("shift-cube", "push", "target",
+                    "shift (every primitive fails): a 2.4 cm, 0.5 kg cube on ice (friction 0.15)",
+                    ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
+                               rgba=BLOCK_RGBA),
+                    SurfaceSpec("ice", 0.15, (0.85, 0.92, 1.0, 1.0))),
         VariantSpec("shift-lemon", "push", "target",
                     "shift (every primitive fails): a lemon on ice (friction 0.15)",
                     ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.5,
