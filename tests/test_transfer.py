@@ -133,3 +133,28 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
     (folder / TABLE).write_text(row)
     with pytest.raises(ValueError, match=r"zero_shot\.csv"):
         read(tmp_path)
+
+
+# The shift targets that meet their kind's zero-shot bounds on every seed of the primitives the
+# shipped runs took (docs/USAGE.md, "Shift targets"): (a) p1 at most 0.3 while another primitive
+# is at least 0.5; (b) every primitive at most 0.3. `shift-light`, chosen as (a), is not here: one
+# seed's p2 is below 0.5 on it.
+KIND_A = ("shift-ice", "shift-stock")
+KIND_B = ("shift-lemon", "shift-cube", "shift-tiny")
+
+
+def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
+    from dmfbench.experiments.transfer import read_used
+
+    used = read_used(Path(__file__).parents[1] / "results" / "quick")
+    assert used is not None
+    push = used.table[used.table.task == "push"]
+    for env in KIND_A:
+        cell = push[push.env == env]
+        assert cell.seed.nunique() == 5, env
+        assert cell[cell.primitive == "p1"].success_rate.max() <= 0.3, env
+        lowest = cell[cell.primitive != "p1"].groupby("primitive").success_rate.min()
+        assert lowest.max() >= 0.5, (env, lowest.to_dict())
+    for env in KIND_B:
+        cell = push[push.env == env]
+        assert cell.seed.nunique() == 5 and cell.success_rate.max() <= 0.3, env
