@@ -141,6 +141,8 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
 # seed's p2 is below 0.5 on it.
 KIND_A = ("shift-ice", "shift-stock")
 KIND_B = ("shift-lemon", "shift-cube", "shift-tiny")
+# Those that also stay learnable (`shift-tiny` does not within 200k): the shift set of the study.
+KEPT = ("shift-ice", "shift-stock", "shift-lemon", "shift-cube")
 
 
 def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
@@ -158,3 +160,16 @@ def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
     for env in KIND_B:
         cell = push[push.env == env]
         assert cell.seed.nunique() == 5 and cell.success_rate.max() <= 0.3, env
+
+
+def test_the_shift_targets_are_learnable_on_every_shipped_seed() -> None:
+    """`ddpg-her-mgr` from scratch reaches 0.8 within 200k env steps on each of them, on every
+    seed the shift pilot shipped (three at least); `shift-tiny` is the near miss that does not."""
+    from dmfbench.analysis.results import load_results
+
+    frame = load_results(Path(__file__).parents[1] / "results" / "shift-pilot").frame
+    reached = frame[(frame.env_steps <= 200_000) & (frame.success_rate >= 0.8)]
+    for env in KEPT:
+        seeds = set(frame[frame.env == env].seed)
+        assert len(seeds) >= 3 and set(reached[reached.env == env].seed) == seeds, env
+    assert reached[reached.env == "shift-tiny"].empty
