@@ -33,6 +33,10 @@ PUSH_BLOCK = ObjectSpec(shape="box", size=(0.025, 0.025, 0.025), mass=2.0, frict
 SLIDE_PUCK = ObjectSpec(shape="cylinder", size=(0.025, 0.02), mass=2.0, friction=0.1,
                         rgba=BLOCK_RGBA)
 
+# The shift targets' 2.4 cm cube (half-extent 1.2 cm), on ice of a given friction.
+TINY_CUBE = ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5, rgba=BLOCK_RGBA)
+ICE_RGBA = (0.85, 0.92, 1.0, 1.0)
+
 WOOD = SurfaceSpec(name="wood", friction=1.0, rgba=(0.6, 0.45, 0.3, 1.0))
 POLISHED = SurfaceSpec(name="polished-wood", friction=0.1, rgba=(0.55, 0.4, 0.28, 1.0))
 
@@ -81,10 +85,10 @@ def _push_shift_variants() -> list[VariantSpec]:
         VariantSpec("shift-ice", "push", "target",
                     "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
                     ObjectSpec("box", PUSH_BLOCK.size, mass=1.0, friction=0.5, rgba=BLOCK_RGBA),
-                    SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
+                    SurfaceSpec("ice", 0.2, ICE_RGBA)),
         VariantSpec("shift-stock", "push", "target",
                     "shift (p1 fails, p2 does not): p1's own 2 kg block on ice (friction 0.2)",
-                    PUSH_BLOCK, SurfaceSpec("ice", 0.2, (0.85, 0.92, 1.0, 1.0))),
+                    PUSH_BLOCK, SurfaceSpec("ice", 0.2, ICE_RGBA)),
         VariantSpec("shift-light", "push", "target",
                     "shift (p1 fails, p2 does not): a 0.3 kg block on waxed laminate (friction "
                     "0.25)",
@@ -94,17 +98,13 @@ def _push_shift_variants() -> list[VariantSpec]:
                     "shift (every primitive fails): a lemon on ice (friction 0.15)",
                     ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.5,
                                rgba=LEMON_RGBA),
-                    SurfaceSpec("ice", 0.15, (0.85, 0.92, 1.0, 1.0))),
+                    SurfaceSpec("ice", 0.15, ICE_RGBA)),
         VariantSpec("shift-cube", "push", "target",
                     "shift (every primitive fails): a 2.4 cm, 0.5 kg cube on ice (friction 0.15)",
-                    ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
-                               rgba=BLOCK_RGBA),
-                    SurfaceSpec("ice", 0.15, (0.85, 0.92, 1.0, 1.0))),
+                    TINY_CUBE, SurfaceSpec("ice", 0.15, ICE_RGBA)),
         VariantSpec("shift-tiny", "push", "target",
                     "shift (every primitive fails): a 2.4 cm, 0.5 kg cube on ice (friction 0.1)",
-                    ObjectSpec("box", (0.012, 0.012, 0.012), mass=0.5, friction=0.5,
-                               rgba=BLOCK_RGBA),
-                    SurfaceSpec("ice", 0.1, (0.85, 0.92, 1.0, 1.0))),
+                    TINY_CUBE, SurfaceSpec("ice", 0.1, ICE_RGBA)),
     ]
 
 
