@@ -141,8 +141,9 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
 # seed's p2 is below 0.5 on it.
 KIND_A = ("shift-ice", "shift-stock")
 KIND_B = ("shift-lemon", "shift-cube", "shift-tiny")
-# Those that also stay learnable (`shift-tiny` does not within 200k): the shift set of the study.
-KEPT = ("shift-ice", "shift-stock", "shift-lemon", "shift-cube")
+# The seeds on which `ddpg-her-mgr` from scratch does not reach 0.8 within 200k env steps, as
+# docs/USAGE.md states them; every other shipped seed of every shift target reaches it.
+NOT_WITHIN_200K = {"shift-tiny": {0}, "shift-cube": {3}}
 
 
 def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
@@ -162,14 +163,17 @@ def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
         assert cell.seed.nunique() == 5 and cell.success_rate.max() <= 0.3, env
 
 
-def test_the_shift_targets_are_learnable_on_every_shipped_seed() -> None:
-    """`ddpg-her-mgr` from scratch reaches 0.8 within 200k env steps on each of them, on every
-    seed the shift pilot shipped (three at least); `shift-tiny` is the near miss that does not."""
+def test_the_shift_targets_learnability_is_what_the_docs_say() -> None:
+    """`ddpg-her-mgr` from scratch reaches 0.8 within 200k env steps on every seed the shift
+    pilot shipped (three at least for `shift-ice`, `shift-stock` and `shift-lemon`), except the
+    seeds docs/USAGE.md names."""
     from dmfbench.analysis.results import load_results
 
     frame = load_results(Path(__file__).parents[1] / "results" / "shift-pilot").frame
     reached = frame[(frame.env_steps <= 200_000) & (frame.success_rate >= 0.8)]
-    for env in KEPT:
+    for env in sorted(set(frame.env)):
         seeds = set(frame[frame.env == env].seed)
-        assert len(seeds) >= 3 and set(reached[reached.env == env].seed) == seeds, env
-    assert reached[reached.env == "shift-tiny"].empty
+        missed = seeds - set(reached[reached.env == env].seed)
+        assert missed == NOT_WITHIN_200K.get(env, set()), (env, missed)
+    for env in ("shift-ice", "shift-stock", "shift-lemon"):
+        assert frame[frame.env == env].seed.nunique() >= 3, env

@@ -78,9 +78,10 @@ def _push_shift_variants() -> list[VariantSpec]:
     ``shift-ice`` and ``shift-stock`` (p1's own block: only the surface changed) p1 fails
     (<= 0.3 on every seed) while p2, trained on a slipperier surface, does not (kind a: DMF's
     premise, knowledge from several environments); ``shift-light`` was chosen as kind (a) too,
-    but one seed's p2 is below 0.5 on it; in ``shift-tiny``, ``shift-cube`` (the same cube on
-    a less slippery ice, which scratch learns within 200k env steps where ``shift-tiny`` does
-    not) and ``shift-lemon`` every primitive fails (kind b)."""
+    but one seed's p2 is below 0.5 on it; in ``shift-lemon``, ``shift-cube`` and ``shift-tiny``
+    (the same cube on a slipperier ice) every primitive fails (kind b). Scratch learns
+    ``shift-cube`` within 200k env steps on seeds 0-2 but not 3, ``shift-tiny`` not on seed 0
+    (docs/USAGE.md)."""
     return [
         VariantSpec("shift-ice", "push", "target",
                     "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
