@@ -224,3 +224,17 @@ def test_envs_list_prints_every_variant_name_whole_in_80_columns() -> None:
     names = {line.split()[0] for line in text.splitlines() if "/" in line.split(" ")[0]}
     assert names >= {f"{v.task}/{v.name}" for v in list_variants()}
     assert max(len(line) for line in text.splitlines()) <= 80
+
+
+def test_cells_sort_in_the_suites_order() -> None:
+    """Figures and the transfer matrix list cells as the suite does (the shift set by kind),
+    not by name; a cell the registry lacks (a user's variant of another results folder) last."""
+    from dmfbench.envs import suite_order
+
+    cells = [("slide", "env-1"), ("push", "shift-cube"), ("push", "zz-mine"),
+             ("push", "shift-ice"), ("push", "env-2")]
+    push = [v.name for v in list_variants("push")]
+    assert sorted(cells, key=lambda c: suite_order(*c)) == [
+        ("push", "env-2"), ("push", "shift-ice"), ("push", "shift-cube"), ("push", "zz-mine"),
+        ("slide", "env-1")]
+    assert push.index("shift-stock") < push.index("shift-lemon")  # kind (a) before kind (b)

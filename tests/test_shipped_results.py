@@ -13,9 +13,11 @@ from dmfbench.experiments.rundir import RunFolder
 ROOT = Path(__file__).parent.parent / "results"
 # The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
 # profile of their runs: a profile's table, the DMF screen's ablations, the compiled
-# learner's learning check and the screen of the paper's DMF given a fair chance.
+# learner's learning check, the screen of the paper's DMF given a fair chance, fusion against
+# transfer from the best primitive, and the pilots (one budget a folder).
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick",
-           "fair-chance": "quick", "fusion-vs-tl": "quick"}
+           "fair-chance": "quick", "fusion-vs-tl": "quick", "shift-pilot": "quick",
+           "slide-pilot": "quick", "slide-screen": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",

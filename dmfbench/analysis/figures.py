@@ -23,7 +23,7 @@ from matplotlib.ticker import FuncFormatter
 
 from dmfbench.analysis.display import arm_title, method_order, seeds_text, steps_text
 from dmfbench.analysis.stats import mean_ci
-from dmfbench.envs import TASK_SPECS, task_title
+from dmfbench.envs import suite_order, task_title
 
 
 def save_figure(fig: Any, out: Path, stem: str, layout: bool = True) -> list[Path]:
@@ -85,9 +85,8 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    order = list(TASK_SPECS)
     panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
-                    key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
+                    key=lambda p: suite_order(*p))
     ncols = min(3, len(panels))
     nrows = int(np.ceil(len(panels) / ncols))
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.3 * nrows + 0.9),
@@ -186,9 +185,8 @@ def plot_seeds(frame: pd.DataFrame, out: Path, caption: str) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    order = list(TASK_SPECS)
     panels = sorted({(t, e) for t, e in zip(frame.task, frame.env)},
-                    key=lambda p: (order.index(p[0]) if p[0] in order else len(order), p[1]))
+                    key=lambda p: suite_order(*p))
     methods = method_order(sorted(frame.method.unique()))
     ncols = min(3, len(panels))
     nrows = -(-len(panels) // ncols)

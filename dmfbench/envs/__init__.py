@@ -7,6 +7,7 @@ from dmfbench.envs.registry import (
     primitives,
     register_builtin,
     register_variant,
+    suite_order,
 )
 from dmfbench.envs.spec import ObjectSpec, ObstacleSpec, SurfaceSpec, VariantError, VariantSpec
 from dmfbench.envs.tasks import TASK_SPECS, TaskSpec, get_task, task_title
@@ -25,5 +26,6 @@ def __getattr__(name: str) -> object:
 __all__ = [
     "TASK_SPECS", "ObjectSpec", "ObstacleSpec", "SurfaceSpec", "TaskSpec", "VariantError",
     "VariantFetchEnv", "VariantSpec", "get_task", "get_variant", "list_variants",
-    "load_variants_file", "primitives", "register_builtin", "register_variant", "task_title",
+    "load_variants_file", "primitives", "register_builtin", "register_variant", "suite_order",
+    "task_title",
 ]

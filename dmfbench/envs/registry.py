@@ -54,6 +54,16 @@ def list_variants(task: str | None = None, role: str | None = None) -> list[Vari
             if (task is None or v.task == task) and (role is None or v.role == role)]
 
 
+def suite_order(task: str, name: str) -> tuple[int, int, str]:
+    """Sort key of a (task, variant) cell as the suite lists them: tasks in their order, each
+    task's variants in registration order (primitives, the paper's targets, then the shift set
+    by kind), a variant the registry lacks last, by name."""
+    tasks = list(TASKS)
+    names = [n for t, n in _VARIANTS if t == task]
+    return (tasks.index(task) if task in tasks else len(tasks),
+            names.index(name) if name in names else len(names), name)
+
+
 def get_variant(task: str, name: str) -> VariantSpec:
     """The variant ``name`` of ``task``; a one-line error lists the valid names otherwise."""
     get_task(task)

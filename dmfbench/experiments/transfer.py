@@ -24,7 +24,7 @@ from typing import Any
 
 import pandas as pd
 
-from dmfbench.envs import list_variants, task_title
+from dmfbench.envs import suite_order, task_title
 from dmfbench.experiments.primitives import shipped_library
 from dmfbench.safe_io import load_json_object, read_text
 
@@ -162,8 +162,7 @@ def matrix_markdown(results: Path) -> str | None:
              ""]
     for task, rows in table.groupby("task", sort=True):
         # The suite's order (the paper's targets, then the shift set by kind), then the rest.
-        order = {v.name: i for i, v in enumerate(list_variants(str(task)))}
-        envs = sorted(rows.env.unique(), key=lambda e: (order.get(e, len(order)), e))
+        envs = sorted(rows.env.unique(), key=lambda e: suite_order(str(task), e))
         found = meta.get(str(task))
         how: dict[str, Any] = found if isinstance(found, dict) else {}
         measurements = [m for m in how.get("measurements", [how]) if isinstance(m, dict)]

@@ -13,20 +13,22 @@
 # change-b (one of those changes at a time, and eight relabelled goals per real one, to 500k).
 # Every change is a named option the run's config records. The screens stop at 500k because
 # quick's recipe levels off by ~400k (0.30-0.46 from there to 1M on seed 0): a recipe that
-# clears 0.5 shows it by then, at half the cost. Records go to ../slide-pilot; a later call
-# resumes.
+# clears 0.5 shows it by then, at half the cost. Records go to ../slide-pilot (the quick-*
+# parts, to 1M) and ../slide-screen (the 500k screens: a report compares one budget, so the two
+# ship as results/slide-pilot and results/slide-screen); a later call resumes.
 set -euo pipefail
 CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
 OUT="${OUT:-$CODE/../slide-pilot}"
-mkdir -p "$OUT"
+SCREEN_OUT="${SCREEN_OUT:-$CODE/../slide-screen}"
+mkdir -p "$OUT" "$SCREEN_OUT"
 if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
 export PYTHONPATH="$CODE"
 CK=$(seq -s, 50 50 2000)  # quick's epoch is 500 env steps: checkpoint 50 = 25k, 2000 = 1M
 CK_SCREEN=$(seq -s, 50 50 1000)  # to 500k
-grid() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks slide --workers 1 \
+grid() { nice -n 10 python -m dmfbench grid --profile quick --tasks slide --workers 1 \
         --order seed --resume "$@"; }
-g() { grid --set "checkpoints=$CK" "$@"; }
-gs() { grid --set "checkpoints=$CK_SCREEN" "$@"; }
+g() { grid -o "$OUT" --set "checkpoints=$CK" "$@"; }
+gs() { grid -o "$SCREEN_OUT" --set "checkpoints=$CK_SCREEN" "$@"; }
 RECIPE='ddpg-her-mgr[action_l2=1,buffer_size=1000000,net_arch=256,256,256]'
 CHANGES='ddpg-her-mgr[action_l2=1],ddpg-her-mgr[buffer_size=1000000],ddpg-her-mgr[net_arch=256,256,256],ddpg-her-mgr[n_sampled_goal=8]'
 case "${1:-}" in
