@@ -30,8 +30,9 @@ MAX_TIP_RATE = 0.05
 # lemon past its goal (3 and 9 of 40 reach it); whether RL learns them is the shift pilot's
 # (docs/USAGE.md, "Shift targets"). On ice the stock 2 kg block slides on after the push, off
 # the table in 14 of 40 episodes (10 reach the goal): the pusher's wood-tuned speed, as p1's;
-# the cube on the less slippery ice of `shift-cube` reaches its goal in 5 of 40.
-PUSHER_FAILS = {"shift-tiny", "shift-lemon", "shift-stock", "shift-cube"}
+# the cube on the less slippery ice of `shift-cube` reaches its goal in 5 of 40, the 1 kg lemon of
+# `shift-heavy` in 9 (8 off the table).
+PUSHER_FAILS = {"shift-tiny", "shift-lemon", "shift-stock", "shift-cube", "shift-heavy"}
 
 
 @pytest.mark.parametrize(("task", "name"), VARIANTS)

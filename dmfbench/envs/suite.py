@@ -78,10 +78,10 @@ def _push_shift_variants() -> list[VariantSpec]:
     ``shift-ice`` and ``shift-stock`` (p1's own block: only the surface changed) p1 fails
     (<= 0.3 on every seed) while p2, trained on a slipperier surface, does not (kind a: DMF's
     premise, knowledge from several environments); ``shift-light`` was chosen as kind (a) too,
-    but one seed's p2 is below 0.5 on it; in ``shift-lemon``, ``shift-cube`` and ``shift-tiny``
-    (the same cube on a slipperier ice) every primitive fails (kind b). Scratch learns
-    ``shift-cube`` within 200k env steps on seeds 0-2 but not 3, ``shift-tiny`` not on seed 0
-    (docs/USAGE.md)."""
+    but one seed's p2 is below 0.5 on it; in ``shift-lemon``, ``shift-heavy`` (the lemon at
+    twice the mass), ``shift-cube`` and ``shift-tiny`` (the same cube on a slipperier ice) every
+    primitive fails (kind b). Scratch learns ``shift-cube`` within 200k env steps on seed 3 on
+    one CPU but not another, ``shift-tiny`` not on seed 0 (docs/USAGE.md)."""
     return [
         VariantSpec("shift-ice", "push", "target",
                     "shift (p1 fails, p2 does not): a 1 kg block on ice (friction 0.2)",
@@ -98,6 +98,11 @@ def _push_shift_variants() -> list[VariantSpec]:
         VariantSpec("shift-lemon", "push", "target",
                     "shift (every primitive fails): a lemon on ice (friction 0.15)",
                     ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=0.5, friction=0.5,
+                               rgba=LEMON_RGBA),
+                    SurfaceSpec("ice", 0.15, ICE_RGBA)),
+        VariantSpec("shift-heavy", "push", "target",
+                    "shift (every primitive fails): a 1 kg lemon on ice (friction 0.15)",
+                    ObjectSpec("lemon", (0.035, 0.025, 0.025), mass=1.0, friction=0.5,
                                rgba=LEMON_RGBA),
                     SurfaceSpec("ice", 0.15, ICE_RGBA)),
         VariantSpec("shift-cube", "push", "target",
