@@ -140,7 +140,7 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
 # is at least 0.5; (b) every primitive at most 0.3. `shift-light`, chosen as (a), is not here: one
 # seed's p2 is below 0.5 on it.
 KIND_A = ("shift-ice", "shift-stock")
-KIND_B = ("shift-lemon", "shift-cube", "shift-tiny")
+KIND_B = ("shift-lemon", "shift-heavy", "shift-cube", "shift-tiny")
 # The seeds on which `ddpg-her-mgr` from scratch does not reach 0.8 within 200k env steps, as
 # docs/USAGE.md states them; every other shipped seed of every shift target reaches it.
 NOT_WITHIN_200K = {"shift-tiny": {0}, "shift-cube": {3}}

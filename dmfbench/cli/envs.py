@@ -47,7 +47,7 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
     zero_shot = zero_shot_means(results) if results is not None else {}
     rows: list[dict[str, Any]] = [
             {"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
-             "surface": v.surface.name, "surface_friction": v.surface.friction,
+             "object_mass": v.object.mass, "surface": v.surface.name, "surface_friction": v.surface.friction,
              "object_friction": v.object.friction,
              "table_contact_friction": v.table_contact_friction,
              "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description,
@@ -61,19 +61,19 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
     # Narrow columns, one line a variant in 80 columns; the gym id is in --json and envs show.
     # The variant's name whole (it is what commands take); a long surface name folds instead.
     table.add_column("variant", no_wrap=True)
-    for col in ("role", "object", "fric.", "surface", "contact", "obst."):
+    for col in ("role", "object", "kg", "fric.", "surface", "table", "obs."):
         table.add_column(col, overflow="fold")
     for r in rows:
         _add_row(table, f"{r['task']}/{r['name']}", r["role"], r["object"],
-                 f"{r['object_friction']:g}", r["surface"], f"{r['table_contact_friction']:g}",
+                 f"{r['object_mass']:g}", f"{r['object_friction']:g}", r["surface"], f"{r['table_contact_friction']:g}",
                  r["obstacles"])
     console.print(table)
     if results is not None:
         _print_zero_shot(rows, results)
-    console.print("fric.: the object's friction; contact: the object-table friction MuJoCo uses (the "
-                  "surface's, set by an explicit contact pair). The object's own friction applies "
-                  "against the gripper and obstacles (MuJoCo takes the larger value there); obst.: "
-                  "fixed obstacles on the table. Gym ids: "
+    console.print("kg: the object's mass; fric.: the object's friction; table: the object-table "
+                  "friction MuJoCo uses (the surface's, set by an explicit contact pair). The "
+                  "object's own friction applies against the gripper and obstacles (MuJoCo takes "
+                  "the larger value there); obs.: fixed obstacles on the table. Gym ids: "
                   "dmfbench/<Task>-<variant>-v0 (--json lists them).", highlight=False)
 
 
