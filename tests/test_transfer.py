@@ -177,3 +177,39 @@ def test_the_shift_targets_learnability_is_what_the_docs_say() -> None:
         assert missed == NOT_WITHIN_200K.get(env, set()), (env, missed)
     for env in ("shift-ice", "shift-stock", "shift-lemon"):
         assert frame[frame.env == env].seed.nunique() >= 3, env
+
+
+def test_the_candidate_screen_uses_the_runs_primitives_and_drops_at_the_bound(
+        tmp_path: Path) -> None:
+    """scripts/screen_shift_candidates.py evaluates the primitives the shipped runs use, one per
+    seed, and drops a candidate at the first primitive above the bound (here 0: any success)."""
+    import csv
+    import importlib.util
+
+    from dmfbench.experiments.transfer import read_used
+
+    root = Path(__file__).parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "screen", root / "scripts" / "screen_shift_candidates.py")
+    assert spec is not None and spec.loader is not None
+    screen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(screen)
+    (tmp_path / "c.toml").write_text(
+        '[[variant]]\nname = "test-screen-wood"\ntask = "push"\nrole = "target"\n'
+        'description = "p1 own block on wood"\n'
+        'object = { shape = "box", size = [0.025, 0.025, 0.025], mass = 2.0 }\n'
+        'surface = { name = "wood", friction = 1.0 }\n')
+    out = tmp_path / "screen.csv"
+    args = [str(tmp_path / "c.toml"), "-r", str(root / "results" / "quick"), "-o", str(out),
+            "-n", "2", "--order", "p3,p1"]
+    assert screen.main([*args, "--drop", "1"]) == 0  # success never exceeds 1: every row
+    rows = list(csv.DictReader(out.open()))
+    used = read_used(root / "results" / "quick")
+    assert used is not None
+    p3 = used.table[(used.table.task == "push") & (used.table.primitive == "p3")]
+    assert [r["key"] for r in rows if r["primitive"] == "p3"] == \
+        list(p3.sort_values("seed").drop_duplicates("seed").key)
+    assert all(r["code_version"] and r["cpu"] for r in rows)
+    assert screen.main([*args, "--drop", "0"]) == 0  # the first success above 0 stops it
+    again = list(csv.DictReader(out.open()))[len(rows):]  # appended, under the one header
+    assert float(again[-1]["success_rate"]) > 0 and len(again) < len(rows)
