@@ -21,6 +21,7 @@ SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-ch
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",
+              "time_to_threshold.md", "time_to_threshold.csv",
               "verdicts.json",
               "verdicts.md", "compute.md", "report.md")
 

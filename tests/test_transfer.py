@@ -141,9 +141,15 @@ def test_a_zero_shot_table_that_is_not_one_is_refused(tmp_path: Path, content: s
 # seed's p2 is below 0.5 on it.
 KIND_A = ("shift-ice", "shift-stock")
 KIND_B = ("shift-lemon", "shift-heavy", "shift-cube", "shift-tiny")
-# The seeds on which `ddpg-her-mgr` from scratch does not reach 0.8 within 200k env steps, as
-# docs/USAGE.md states them; every other shipped seed of every shift target reaches it.
-NOT_WITHIN_200K = {"shift-tiny": {0}, "shift-cube": {3}}
+# The learnability bound: `ddpg-her-mgr` from scratch reaches 0.8 within BUDGET env steps. The
+# pilot's folders hold one budget each (a longer one is read at BUDGET too); MISSED are the runs
+# that do not reach it, as docs/USAGE.md states them, by folder, target and seed (a seed run on
+# two CPUs has a run in each folder, and the two can disagree).
+BUDGET = 200_000
+PILOTS = ("shift-pilot", "shift-pilot-300k")
+MISSED = {("shift-pilot", "shift-tiny", 0), ("shift-pilot", "shift-cube", 3)}
+# The targets the studies take, two of each kind: each reaches the bound on seeds 0-4.
+LEARNABLE = ("shift-ice", "shift-stock", "shift-lemon", "shift-heavy")
 
 
 def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
@@ -164,19 +170,21 @@ def test_the_shift_targets_meet_their_zero_shot_bounds_on_every_seed() -> None:
 
 
 def test_the_shift_targets_learnability_is_what_the_docs_say() -> None:
-    """`ddpg-her-mgr` from scratch reaches 0.8 within 200k env steps on every seed the shift
-    pilot shipped (three at least for `shift-ice`, `shift-stock` and `shift-lemon`), except the
-    seeds docs/USAGE.md names."""
+    """Every shipped pilot run reaches 0.8 within the budget but those docs/USAGE.md names, and
+    the targets the studies take reach it on every seed 0-4."""
     from dmfbench.analysis.results import load_results
 
-    frame = load_results(Path(__file__).parents[1] / "results" / "shift-pilot").frame
-    reached = frame[(frame.env_steps <= 200_000) & (frame.success_rate >= 0.8)]
-    for env in sorted(set(frame.env)):
-        seeds = set(frame[frame.env == env].seed)
-        missed = seeds - set(reached[reached.env == env].seed)
-        assert missed == NOT_WITHIN_200K.get(env, set()), (env, missed)
-    for env in ("shift-ice", "shift-stock", "shift-lemon"):
-        assert frame[frame.env == env].seed.nunique() >= 3, env
+    reached_seeds: dict[str, set[int]] = {}
+    for folder in PILOTS:
+        frame = load_results(Path(__file__).parents[1] / "results" / folder).frame
+        reached = frame[(frame.env_steps <= BUDGET) & (frame.success_rate >= 0.8)]
+        for env, seed in sorted(set(zip(frame.env, frame.seed))):
+            hit = bool(((reached.env == env) & (reached.seed == seed)).any())
+            assert hit == ((folder, env, seed) not in MISSED), (folder, env, seed)
+            if hit:
+                reached_seeds.setdefault(env, set()).add(int(seed))
+    for env in LEARNABLE:
+        assert reached_seeds.get(env, set()) >= set(range(5)), (env, reached_seeds.get(env))
 
 
 def test_the_candidate_screen_uses_the_runs_primitives_and_drops_at_the_bound(

@@ -10,6 +10,8 @@ import pytest
 from dmfbench.analysis.transfer_metrics import (
     area,
     time_to,
+    time_to_threshold,
+    time_to_threshold_markdown,
     transfer_metrics,
     transfer_metrics_markdown,
 )
@@ -59,3 +61,18 @@ def test_without_checkpoint_0_no_jumpstart_is_claimed() -> None:
     metrics = transfer_metrics(_frame(curves, steps))
     assert math.isnan(metrics.iloc[0].jumpstart_diff)
     assert "no checkpoint 0" in transfer_metrics_markdown(metrics)
+
+
+def test_each_seeds_time_to_threshold_ignores_the_start_and_names_a_fall_back() -> None:
+    """Checkpoint 0 (the start) never counts as reaching a threshold; a seed that reaches 0.8
+    and falls back shows both; one that never reaches it says so."""
+    steps = [0, 10_000, 20_000, 30_000]
+    curves = {("ddpg-her-mgr", 0): [0.9, 0.4, 0.84, 0.5],
+              ("ddpg-her-mgr", 1): [0.0, 0.1, 0.6, 0.7]}
+    times = time_to_threshold(_frame(curves, steps))
+    first, second = times.iloc[0], times.iloc[1]
+    assert (first.to50, first.to80, first.best, first.best_steps) == (20_000, 20_000, 0.84, 20_000)
+    assert (first.last, first.last_steps) == (0.5, 30_000)
+    assert second.to50 == 20_000 and math.isinf(second.to80) and second.best == 0.7
+    text = time_to_threshold_markdown(times)
+    assert "| env-1 | ddpg-her-mgr | 1 | 20k | not within | 0.70 (30k) | 0.70 (30k) |" in text

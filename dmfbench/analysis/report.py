@@ -38,7 +38,13 @@ from dmfbench.analysis.stats import (
     probability_of_improvement,
     stratified_iqm_ci,
 )
-from dmfbench.analysis.transfer_metrics import THRESHOLDS, transfer_metrics, transfer_metrics_markdown
+from dmfbench.analysis.transfer_metrics import (
+    THRESHOLDS,
+    time_to_threshold,
+    time_to_threshold_markdown,
+    transfer_metrics,
+    transfer_metrics_markdown,
+)
 from dmfbench.analysis.verdicts import (
     CONTRADICTED,
     NO_DATA,
@@ -492,6 +498,9 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     write("transfer_metrics.csv", metrics.to_csv(index=False, float_format=_float_text))
     metrics_md = transfer_metrics_markdown(metrics)
     write("transfer_metrics.md", metrics_md)
+    times = time_to_threshold(shown)
+    write("time_to_threshold.csv", times.to_csv(index=False, float_format=_float_text))
+    write("time_to_threshold.md", time_to_threshold_markdown(times))
     budget_line = "; ".join(sorted({str(b) for b in budgets.values()}))
     caption = f"profile {profile}, {seeds_text([int(s) for s in frame.seed.unique()])}\n" \
         f"{budget_line}"
@@ -610,6 +619,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"each of {' and '.join(f'{t:g}' for t in THRESHOLDS)} success, and by when (median). "
         "Differences carry 95% intervals and one-sided permutation p (arm above scratch).", "",
         metrics_md,
+        "Each seed's own time to those thresholds, its best and its last success, every arm "
+        "(scratch too): `time_to_threshold.md`.", "",
         "## Curves", "", *figure_links("curves"),
         "## Compute", "", compute_markdown(compute),
     ]

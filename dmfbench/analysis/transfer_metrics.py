@@ -27,7 +27,7 @@ import pandas as pd
 from dmfbench.analysis.comparisons import scratch_for
 from dmfbench.analysis.display import fmt, md_text, method_order, p_text, steps_text
 from dmfbench.analysis.stats import SEED, compare
-from dmfbench.envs import task_title
+from dmfbench.envs import suite_order, task_title
 
 # Success rates a "time to threshold" is read at: the paper's and Table I's working range.
 THRESHOLDS = (0.5, 0.8)
@@ -167,4 +167,49 @@ def transfer_metrics_markdown(metrics: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
-__all__ = ["THRESHOLDS", "area", "time_to", "transfer_metrics", "transfer_metrics_markdown"]
+def time_to_threshold(frame: pd.DataFrame) -> pd.DataFrame:
+    """One row per cell, arm and seed: the env steps of the first trained checkpoint at or
+    above each of :data:`THRESHOLDS` (inf when none is), the best success and where, the last.
+    Every arm, scratch included: a pilot of scratch runs asks exactly this (is a target
+    learnable within a budget?), and a run that reaches a threshold may fall back below it."""
+    rows: list[dict[str, Any]] = []
+    cells = sorted(frame.groupby(["task", "env"]), key=lambda c: suite_order(*map(str, c[0])))
+    for (task, env), cell in cells:
+        for arm in method_order(sorted(cell.method.unique())):
+            for seed, curve in sorted(_curves(cell, arm).items()):
+                trained = curve[curve.index > 0]
+                if trained.empty:
+                    continue
+                row: dict[str, Any] = {"task": task, "env": env, "arm": arm, "seed": seed}
+                for threshold in THRESHOLDS:
+                    row[f"to{threshold * 100:.0f}"] = time_to(trained, threshold)
+                best = trained.idxmax()  # the first checkpoint of the highest success
+                row.update({"best": float(trained[best]), "best_steps": int(best),
+                            "last": float(trained.iloc[-1]), "last_steps": int(trained.index[-1])})
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def time_to_threshold_markdown(times: pd.DataFrame) -> str:
+    """:func:`time_to_threshold` as one Markdown table per task."""
+    if not len(times):
+        return "(no trained checkpoints)\n"
+    out = []
+    for task, rows in times.groupby("task", sort=False):
+        out += [f"**{task_title(task)}**", "",
+                "| cell | arm | seed | " + " | ".join(f"first reaches {t:g}" for t in THRESHOLDS)
+                + " | best (at) | last (at) |",
+                "|---|---|---|" + "---|" * len(THRESHOLDS) + "---|---|"]
+        for row in rows.itertuples(index=False):
+            reached = [getattr(row, f"to{t * 100:.0f}") for t in THRESHOLDS]
+            out.append(f"| {row.env} | {md_text(row.arm)} | {row.seed} | "
+                       + " | ".join(steps_text(int(r)) if np.isfinite(r) else "not within"
+                                    for r in reached)
+                       + f" | {fmt(row.best, 2)} ({steps_text(row.best_steps)}) | "
+                       f"{fmt(row.last, 2)} ({steps_text(row.last_steps)}) |")
+        out.append("")
+    return "\n".join(out)
+
+
+__all__ = ["THRESHOLDS", "area", "time_to", "time_to_threshold", "time_to_threshold_markdown",
+           "transfer_metrics", "transfer_metrics_markdown"]

@@ -47,7 +47,8 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
     zero_shot = zero_shot_means(results) if results is not None else {}
     rows: list[dict[str, Any]] = [
             {"task": v.task, "name": v.name, "role": v.role, "object": v.object.shape,
-             "object_mass": v.object.mass, "surface": v.surface.name, "surface_friction": v.surface.friction,
+             "object_mass": v.object.mass, "surface": v.surface.name,
+             "surface_friction": v.surface.friction,
              "object_friction": v.object.friction,
              "table_contact_friction": v.table_contact_friction,
              "obstacles": len(v.obstacles), "gym_id": v.gym_id, "description": v.description,
@@ -65,8 +66,8 @@ def envs_list(task: Annotated[str | None, _choice("--task", "-t", names=TASK_SPE
         table.add_column(col, overflow="fold")
     for r in rows:
         _add_row(table, f"{r['task']}/{r['name']}", r["role"], r["object"],
-                 f"{r['object_mass']:g}", f"{r['object_friction']:g}", r["surface"], f"{r['table_contact_friction']:g}",
-                 r["obstacles"])
+                 f"{r['object_mass']:g}", f"{r['object_friction']:g}", r["surface"],
+                 f"{r['table_contact_friction']:g}", r["obstacles"])
     console.print(table)
     if results is not None:
         _print_zero_shot(rows, results)
