@@ -17,7 +17,7 @@ ROOT = Path(__file__).parent.parent / "results"
 # transfer from the best primitive, and the pilots (one budget a folder).
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick",
            "fair-chance": "quick", "fusion-vs-tl": "quick", "shift-pilot": "quick",
-           "slide-pilot": "quick", "slide-screen": "quick"}
+           "shift-pilot-300k": "quick", "slide-pilot": "quick", "slide-screen": "quick"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",
