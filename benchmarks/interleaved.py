@@ -25,6 +25,7 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -36,16 +37,27 @@ import throughput  # found through the path above: benchmarks/ is not a package
 PLAIN = "plain SB3 DDPG+HER"
 
 
-def build_paths(profile: str, methods: list[str], sbx: bool) -> dict[str, tuple[Any, Any, Any]]:
-    """Every path's (model, config, callback), warmed up, in the table's order."""
+LEARNERS = ("default", "eager", "compiled", "jax")
+
+
+def build_paths(profile: str, methods: list[str], sbx: bool,
+                learners: Sequence[str] = ("default", "eager")
+                ) -> dict[str, tuple[Any, Any, Any]]:
+    """Every path's (model, config, callback), warmed up, in the table's order: plain SB3, SBX
+    when asked, then each method with each of ``learners`` (``default`` is what
+    ``learner=auto`` picks)."""
     paths = {PLAIN: throughput.build_plain_sb3(profile)}
     if sbx:
         paths["SBX DDPG+HER"] = throughput.build_sbx(profile)
     for method in methods:
-        model, config, callback = throughput.build_dmfbench(profile, method)
-        paths[f"dmfbench {method} ({throughput.learner_of(model)})"] = (model, config, callback)
-        paths[f"dmfbench {method}, learner=eager"] = throughput.build_dmfbench(
-            profile, method, {"learner": "eager"})
+        for learner in learners:
+            if learner == "default":
+                model, config, callback = throughput.build_dmfbench(profile, method)
+                name = f"dmfbench {method} ({throughput.learner_of(model)})"
+                paths[name] = (model, config, callback)
+            else:
+                paths[f"dmfbench {method}, learner={learner}"] = throughput.build_dmfbench(
+                    profile, method, {"learner": learner})
     for model, config, callback in paths.values():
         throughput.warm_up(model, config, callback)
     return paths
@@ -106,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
                              f"(from {', '.join(throughput.METHODS)}; default ddpg-her)")
     parser.add_argument("--rounds", type=int, default=40, help="turns of every path")
     parser.add_argument("--cycles", type=int, default=1, help="training cycles a turn")
+    parser.add_argument("--learners", default="default,eager", metavar="LIST",
+                        help="each method's learners (from " + ", ".join(LEARNERS) +
+                             "; default: default,eager; default is what learner=auto picks)")
     parser.add_argument("--sbx", action="store_true",
                         help="SBX's DDPG + HER too (this interpreter needs sbx-rl)")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
@@ -114,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     if not methods or any(m not in throughput.METHODS for m in methods):
         parser.error(f"--methods {args.methods!r}: valid methods are "
                      f"{', '.join(throughput.METHODS)}")
+    learners = [name.strip() for name in args.learners.split(",") if name.strip()]
+    if not learners or any(name not in LEARNERS for name in learners):
+        parser.error(f"--learners {args.learners!r}: valid learners are {', '.join(LEARNERS)}")
     if args.rounds < 2 or args.cycles < 1:
         parser.error(f"--rounds {args.rounds} --cycles {args.cycles}: need at least 2 rounds "
                      "of at least 1 cycle")
@@ -125,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                          "interpreter that has it (docs/PERFORMANCE.md: its venv)")
     core = throughput.pin_to_one_core()
     started = time.perf_counter()
-    turns = interleave(build_paths(args.profile, methods, args.sbx), args.rounds, args.cycles)
+    turns = interleave(build_paths(args.profile, methods, args.sbx, learners), args.rounds, args.cycles)
     info = throughput.versions()
     where = f"pinned to core {core}" if core is not None else "not pinned (no affinity here)"
     lines = [f"### {args.profile} profile, interleaved, "

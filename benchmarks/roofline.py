@@ -124,7 +124,7 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     # The GEMMs as the eager update runs them (a compiled graph runs the same ones).
     shapes = record_gemms(lambda: model.gradient_step(batch))
     if config.learner == "compiled":
-        from dmfbench.rl.training import compile_cache
+        from dmfbench.rl.learners import compile_cache
 
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()

@@ -199,15 +199,10 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
 
     import dmfbench  # noqa: F401
     from dmfbench.rl.config import apply_overrides
+    from dmfbench.rl.learners import compile_cache, resolve_learner
     from dmfbench.rl.methods import parse_method
     from dmfbench.rl.normalize import NormalizerCallback
-    from dmfbench.rl.training import (
-        build_model,
-        compile_cache,
-        make_env,
-        resolve_learner,
-        untrained_primitives,
-    )
+    from dmfbench.rl.training import build_model, make_env, untrained_primitives
 
     torch.set_num_threads(1)
     config = apply_overrides(_settings(profile), overrides or {})
@@ -222,6 +217,8 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
     if learner == "compiled":  # as trainer.train_run does
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()
+    elif learner == "jax":
+        model.use_jax_update()
     return model, config, NormalizerCallback()
 
 
@@ -235,6 +232,8 @@ def measure_dmfbench(profile: str, steps: int, method: str,
 
 def learner_of(model: Any) -> str:
     """Which learner a dmfbench model updates with (``use_compiled_update`` sets it)."""
+    if getattr(model, "jax_update", None) is not None:
+        return "jax"
     return "compiled" if getattr(model, "compiled_update", None) is not None else "eager"
 
 

@@ -11,15 +11,10 @@ import pytest
 import torch
 
 from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.learners import COMPILE_FROM_ENV_STEPS, resolve_learner
 from dmfbench.rl.methods import parse_method
 from dmfbench.rl.normalize import NormalizerCallback
-from dmfbench.rl.training import (
-    COMPILE_FROM_ENV_STEPS,
-    build_model,
-    make_env,
-    resolve_learner,
-    untrained_primitives,
-)
+from dmfbench.rl.training import build_model, make_env, untrained_primitives
 
 from .conftest import TINY
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import random
@@ -65,8 +66,11 @@ def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Pa
     # optimiser) must survive a kill too.
     ("ddpg-her-mgr", ("algo=td3",)), ("ddpg-her", ("algo=sac",)),
     # The compiled learner updates the optimisers' own state in place: a resume continues it.
-    ("ddpg-her-mgr", ("learner=compiled",))],
-    ids=["ddpg-her-mgr", "dmf2", "td3", "sac", "compiled"])
+    ("ddpg-her-mgr", ("learner=compiled",)),
+    # So does the JAX learner, which writes each cycle's weights and Adam state back.
+    pytest.param("ddpg-her-mgr", ("learner=jax",), marks=pytest.mark.skipif(
+        importlib.util.find_spec("jax") is None, reason="learner=jax needs the jax extra"))],
+    ids=["ddpg-her-mgr", "dmf2", "td3", "sac", "compiled", "jax"])
 def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[str, ...],
                                                   library: Path, tmp_path: Path) -> None:
     reference = _job(library, method, tmp_path / "reference", options=options)

@@ -43,19 +43,13 @@ from dmfbench.experiments.spec import RunSpec
 from dmfbench.rl.algorithms import get_algorithm
 from dmfbench.rl.config import TrainConfig
 from dmfbench.rl.errors import TrainingDiverged
+from dmfbench.rl.learners import compile_cache, resolve_device, resolve_learner
 from dmfbench.rl.methods import Method
 from dmfbench.rl.mgr import MGRWrapper
 from dmfbench.rl.models import save_policy
 from dmfbench.rl.normalize import NormalizerCallback
 from dmfbench.rl.snapshot import POINTER, load_snapshot, read_pointer, save_snapshot
-from dmfbench.rl.training import (
-    build_model,
-    compile_cache,
-    evaluate,
-    make_env,
-    resolve_device,
-    resolve_learner,
-)
+from dmfbench.rl.training import build_model, evaluate, make_env
 from dmfbench.safe_io import append_text, atomic_write_text, make_dir, open_no_follow
 
 
@@ -252,9 +246,12 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
     assert isinstance(eval_env, MGRWrapper)
     model = build_model(method, config, env, run.seed, primitive_dirs, device)
-    if resolve_learner(config, device) == "compiled":
+    learner = resolve_learner(config, device)
+    if learner == "compiled":
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
         model.use_compiled_update()  # type: ignore[attr-defined]
+    elif learner == "jax":
+        model.use_jax_update()  # type: ignore[attr-defined]
     total = config.checkpoint_steps()[-1]
     callbacks: list[BaseCallback] = [NormalizerCallback()]
     if on_progress is not None:

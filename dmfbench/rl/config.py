@@ -148,8 +148,10 @@ class TrainConfig:
     torch_threads: int = _in("compute", 1)
     # How DDPG's update runs: ``eager`` (the reference: SB3's modules and optimisers, op by op),
     # ``compiled`` (the same update as one torch.compile graph on the same tensors; equal up to
-    # float rounding) or ``auto`` (compiled for a DDPG run long enough to repay the compile, on
-    # a CPU with a C compiler; eager otherwise). docs/PERFORMANCE.md has what each costs.
+    # float rounding), ``jax`` (a cycle's updates as one JAX scan, written back to the same
+    # tensors; the optional ``jax`` extra) or ``auto`` (compiled for a DDPG run long enough to
+    # repay the compile, on a CPU with a C compiler; eager otherwise). docs/PERFORMANCE.md has
+    # what each costs.
     learner: str = _in("compute", "auto", added_later=True)
 
     def checkpoint_steps(self) -> list[int]:
@@ -308,7 +310,7 @@ _CHOICES = {
     "tl_transfer": ("all", "actor", "critic"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
-    "learner": ("auto", "eager", "compiled"),
+    "learner": ("auto", "eager", "compiled", "jax"),
 }
 _FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
 _POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_steps", "batch_size", "buffer_size",

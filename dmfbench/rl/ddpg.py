@@ -48,6 +48,8 @@ class HerDDPG(DDPG):
         self.critic_warmup = int(critic_warmup)
         # Set by use_compiled_update: the same update as one compiled graph (learner=compiled).
         self.compiled_update: Any = None
+        # Set by use_jax_update: a cycle's updates as one JAX scan (learner=jax).
+        self.jax_update: Any = None
         super().__init__(*args, **kwargs)
 
     def use_compiled_update(self) -> None:
@@ -55,6 +57,13 @@ class HerDDPG(DDPG):
         (:mod:`dmfbench.rl.compiled_update`); the eager path stays the reference."""
 
         self.compiled_update = CompiledUpdate(self)
+
+    def use_jax_update(self) -> None:
+        """Run every later cycle's updates as one JAX ``lax.scan`` on copies of the same
+        tensors, written back after each cycle (:mod:`dmfbench.rl.jax_update`)."""
+        from dmfbench.rl.jax_update import JaxCycleUpdate  # jax is an optional extra
+
+        self.jax_update = JaxCycleUpdate(self)
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -94,6 +103,10 @@ class HerDDPG(DDPG):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
+        if self.jax_update is not None and not self.holds_actor and \
+                isinstance(self.replay_buffer, HerBuffer) and self._vec_normalize_env is None:
+            self._jax_cycle(gradient_steps, batch_size)
+            return
         for replay_data, features in self._cycle_batches(gradient_steps, batch_size):
             self._n_updates += 1
             critic_loss, actor_loss = self.gradient_step(replay_data, features)
@@ -108,6 +121,24 @@ class HerDDPG(DDPG):
         if actor_losses:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def _jax_cycle(self, gradient_steps: int, batch_size: int) -> None:
+        """The cycle's updates in one JAX scan on the cycle's batches (``learner=jax``; its
+        targets update once, after the cycle, as ``target_update=cycle`` asks)."""
+        assert isinstance(self.replay_buffer, HerBuffer)
+        stacked = self.replay_buffer.sample_batches(batch_size, gradient_steps)
+        critic_losses, actor_losses = self.jax_update(
+            _BatchFeatures.of(self, stacked), stacked, gradient_steps)
+        bad = np.flatnonzero(~np.isfinite(critic_losses))
+        if bad.size:
+            update = self._n_updates + int(bad[0]) + 1
+            raise TrainingDiverged(f"critic loss is {critic_losses[bad[0]]} at env step "
+                                   f"{self.num_timesteps} (update {update})")
+        self._n_updates += gradient_steps
+        self._update_targets()
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
 
     def _cycle_batches(self, gradient_steps: int, batch_size: int
                        ) -> Iterator[tuple[DictReplayBufferSamples, _BatchFeatures | None]]:

@@ -7,8 +7,6 @@ checkpoint, wall time), ``checkpoints.csv`` (one row per checkpoint), the final 
 
 from __future__ import annotations
 
-import os
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +14,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
 
@@ -37,49 +34,6 @@ from dmfbench.rl.models import load_state, save_policy
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
 EVAL_SEED_BASE = 10_000
-
-
-def resolve_device(name: str) -> str:
-    """``auto`` is ``cuda`` when a GPU is present, else ``cpu``."""
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device=cuda: no CUDA GPU is available; use auto or cpu")
-    return name
-
-
-# A DDPG run shorter than this trains eagerly under learner=auto: compiling the update costs
-# 5-30 s per process (warm or cold inductor cache, docs/PERFORMANCE.md) and saves ~0.6 ms an env
-# step, so a run of fewer env steps would not repay it (the smoke profile and the tests).
-COMPILE_FROM_ENV_STEPS = 50_000
-
-
-def resolve_learner(config: TrainConfig, device: str) -> str:
-    """``eager`` or ``compiled``: what ``config.learner`` means for this run here. ``compiled``
-    needs DDPG on the CPU and a C compiler (inductor builds its kernels with it); ``auto`` takes
-    it when those hold and the run is at least :data:`COMPILE_FROM_ENV_STEPS` long."""
-    if config.learner == "eager":
-        return "eager"
-    possible = config.algo == "ddpg" and device == "cpu"
-    compiler = any(shutil.which(cc) for cc in ("g++", "c++", "clang++"))
-    if config.learner == "compiled":
-        if not possible:
-            raise ValueError(f"learner=compiled runs DDPG on the CPU (here algo={config.algo}, "
-                             f"device {device}); use learner=eager or auto")
-        if not compiler:
-            raise ValueError("learner=compiled needs a C++ compiler (g++ or clang++) to build its "
-                             "kernels; install one or use learner=eager")
-        return "compiled"
-    long_enough = config.checkpoint_steps()[-1] >= COMPILE_FROM_ENV_STEPS
-    return "compiled" if possible and compiler and long_enough else "eager"
-
-
-def compile_cache() -> Path:
-    """Where inductor keeps compiled kernels between processes (``$DMFBENCH_CACHE/inductor``,
-    default ``~/.cache/dmfbench/inductor``), so a machine compiles each update graph once."""
-
-    root = Path(os.environ.get("DMFBENCH_CACHE", Path.home() / ".cache" / "dmfbench"))
-    return root / "inductor"
 
 
 def make_env(task: str, env_name: str, config: TrainConfig, *, mgr: bool,

@@ -1,0 +1,74 @@
+"""Which learner and device a run trains with: what ``learner`` and ``device`` in a config mean
+on this machine. DDPG's update runs ``eager`` (SB3's modules and optimisers, op by op: the
+reference), ``compiled`` (:mod:`dmfbench.rl.compiled_update`, one ``torch.compile`` graph an
+update) or ``jax`` (:mod:`dmfbench.rl.jax_update`, one JAX scan a training cycle). Light on
+imports, so that a run's inputs can be checked before anything trains."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import shutil
+from pathlib import Path
+
+import torch
+
+from dmfbench.rl.config import TrainConfig
+
+# A DDPG run shorter than this trains eagerly under learner=auto: compiling the update costs
+# 5-30 s per process (warm or cold inductor cache, docs/PERFORMANCE.md) and saves ~0.6 ms an env
+# step, so a run of fewer env steps would not repay it (the smoke profile and the tests).
+COMPILE_FROM_ENV_STEPS = 50_000
+
+
+def resolve_device(name: str) -> str:
+    """``auto`` is ``cuda`` when a GPU is present, else ``cpu``."""
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device=cuda: no CUDA GPU is available; use auto or cpu")
+    return name
+
+
+def jax_available() -> bool:
+    """Whether ``jax`` can be imported (the optional ``jax`` extra)."""
+    return importlib.util.find_spec("jax") is not None
+
+
+def resolve_learner(config: TrainConfig, device: str) -> str:
+    """``eager``, ``compiled`` or ``jax``: what ``config.learner`` means for this run here.
+    ``compiled`` needs DDPG on the CPU and a C compiler (inductor builds its kernels with it);
+    ``auto`` takes it when those hold and the run is at least :data:`COMPILE_FROM_ENV_STEPS`
+    long. ``jax`` (only when asked for) needs DDPG on the CPU, the target networks updated once a
+    cycle (then they are constant inside it) and the ``jax`` extra installed."""
+    if config.learner == "eager":
+        return "eager"
+    possible = config.algo == "ddpg" and device == "cpu"
+    if config.learner == "jax":
+        if not possible or config.target_update != "cycle":
+            raise ValueError(f"learner=jax runs DDPG on the CPU with target_update=cycle (here "
+                             f"algo={config.algo}, target_update={config.target_update}, device "
+                             f"{device}); use learner=eager or auto")
+        if not jax_available():
+            raise ValueError("learner=jax needs JAX: pip install 'dmfbench[jax]' (or use "
+                             "learner=auto)")
+        return "jax"
+    compiler = any(shutil.which(cc) for cc in ("g++", "c++", "clang++"))
+    if config.learner == "compiled":
+        if not possible:
+            raise ValueError(f"learner=compiled runs DDPG on the CPU (here algo={config.algo}, "
+                             f"device {device}); use learner=eager or auto")
+        if not compiler:
+            raise ValueError("learner=compiled needs a C++ compiler (g++ or clang++) to build its "
+                             "kernels; install one or use learner=eager")
+        return "compiled"
+    long_enough = config.checkpoint_steps()[-1] >= COMPILE_FROM_ENV_STEPS
+    return "compiled" if possible and compiler and long_enough else "eager"
+
+
+def compile_cache() -> Path:
+    """Where inductor keeps compiled kernels between processes (``$DMFBENCH_CACHE/inductor``,
+    default ``~/.cache/dmfbench/inductor``), so a machine compiles each update graph once."""
+
+    root = Path(os.environ.get("DMFBENCH_CACHE", Path.home() / ".cache" / "dmfbench"))
+    return root / "inductor"

@@ -1,0 +1,115 @@
+"""The JAX learner computes the eager updates: after a cycle of updates on stacked batches, every
+weight and every Adam moment equals what the eager path holds after the same updates on the same
+batches within float rounding, and the optimisers' step counters agree; two runs of one seed
+train the same weights; it refuses what it does not implement, before a run starts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from dmfbench.rl.buffers import split_batches
+from dmfbench.rl.config import apply_overrides, get_profile
+from dmfbench.rl.ddpg import _BatchFeatures
+from dmfbench.rl.learners import resolve_learner
+from dmfbench.rl.methods import parse_method
+from dmfbench.rl.normalize import NormalizerCallback
+from dmfbench.rl.training import build_model, make_env
+
+from .conftest import TINY
+
+pytest.importorskip("jax", reason="learner=jax needs the jax extra (in the README's test line)")
+
+# Max |jax - eager| over every weight after UPDATES updates. Measured 1.5e-8 for 2x64 networks
+# (weights up to ~0.3, Adam steps of ~1e-3): rounding, far below one update's change.
+TOLERANCE = 2e-6
+UPDATES = 6
+CONFIG = [*TINY, "net_arch=64,64", "batch_size=64", "target_update=cycle"]
+
+
+def _model(options: list[str], learn: int = 300):
+    config = apply_overrides(get_profile("smoke"), [*CONFIG, *options])
+    env = make_env("push", "p1", config, mgr=True, noise_std=0.0, seed=0)
+    model = build_model(parse_method("ddpg-her-mgr"), config, env, 0, [])
+    model.learn(learn, callback=NormalizerCallback())
+    return model
+
+
+def _steps(model) -> float:
+    return float(next(iter(model.critic.optimizer.state_dict()["state"].values()))["step"])
+
+
+def _weights(model) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in model.policy.parameters()]
+
+
+@pytest.mark.parametrize("options", [[], ["action_l2=1", "clip_return=false"]],
+                         ids=["quick-recipe", "action-penalty"])
+def test_a_jax_cycle_equals_the_eager_updates_within_rounding(options: list[str]) -> None:
+    eager, jax_model = _model(options), _model(options)
+    start = _weights(eager)
+    assert all(torch.equal(a, b) for a, b in zip(start, _weights(jax_model)))  # the same start
+    stacked = eager.replay_buffer.sample_batches(64, UPDATES)
+    steps_before = _steps(eager)
+    eager_losses = []
+    for batch, features in zip(split_batches(stacked, UPDATES),
+                               _BatchFeatures.of(eager, stacked).split(UPDATES)):
+        eager._n_updates += 1
+        eager_losses.append(eager.gradient_step(batch, features))
+    jax_model.use_jax_update()
+    critic_losses, actor_losses = jax_model.jax_update(
+        _BatchFeatures.of(jax_model, stacked), stacked, UPDATES)
+    assert critic_losses.tolist() == pytest.approx([c for c, _ in eager_losses], rel=1e-4)
+    assert actor_losses.tolist() == pytest.approx([a for _, a in eager_losses], rel=1e-4)
+    worst = max((a - b).abs().max().item()
+                for a, b in zip(eager.policy.parameters(), jax_model.policy.parameters()))
+    assert worst <= TOLERANCE
+    moved = max((a - b).abs().max().item() for a, b in zip(eager.policy.parameters(), start))
+    assert moved > 100 * worst, "the updates changed the weights far beyond the rounding"
+    for optimizer in ("actor", "critic"):
+        ours = getattr(jax_model, optimizer).optimizer.state_dict()["state"]
+        theirs = getattr(eager, optimizer).optimizer.state_dict()["state"]
+        assert ours.keys() == theirs.keys()
+        for key in ours:
+            assert float(ours[key]["step"]) == float(theirs[key]["step"]) == \
+                steps_before + UPDATES
+            for moment in ("exp_avg", "exp_avg_sq"):
+                assert torch.allclose(ours[key][moment], theirs[key][moment], atol=1e-6)
+    # An eager update after the cycle continues from the state the cycle wrote back.
+    batch = eager.replay_buffer.sample(64)
+    eager._n_updates += 1
+    jax_model._n_updates += 1
+    assert jax_model.jax_update is not None
+    jax_model.jax_update = None
+    assert jax_model.gradient_step(batch)[0] == pytest.approx(eager.gradient_step(batch)[0],
+                                                              rel=1e-4)
+
+
+@pytest.mark.slow
+def test_one_seed_trains_the_same_weights_twice() -> None:
+    def trained():
+        model = _model([], learn=0)
+        model.use_jax_update()
+        model.learn(600, callback=NormalizerCallback())
+        assert model._n_updates > 0
+        return _weights(model)
+
+    a, b = trained(), trained()
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+def test_learner_jax_refuses_what_it_does_not_implement(tmp_path: Path) -> None:
+    from dmfbench.experiments.spec import make_spec
+
+    smoke = get_profile("smoke")
+    with pytest.raises(ValueError, match="learner=jax runs DDPG"):
+        resolve_learner(apply_overrides(smoke, ["learner=jax", "algo=td3"]), "cpu")
+    with pytest.raises(ValueError, match="target_update=cycle"):
+        resolve_learner(apply_overrides(smoke, ["learner=jax", "target_update=step"]), "cpu")
+    with pytest.raises(ValueError, match="fuses primitives"):
+        make_spec("dmf2-mgr", "push", "env-1", 0, "smoke", ["learner=jax"])
+    assert resolve_learner(apply_overrides(smoke, ["learner=jax"]), "cpu") == "jax"
+    assert make_spec("tl-mgr", "push", "env-1", 0, "smoke", ["learner=jax"]).config.learner \
+        == "jax"
