@@ -35,3 +35,32 @@ def test_predict_equals_sb3s(method: str, tmp_path: Path) -> None:
             theirs, _ = BasePolicy.predict(policy, obs, deterministic=deterministic)
             assert ours.shape == theirs.shape and ours.dtype == theirs.dtype
             assert np.array_equal(ours, theirs)
+
+
+def test_storing_a_transition_keeps_sb3s_values() -> None:
+    """``HerDDPG._store_transition`` (copies in place of a deepcopy) fills the replay buffer
+    with the very values SB3's own does, terminal observations of finished episodes included,
+    and training on it gives the same weights."""
+    import torch
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    config = apply_overrides(get_profile("smoke"), TINY)
+
+    def trained(sb3s: bool):
+        model = build_model(parse_method("ddpg-her-mgr"), config, make_env(
+            "push", "env-1", config, mgr=True, noise_std=0.0, seed=0), 0, [])
+        if sb3s:
+            model._store_transition = OffPolicyAlgorithm._store_transition.__get__(model)
+        model.learn(260, callback=NormalizerCallback())
+        return model
+
+    ours, theirs = trained(False), trained(True)
+    a, b = ours.replay_buffer, theirs.replay_buffer
+    assert a.pos == b.pos > 0
+    for store in ("observations", "next_observations"):
+        for key in getattr(a, store):
+            assert np.array_equal(getattr(a, store)[key], getattr(b, store)[key]), (store, key)
+    for field in ("actions", "rewards", "dones", "timeouts"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    assert all(torch.equal(x, y) for x, y in zip(ours.policy.parameters(),
+                                                 theirs.policy.parameters()))

@@ -77,6 +77,29 @@ class HerDDPG(DDPG):
                 action = self.policy.unscale_action(buffer_action)
         return action, buffer_action
 
+    def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray,
+                          new_obs: Any, reward: np.ndarray, dones: np.ndarray,
+                          infos: list[dict[str, Any]]) -> None:
+        """SB3's ``_store_transition`` for a dict observation of arrays without a VecNormalize,
+        with a copy of each array in place of its ``deepcopy`` of the dict (which walks the
+        arrays' attributes: ~0.1 ms an env step); the same values stored
+        (``tests/test_fast_paths.py``). Anything else goes to SB3's own."""
+        if self._vec_normalize_env is not None or not isinstance(new_obs, dict) or \
+                not all(isinstance(v, np.ndarray) for v in new_obs.values()):
+            super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+            return
+        self._last_original_obs = self._last_obs
+        next_obs = {key: value.copy() for key, value in new_obs.items()}
+        # As in SB3: the VecEnv has reset a finished env, so its terminal observation is the
+        # transition's next one.
+        for i, done in enumerate(dones):
+            terminal = infos[i].get("terminal_observation") if done else None
+            if terminal is not None:
+                for key in next_obs:
+                    next_obs[key][i] = terminal[key]
+        replay_buffer.add(self._last_original_obs, next_obs, buffer_action, reward, dones, infos)
+        self._last_obs = new_obs
+
     def set_random_seed(self, seed: int | None = None) -> None:
         """Seed SB3's generators and the random-action draw."""
         super().set_random_seed(seed)

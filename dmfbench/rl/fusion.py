@@ -247,13 +247,31 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
                 torch.as_tensor(inputs, device=device)
             if normalizer is not None:
                 features = normalizer(features)
-            actions = actor.mu(features)
+            actions = _run_mlp(actor.mu, features)
         shape = self.action_space.shape or ()
         out = actions.cpu().numpy().reshape((-1, *shape))
         assert isinstance(self.action_space, spaces.Box)
         out = self.unscale_action(out) if self.squash_output else \
             np.clip(out, self.action_space.low, self.action_space.high)
         return (out if vectorized else out.squeeze(axis=0)), None
+
+
+def _run_mlp(mlp: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``mlp(x)`` for a Sequential of Linear, ReLU and Tanh layers, calling the same kernels
+    without ``nn.Module.__call__`` (its hook checks cost more than these small products at one
+    row: ~0.05 ms an env step); the same bits. Any other module is called as usual."""
+    if not isinstance(mlp, nn.Sequential):
+        return mlp(x)
+    for layer in mlp:
+        if type(layer) is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif type(layer) is nn.ReLU:
+            x = torch.relu(x)
+        elif type(layer) is nn.Tanh:
+            x = torch.tanh(x)
+        else:
+            x = layer(x)
+    return x
 
 
 class GoalSACPolicy(_GoalPolicy, SACPolicy):
