@@ -37,9 +37,6 @@ import throughput  # found through the path above: benchmarks/ is not a package
 PLAIN = "plain SB3 DDPG+HER"
 
 
-LEARNERS = ("default", "eager", "compiled", "jax")
-
-
 def build_paths(profile: str, methods: list[str], sbx: bool,
                 learners: Sequence[str] = ("default", "eager")
                 ) -> dict[str, tuple[Any, Any, Any]]:
@@ -49,15 +46,14 @@ def build_paths(profile: str, methods: list[str], sbx: bool,
     paths = {PLAIN: throughput.build_plain_sb3(profile)}
     if sbx:
         paths["SBX DDPG+HER"] = throughput.build_sbx(profile)
-    for method in methods:
-        for learner in learners:
-            if learner == "default":
-                model, config, callback = throughput.build_dmfbench(profile, method)
-                name = f"dmfbench {method} ({throughput.learner_of(model)})"
-                paths[name] = (model, config, callback)
-            else:
-                paths[f"dmfbench {method}, learner={learner}"] = throughput.build_dmfbench(
-                    profile, method, {"learner": learner})
+    for method, learner in throughput.method_learners(methods, list(learners)):
+        if learner == "default":
+            model, config, callback = throughput.build_dmfbench(profile, method)
+            name = f"dmfbench {method} ({throughput.learner_of(model)})"
+            paths[name] = (model, config, callback)
+        else:
+            paths[f"dmfbench {method}, learner={learner}"] = throughput.build_dmfbench(
+                profile, method, {"learner": learner})
     for model, config, callback in paths.values():
         throughput.warm_up(model, config, callback)
     return paths
@@ -119,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=40, help="turns of every path")
     parser.add_argument("--cycles", type=int, default=1, help="training cycles a turn")
     parser.add_argument("--learners", default="default,eager", metavar="LIST",
-                        help="each method's learners (from " + ", ".join(LEARNERS) +
-                             "; default: default,eager; default is what learner=auto picks)")
+                        help="each method's learners (from " + ", ".join(throughput.LEARNERS) +
+                             "; default: default,eager; default is what learner=auto picks; "
+                             "jax only for the methods without DMF)")
     parser.add_argument("--sbx", action="store_true",
                         help="SBX's DDPG + HER too (this interpreter needs sbx-rl)")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
@@ -129,9 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     if not methods or any(m not in throughput.METHODS for m in methods):
         parser.error(f"--methods {args.methods!r}: valid methods are "
                      f"{', '.join(throughput.METHODS)}")
-    learners = [name.strip() for name in args.learners.split(",") if name.strip()]
-    if not learners or any(name not in LEARNERS for name in learners):
-        parser.error(f"--learners {args.learners!r}: valid learners are {', '.join(LEARNERS)}")
+    learners = throughput.parse_learners(args.learners, parser)
     if args.rounds < 2 or args.cycles < 1:
         parser.error(f"--rounds {args.rounds} --cycles {args.cycles}: need at least 2 rounds "
                      "of at least 1 cycle")

@@ -130,10 +130,25 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
         model.use_compiled_update()
         model.gradient_step(batch)  # compiles
     times = []
-    for _ in range(updates):
-        start = time.perf_counter()
-        model.gradient_step(batch)
-        times.append(time.perf_counter() - start)
+    if config.learner == "jax":
+        # A cycle's updates run as one scan: time whole cycles (their copies to and from the
+        # torch tensors included) on a fixed cycle of batches, and divide.
+        from dmfbench.rl.ddpg import _BatchFeatures
+
+        model.use_jax_update()
+        n = config.updates_per_cycle
+        stacked = model.replay_buffer.sample_batches(config.batch_size, n)
+        features = _BatchFeatures.of(model, stacked)
+        model.jax_update(features, stacked, n)  # compiles
+        for _ in range(max(3, updates // n)):
+            start = time.perf_counter()
+            model.jax_update(features, stacked, n)
+            times.append((time.perf_counter() - start) / n)
+    else:
+        for _ in range(updates):
+            start = time.perf_counter()
+            model.gradient_step(batch)
+            times.append(time.perf_counter() - start)
     t_update = statistics.median(times)
     speeds = {shape: gemm_speed(shape) for shape in shapes}
     roofline_s = sum(2 * m * k * n * b * count / (max(speeds[(m, k, n, b)].values()) * 1e9)

@@ -230,6 +230,23 @@ def measure_dmfbench(profile: str, steps: int, method: str,
             "learner": learner_of(model)}
 
 
+LEARNERS = ("default", "eager", "compiled", "jax")
+
+
+def parse_learners(text: str, parser: argparse.ArgumentParser) -> list[str]:
+    """``--learners``: names from :data:`LEARNERS` (``default``: what ``learner=auto`` picks)."""
+    learners = [name.strip() for name in text.split(",") if name.strip()]
+    if not learners or any(name not in LEARNERS for name in learners):
+        parser.error(f"--learners {text!r}: valid learners are {', '.join(LEARNERS)}")
+    return learners
+
+
+def method_learners(methods: list[str], learners: list[str]) -> list[tuple[str, str]]:
+    """Every (method, learner) to time: ``jax`` runs plain MLPs, so not DMF's methods."""
+    return [(method, learner) for method in methods for learner in learners
+            if not (learner == "jax" and method.startswith("dmf"))]
+
+
 def learner_of(model: Any) -> str:
     """Which learner a dmfbench model updates with (``use_compiled_update`` sets it)."""
     if getattr(model, "jax_update", None) is not None:
@@ -349,12 +366,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="dmfbench methods to time, each with its default and its eager "
                              f"learner (default: {','.join(METHODS)}); the roofline rows follow "
                              f"({', '.join(_ROOFLINE_METHODS)} among them)")
+    parser.add_argument("--learners", default="default,eager", metavar="LIST",
+                        help="each method's learners (from " + ", ".join(LEARNERS) + "; "
+                             "default: default,eager; default is what learner=auto picks; jax "
+                             "only for the methods without DMF)")
     parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
     if not methods or unknown:
         parser.error(f"--methods {args.methods!r}: valid methods are {', '.join(METHODS)}")
+    learners = parse_learners(args.learners, parser)
     if args.sbx_only:  # the child of --sbx-python: one JSON line
         import json
 
@@ -371,10 +393,13 @@ def main(argv: list[str] | None = None) -> int:
         paths["SBX DDPG+HER"] = ("sbx", args.profile, args.steps)
     elif args.sbx_python:
         paths["SBX DDPG+HER"] = ("sbx-elsewhere", args.sbx_python, args.profile, args.steps)
-    for method in methods:
-        paths[f"dmfbench {method}"] = ("dmfbench", args.profile, args.steps, method)
-        paths[f"dmfbench {method}, learner=eager"] = ("dmfbench", args.profile, args.steps,
-                                                      method, {"learner": "eager"})
+    for method, learner in method_learners(methods, learners):
+        if learner == "default":
+            paths[f"dmfbench {method}"] = ("dmfbench", args.profile, args.steps, method)
+        else:
+            paths[f"dmfbench {method}, learner={learner}"] = (
+                "dmfbench", args.profile, args.steps, method, {"learner": learner})
+
     def measure(name: str, spec: tuple[Any, ...]) -> dict[str, Any]:
         if spec[0] == "sbx-elsewhere":
             return _sbx_elsewhere(*spec[1:])
@@ -393,10 +418,14 @@ def main(argv: list[str] | None = None) -> int:
                      if "error" not in r[name] and "error" not in r[plain_name] else float("nan")
                      for r in rounds]
               for name in paths}
+    # The roofline rows of the learners timed ("default" is the compiled one at these budgets).
+    timed = {method: {"compiled" if name == "default" else name
+                      for m, name in method_learners(methods, learners) if m == method}
+             for method in _ROOFLINE_METHODS if method in methods}
     roofs = {(method, learner): run_isolated("roofline", "roofline", args.profile, method,
                                              learner)
-             for method in _ROOFLINE_METHODS if method in methods
-             for learner in ("eager", "compiled")}
+             for method in timed for learner in ("eager", "compiled", "jax")
+             if learner in timed[method]}
     plain = rows["plain SB3 DDPG+HER"].get("steps_per_s", float("nan"))
     # The column "vs eager ddpg-her" needs that path: NaN (printed "–") when it was not timed.
     base = rows.get("dmfbench ddpg-her, learner=eager", {}).get("steps_per_s", float("nan"))

@@ -44,6 +44,19 @@ def test_one_method_is_timed_beside_plain_sb3_and_appended(tmp_path: Path) -> No
     assert eager_row.split(" | ")[5] == "–"
 
 
+@pytest.mark.slow
+def test_the_jax_learner_is_timed_with_its_roofline_row(tmp_path: Path) -> None:
+    pytest.importorskip("jax", reason="learner=jax needs the jax extra")
+    out = tmp_path / "perf.md"
+    done = _run("--profile", "smoke", "--steps", "60", "--methods", "ddpg-her",
+                "--learners", "jax", "--append", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert re.search(r"^\| dmfbench ddpg-her, learner=jax \| \d+ \|", text, flags=re.M)
+    assert re.search(r"^\| ddpg-her \| jax \| 28 \| ", text, flags=re.M)  # its roofline row
+    assert "learner=eager" not in text and "| eager |" not in text  # only what was asked
+
+
 def test_an_unknown_method_is_refused_in_one_line() -> None:
     done = _run("--methods", "ddpg-her,td4")
     assert done.returncode == 2
