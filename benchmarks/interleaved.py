@@ -116,8 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cycles", type=int, default=1, help="training cycles a turn")
     parser.add_argument("--learners", default="default,eager", metavar="LIST",
                         help="each method's learners (from " + ", ".join(throughput.LEARNERS) +
-                             "; default: default,eager; default is what learner=auto picks; "
-                             "jax only for the methods without DMF)")
+                             "; default: default,eager; default is what learner=auto picks)")
     parser.add_argument("--sbx", action="store_true",
                         help="SBX's DDPG + HER too (this interpreter needs sbx-rl)")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")

@@ -242,9 +242,8 @@ def parse_learners(text: str, parser: argparse.ArgumentParser) -> list[str]:
 
 
 def method_learners(methods: list[str], learners: list[str]) -> list[tuple[str, str]]:
-    """Every (method, learner) to time: ``jax`` runs plain MLPs, so not DMF's methods."""
-    return [(method, learner) for method in methods for learner in learners
-            if not (learner == "jax" and method.startswith("dmf"))]
+    """Every (method, learner) to time, method by method."""
+    return [(method, learner) for method in methods for learner in learners]
 
 
 def learner_of(model: Any) -> str:
@@ -368,8 +367,7 @@ def main(argv: list[str] | None = None) -> int:
                              f"({', '.join(_ROOFLINE_METHODS)} among them)")
     parser.add_argument("--learners", default="default,eager", metavar="LIST",
                         help="each method's learners (from " + ", ".join(LEARNERS) + "; "
-                             "default: default,eager; default is what learner=auto picks; jax "
-                             "only for the methods without DMF)")
+                             "default: default,eager; default is what learner=auto picks)")
     parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]

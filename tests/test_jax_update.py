@@ -16,7 +16,7 @@ from dmfbench.rl.ddpg import _BatchFeatures
 from dmfbench.rl.learners import resolve_learner
 from dmfbench.rl.methods import parse_method
 from dmfbench.rl.normalize import NormalizerCallback
-from dmfbench.rl.training import build_model, make_env
+from dmfbench.rl.training import build_model, make_env, untrained_primitives
 
 from .conftest import TINY
 
@@ -29,10 +29,11 @@ UPDATES = 6
 CONFIG = [*TINY, "net_arch=64,64", "batch_size=64", "target_update=cycle"]
 
 
-def _model(options: list[str], learn: int = 300):
+def _model(options: list[str], learn: int = 300, method: str = "ddpg-her-mgr",
+           folders: tuple[Path, ...] = ()):
     config = apply_overrides(get_profile("smoke"), [*CONFIG, *options])
     env = make_env("push", "p1", config, mgr=True, noise_std=0.0, seed=0)
-    model = build_model(parse_method("ddpg-her-mgr"), config, env, 0, [])
+    model = build_model(parse_method(method), config, env, 0, list(folders))
     model.learn(learn, callback=NormalizerCallback())
     return model
 
@@ -45,10 +46,34 @@ def _weights(model) -> list[torch.Tensor]:
     return [p.detach().clone() for p in model.policy.parameters()]
 
 
-@pytest.mark.parametrize("options", [[], ["action_l2=1", "clip_return=false"]],
-                         ids=["quick-recipe", "action-penalty"])
-def test_a_jax_cycle_equals_the_eager_updates_within_rounding(options: list[str]) -> None:
-    eager, jax_model = _model(options), _model(options)
+# DMF's variants run through the translation of their fused modules: the paper's terms with
+# each branch normalised by its primitive (B: the first primitive's critic), frozen branches,
+# a fused critic, per-term layer norm with the max term, the run's own normaliser.
+DMF = {"dmf3-mgr-B": ("dmf3-mgr", ["dmf_critic_init=primitive"]),
+       "dmf2-frozen": ("dmf2-mgr", ["dmf_freeze_branches=true"]),
+       "dmf2-fused-critic": ("dmf2-mgr", ["dmf_critic_init=fused"]),
+       "dmf2-layer-norm-max": ("dmf2-mgr", ["dmf_term_norm=layer", "dmf_terms=sum,max,fc"]),
+       "dmf2-run-norm": ("dmf2-mgr", ["dmf_branch_norm=target"])}
+CASES = {"quick-recipe": ("ddpg-her-mgr", []),
+         "action-penalty": ("ddpg-her-mgr", ["action_l2=1", "clip_return=false"]), **DMF}
+
+
+@pytest.fixture(scope="module")
+def primitives(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ...]:
+    config = apply_overrides(get_profile("smoke"), CONFIG)
+    return tuple(untrained_primitives(config, tmp_path_factory.mktemp("primitives"), 3))
+
+
+# The fast tier keeps plain DDPG and B; the other DMF variants run in the full suite.
+@pytest.mark.parametrize("case", [
+    pytest.param(name, marks=pytest.mark.slow) if name in DMF and name != "dmf3-mgr-B"
+    else name for name in CASES])
+def test_a_jax_cycle_equals_the_eager_updates_within_rounding(
+        case: str, primitives: tuple[Path, ...]) -> None:
+    method, options = CASES[case]
+    folders = primitives[:parse_method(method).n_primitives]
+    eager = _model(options, method=method, folders=folders)
+    jax_model = _model(options, method=method, folders=folders)
     start = _weights(eager)
     assert all(torch.equal(a, b) for a, b in zip(start, _weights(jax_model)))  # the same start
     stacked = eager.replay_buffer.sample_batches(64, UPDATES)
@@ -108,8 +133,7 @@ def test_learner_jax_refuses_what_it_does_not_implement(tmp_path: Path) -> None:
         resolve_learner(apply_overrides(smoke, ["learner=jax", "algo=td3"]), "cpu")
     with pytest.raises(ValueError, match="target_update=cycle"):
         resolve_learner(apply_overrides(smoke, ["learner=jax", "target_update=step"]), "cpu")
-    with pytest.raises(ValueError, match="fuses primitives"):
-        make_spec("dmf2-mgr", "push", "env-1", 0, "smoke", ["learner=jax"])
     assert resolve_learner(apply_overrides(smoke, ["learner=jax"]), "cpu") == "jax"
-    assert make_spec("tl-mgr", "push", "env-1", 0, "smoke", ["learner=jax"]).config.learner \
-        == "jax"
+    for method in ("tl-mgr", "dmf3-mgr"):
+        spec = make_spec(method, "push", "env-1", 0, "smoke", ["learner=jax"])
+        assert spec.config.learner == "jax"

@@ -114,14 +114,11 @@ def needed_primitives(method: Method, task: str, config: TrainConfig,
     return chosen
 
 
-def _check_jax_learner(method: str, init: str, config: TrainConfig) -> None:
-    """``learner=jax`` runs DDPG's plain MLPs: refuse what it cannot train before it starts."""
+def _check_jax_learner(config: TrainConfig) -> None:
+    """``learner=jax`` runs DDPG on the CPU: refuse what it cannot train before it starts."""
     from dmfbench.rl.learners import resolve_device, resolve_learner
 
     resolve_learner(config, resolve_device(config.device))
-    if init == "dmf":
-        raise ValueError(f"learner=jax runs plain MLP actors; {method} fuses primitives (DMF): "
-                         "use learner=auto, compiled or eager")
 
 
 def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "smoke",
@@ -142,7 +139,7 @@ def make_spec(method: str, task: str, env: str, seed: int = 0, profile: str = "s
     spec = RunSpec(method, task, env, seed, profile, config, names)
     parsed = spec.parsed_method  # validates the method name
     if config.learner == "jax":
-        _check_jax_learner(method, parsed.init, config)
+        _check_jax_learner(config)
     chosen = needed_primitives(parsed, task, config, names)  # validates the primitive choice
     if names is not None and chosen == needed_primitives(parsed, task, config, None):
         spec = dataclasses.replace(spec, primitives=None)  # the default choice, named: the
