@@ -22,6 +22,8 @@ import torch.nn.functional as F
 from torch import nn
 from torch.func import functional_call, grad_and_value
 
+from dmfbench.rl.adam_state import adam_states, check_plain_adam
+
 
 def _adam_(params: dict[str, torch.Tensor], grads: dict[str, torch.Tensor],
            exp_avg: dict[str, torch.Tensor], exp_avg_sq: dict[str, torch.Tensor],
@@ -50,11 +52,7 @@ class CompiledUpdate:
         self.actor_target = model.actor_target.mu
         self.critic_target = model.critic_target.q_networks[0]
         self.optimizers = (model.critic.optimizer, model.actor.optimizer)
-        for optimizer in self.optimizers:
-            group = optimizer.param_groups[0]
-            if group.get("weight_decay", 0) or group.get("amsgrad") or group.get("maximize") or \
-                    len(optimizer.param_groups) != 1:
-                raise ValueError("learner=compiled implements plain Adam; use learner=eager")
+        check_plain_adam(self.optimizers, "compiled")
         self.step_fn: Callable[..., tuple[torch.Tensor, torch.Tensor]] = (
             torch.compile(self._update, dynamic=False, fullgraph=True) if compile else self._update)
 
@@ -73,19 +71,11 @@ class CompiledUpdate:
 
     def _adam_state(self, optimizer: torch.optim.Optimizer, module: nn.Module
                     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], list[Any]]:
-        """The optimiser's state of ``module``'s trainable parameters, created as torch's Adam
-        creates it on its first step when it does not exist yet."""
-        exp_avg, exp_avg_sq, states = {}, {}, []
-        for name, p in module.named_parameters():
-            if not p.requires_grad:
-                continue
-            state = optimizer.state[p]
-            if not state:
-                state["step"] = torch.tensor(0.0)
-                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            exp_avg[name], exp_avg_sq[name] = state["exp_avg"], state["exp_avg_sq"]
-            states.append(state)
+        """The optimiser's state of ``module``'s trainable parameters, by name."""
+        named = [(n, p) for n, p in module.named_parameters() if p.requires_grad]
+        states = adam_states(optimizer, [p for _, p in named])
+        exp_avg = {n: s["exp_avg"] for (n, _), s in zip(named, states)}
+        exp_avg_sq = {n: s["exp_avg_sq"] for (n, _), s in zip(named, states)}
         return exp_avg, exp_avg_sq, states
 
     @staticmethod

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from dmfbench.rl.adam_state import adam_states, check_plain_adam
 from dmfbench.rl.fusion import FusionLayer, NormalizedFusion
 from dmfbench.rl.fusion_terms import TERMS
 from dmfbench.rl.normalize import RunningNormalizer
@@ -185,11 +186,7 @@ class JaxCycleUpdate:
         self.critic_target = _Translation(self.jax, model.critic_target.q_networks[0],
                                           "critic", train=False)
         self.optimizers = (model.critic.optimizer, model.actor.optimizer)
-        for optimizer in self.optimizers:
-            group = optimizer.param_groups[0]
-            if group.get("weight_decay", 0) or group.get("amsgrad") or group.get("maximize") or \
-                    len(optimizer.param_groups) != 1:
-                raise ValueError("learner=jax implements plain Adam; use learner=eager")
+        check_plain_adam(self.optimizers, "jax")
         self._cycle = self.jax.jit(self._make_cycle(
             float(model.gamma), bool(model.clip_return), float(model.action_l2),
             self._betas(self.optimizers[0]), self._betas(self.optimizers[1])))
@@ -200,21 +197,6 @@ class JaxCycleUpdate:
         return float(group["betas"][0]), float(group["betas"][1]), float(group["eps"])
 
     # -- the torch state ---------------------------------------------------------------------
-
-    @staticmethod
-    def _adam_state(optimizer: torch.optim.Optimizer, params: Sequence[torch.Tensor]
-                    ) -> list[dict[str, Any]]:
-        """The optimiser's state of ``params``, created as torch's Adam creates it on its first
-        step when it does not exist yet."""
-        states = []
-        for p in params:
-            state = optimizer.state[p]
-            if not state:
-                state["step"] = torch.tensor(0.0)
-                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            states.append(state)
-        return states
 
     @staticmethod
     def _schedule(optimizer: torch.optim.Optimizer, states: list[dict[str, Any]], n: int
@@ -236,8 +218,8 @@ class JaxCycleUpdate:
         them); returns each update's critic and actor loss."""
         critic_opt, actor_opt = self.optimizers
         c_params, a_params = self.critic.trainable, self.actor.trainable
-        c_states = self._adam_state(critic_opt, c_params)
-        a_states = self._adam_state(actor_opt, a_params)
+        c_states = adam_states(critic_opt, c_params)
+        a_states = adam_states(actor_opt, a_params)
         schedules = (*self._schedule(critic_opt, c_states, n),
                      *self._schedule(actor_opt, a_states, n))
 
