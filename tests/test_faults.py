@@ -68,10 +68,10 @@ def test_same_seed_same_checkpoints_and_seeds_differ(library: Path, tmp_path: Pa
     # The compiled learner updates the optimisers' own state in place: a resume continues it.
     ("ddpg-her-mgr", ("learner=compiled",)),
     # So does the JAX learner, which writes each cycle's weights and Adam state back.
-    *(pytest.param(method, ("learner=jax",), marks=pytest.mark.skipif(
-        importlib.util.find_spec("jax") is None, reason="learner=jax needs the jax extra"))
-      for method in ("ddpg-her-mgr", "dmf2"))],
-    ids=["ddpg-her-mgr", "dmf2", "td3", "sac", "compiled", "jax", "jax-dmf2"])
+    # (Its DMF translation adds no state of its own: tests/test_jax_update.py covers it.)
+    pytest.param("ddpg-her-mgr", ("learner=jax",), marks=pytest.mark.skipif(
+        importlib.util.find_spec("jax") is None, reason="learner=jax needs the jax extra"))],
+    ids=["ddpg-her-mgr", "dmf2", "td3", "sac", "compiled", "jax"])
 def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[str, ...],
                                                   library: Path, tmp_path: Path) -> None:
     reference = _job(library, method, tmp_path / "reference", options=options)
