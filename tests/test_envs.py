@@ -184,6 +184,59 @@ def test_fast_observations_equal_the_stock_code(task: str, name: str) -> None:
             np.testing.assert_array_equal(np.asarray(a).ravel(), np.asarray(b).ravel())
 
 
+@pytest.mark.parametrize(("task", "name"), [("push", "env-3"), ("slide", "env-2"), ("pick", "p1")])
+def test_fast_actions_equal_the_stock_code(task: str, name: str) -> None:
+    """dmfbench applies an action with the welds looked up once; the mocap targets and controls
+    it writes must equal the stock gymnasium-robotics code's exactly, step after step (each
+    step continues from the state the stock code left)."""
+    from gymnasium_robotics.envs.fetch import MujocoFetchEnv
+
+    env = gym.make(get_variant(task, name).gym_id)
+    env.reset(seed=3)
+    env.action_space.seed(3)
+    base = env.unwrapped
+    for _ in range(60):
+        action = env.action_space.sample()
+        before = (base.data.mocap_pos.copy(), base.data.mocap_quat.copy(), base.data.ctrl.copy())
+        MujocoFetchEnv._set_action(base, action)
+        stock = (base.data.mocap_pos.copy(), base.data.mocap_quat.copy(), base.data.ctrl.copy())
+        base.data.mocap_pos[:], base.data.mocap_quat[:], base.data.ctrl[:] = before
+        base._set_action(action)
+        for a, b in zip((base.data.mocap_pos, base.data.mocap_quat, base.data.ctrl), stock):
+            np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(stock[0], before[0]) or not action[:3].any()
+        env.step(action)
+
+
+@pytest.mark.parametrize(("task", "name"), [("push", "env-3"), ("slide", "env-2"), ("push", "p1")])
+def test_fast_step_gives_the_stock_codes_trajectory(task: str, name: str) -> None:
+    """With the blocked fingers' partial forward pass (and the cached action and observation
+    code), an env's trajectory over several episodes is the stock code's bit for bit:
+    observations, rewards, successes and the solver's warm start."""
+    from gymnasium_robotics.envs.fetch import MujocoFetchEnv
+
+    def trajectory(stock: bool) -> tuple[np.ndarray, np.ndarray]:
+        env = gym.make(get_variant(task, name).gym_id)
+        base = env.unwrapped
+        if stock:
+            for method in ("_step_callback", "_set_action", "generate_mujoco_observations"):
+                setattr(base, method, getattr(MujocoFetchEnv, method).__get__(base))
+        env.reset(seed=5)
+        env.action_space.seed(5)
+        rows = []
+        for _ in range(180):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            rows.append(np.concatenate([obs["observation"], obs["achieved_goal"],
+                                        [reward, info["is_success"]]]))
+            if terminated or truncated:
+                env.reset()
+        return np.array(rows), base.data.qacc_warmstart.copy()
+
+    (ours, ours_warm), (stock, stock_warm) = trajectory(False), trajectory(True)
+    assert np.array_equal(ours, stock) and np.array_equal(ours_warm, stock_warm)
+    assert np.ptp(stock[:, 3:6], axis=0).max() > 0.01  # the object moved: contacts were in it
+
+
 def test_envs_list_shows_a_results_folders_transfer_matrix(tmp_path) -> None:
     """``envs list -r FOLDER`` adds each target's zero-shot success per primitive from the
     folder's transfer matrix (here the shipped one), and says when a folder has none."""

@@ -95,6 +95,14 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
         self._block_qpos = np.array([m.jnt_qposadr[mujoco.mj_name2id(
             m, mujoco.mjtObj.mjOBJ_JOINT, f"robot0:{side}_gripper_finger_joint")]
             for side in ("l", "r")])
+        # The mocap bodies' welds, as the stock ``reset_mocap2body_xpos`` finds them at every step:
+        # (mocap index, the body welded to it).
+        self._mocap_welds = []
+        for eq_type, obj1, obj2 in zip(m.eq_type, m.eq_obj1id, m.eq_obj2id):
+            if eq_type == mujoco.mjtEq.mjEQ_WELD:
+                mocap = int(m.body_mocapid[obj1])
+                self._mocap_welds.append((mocap, int(obj2)) if mocap != -1
+                                         else (int(m.body_mocapid[obj2]), int(obj1)))
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
 
@@ -118,11 +126,33 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
         return (grip_pos, object_pos, object_pos - grip_pos, gripper_state, object_rot,
                 object_velp, object_velr, grip_velp, gripper_vel)
 
+    def _set_action(self, action: np.ndarray) -> None:
+        """The stock action (the base Fetch code's 9 numbers), applied as the stock
+        ``ctrl_set_action`` and ``mocap_set_action`` do, with the welds looked up once: the same
+        values written to ``ctrl``, ``mocap_pos`` and ``mocap_quat``."""
+        action = super(MujocoFetchEnv, self)._set_action(action)
+        model, data = self.model, self.data
+        if model.nu:  # the Fetch models have none, but a variant's XML could
+            self._utils.ctrl_set_action(model, data, action)
+        if model.nmocap:
+            delta = action[:model.nmocap * 7].reshape(model.nmocap, 7)
+            for mocap, body in self._mocap_welds:
+                data.mocap_pos[mocap] = data.xpos[body]
+                data.mocap_quat[mocap] = data.xquat[body]
+            data.mocap_pos[:] = data.mocap_pos + delta[:, :3]
+            data.mocap_quat[:] = data.mocap_quat + delta[:, 3:]
+
     def _step_callback(self) -> None:
-        # As the stock code: keep blocked fingers closed (by cached address), then forward.
+        # As the stock code: keep blocked fingers closed (by cached address), then bring the
+        # positions the observation reads up to date. The stock code runs all of mj_forward;
+        # the observation needs only kinematics (site positions, frames) and com positions
+        # (the site Jacobians), and the next mj_step runs its own full forward pass from qpos
+        # and qvel (mj_forward leaves qacc_warmstart alone), so states, observations and
+        # rewards are the same bits (tests/test_envs.py) for a third of the cost.
         if self.block_gripper:
             self.data.qpos[self._block_qpos] = 0.0
-            mujoco.mj_forward(self.model, self.data)
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
 
     @property
     def obstacle_positions(self) -> np.ndarray:
