@@ -11,6 +11,13 @@ import pytest
 os.environ.setdefault("DMFBENCH_CACHE", str(Path(__file__).parent.parent / ".pytest_cache"
                                             / "dmfbench-cache"))
 
+# pytest-xdist's workers start with COLUMNS=80 and LINES=24 set, which rich freezes into the
+# CLI's console when it is built (at import): tests that give a command a wide terminal of
+# their own (CliRunner's env) would get 80 columns. A serial run has neither set.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for name in ("COLUMNS", "LINES"):
+        os.environ.pop(name, None)
+
 import dmfbench  # noqa: F401  (registers the environments)
 
 # 2 env steps per checkpoint unit = one cycle of 2 episodes per checkpoint: 400 steps a run.

@@ -64,3 +64,84 @@ def test_storing_a_transition_keeps_sb3s_values() -> None:
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
     assert all(torch.equal(x, y) for x, y in zip(ours.policy.parameters(),
                                                  theirs.policy.parameters()))
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal values, arrays bit for bit, nested dicts and lists alike."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(a, b)
+    return bool(a == b) and type(a) is type(b)
+
+
+def test_the_lean_vec_env_returns_what_sb3s_returns() -> None:
+    """``LeanDummyVecEnv`` (copies in place of deepcopies) returns SB3's ``DummyVecEnv``'s
+    observations, rewards, dones and info dicts (terminal observations and Monitor's episode
+    records included) over several episodes, and nothing it returns is a buffer it reuses."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from dmfbench.rl.vec_env import training_vec_env
+
+    config = apply_overrides(get_profile("smoke"), TINY)
+
+    def env() -> object:
+        return make_env("slide", "env-2", config, mgr=True, noise_std=0.1, seed=4)
+
+    sb3s_env = Monitor(env())  # as SB3 wraps an env it is given
+    ours, theirs = training_vec_env(env()), DummyVecEnv([lambda: sb3s_env])
+    for vec in (ours, theirs):
+        vec.seed(4)
+    assert _same(ours.reset(), theirs.reset())
+    rng = np.random.default_rng(0)
+    finished = 0
+    for _ in range(120):  # two episodes and a part
+        actions = rng.uniform(-1, 1, size=(1, 4)).astype(np.float32)
+        a, b = ours.step(actions), theirs.step(actions)
+        for step in (a, b):  # Monitor's episode record holds its wall time: not a value to match
+            step[3][0].get("episode", {}).pop("t", None)
+        assert _same(a, b)
+        finished += "terminal_observation" in b[3][0] and "episode" in b[3][0]
+        obs, _, _, infos = a
+        obs["observation"][:] = np.nan  # a caller may write into what it got
+        infos[0]["written"] = True
+    assert finished == 2
+    final = ours.step(actions)
+    assert not np.isnan(final[0]["observation"]).any() and "written" not in final[3][0]
+
+
+def test_the_normalisers_cached_views_follow_its_buffers() -> None:
+    """The running normaliser updates numpy views of its buffers made once; a copy (deepcopy,
+    pickle), a dtype change or loaded statistics must still update the buffers they hold, with
+    the arithmetic of a fresh normaliser."""
+    import copy
+    import pickle
+
+    import torch
+
+    from dmfbench.rl.normalize import RunningNormalizer
+
+    rows = np.random.default_rng(0).normal(size=(3, 5))
+    fresh = RunningNormalizer(5)
+    for row in rows:
+        fresh.update(row[None])
+    original = RunningNormalizer(5)
+    original.update(rows[:1])
+    for copied in (copy.deepcopy(original), pickle.loads(pickle.dumps(original))):
+        for row in rows[1:]:
+            copied.update(row[None])
+        assert all(torch.equal(a, b) for a, b in zip(copied.state_dict().values(),
+                                                     fresh.state_dict().values()))
+    assert float(original.count) == 1.0  # its copies' updates did not reach it
+    loaded = RunningNormalizer(5)
+    loaded.update(rows[:1])  # views made ...
+    loaded.load_state_dict(original.state_dict())  # ... then statistics copied into the buffers
+    for row in rows[1:]:
+        loaded.update(row[None])
+    assert torch.equal(loaded.mean, fresh.mean) and float(loaded.count) == 3.0
+    widened = copy.deepcopy(original).double()  # new buffers of another dtype
+    widened.update(rows[1:2])
+    assert widened.mean.dtype == torch.float64 and float(widened.count) == 2.0

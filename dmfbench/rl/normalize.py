@@ -46,15 +46,15 @@ class RunningNormalizer(nn.Module):
         if self.sum.device.type == "cpu":
             # Called once per env step: numpy on views of the CPU buffers costs a fraction of the
             # equivalent torch calls on such small arrays, for the same float64 arithmetic.
-            rows = np.asarray(batch, dtype=np.float64).reshape(-1, self.sum.numel())
-            count, total, total_sq = self.count.numpy(), self.sum.numpy(), self.sumsq.numpy()
+            count, total, total_sq, mean_out, std_out = self._cpu_views()
+            rows = np.asarray(batch, dtype=np.float64).reshape(-1, total.size)
             count += rows.shape[0]
             total += rows.sum(0)
             total_sq += (rows * rows).sum(0)
             mean = total / count
             var = np.maximum(total_sq / count - mean * mean, 0.0)
-            self.mean.numpy()[:] = mean
-            self.std.numpy()[:] = np.sqrt(np.maximum(var, self.eps**2))
+            mean_out[:] = mean
+            std_out[:] = np.sqrt(np.maximum(var, self.eps**2))
             return
         x: torch.Tensor = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
                             device=self.sum.device).reshape(-1, self.sum.numel())
@@ -65,6 +65,23 @@ class RunningNormalizer(nn.Module):
         var_t = torch.clamp(self.sumsq / self.count - mean_t * mean_t, min=0.0)
         self.mean.copy_(mean_t.float())
         self.std.copy_(torch.sqrt(torch.clamp(var_t, min=self.eps**2)).float())
+
+    def _cpu_views(self) -> tuple[np.ndarray, ...]:
+        """numpy views of the five CPU buffers (count, sum, sumsq, mean, std), made once: a
+        ``Tensor.numpy()`` costs microseconds and the update ran five an env step. Made again
+        whenever a buffer is another tensor (``.to()``, ``.double()`` and the like replace
+        them; ``load_state_dict`` copies into them, so views stay valid)."""
+        buffers = (self.count, self.sum, self.sumsq, self.mean, self.std)
+        cached = self.__dict__.get("_views")
+        if cached is None or any(a is not b for a, b in zip(cached[0], buffers)):
+            cached = self.__dict__["_views"] = (buffers, tuple(b.numpy() for b in buffers))
+        return cached[1]
+
+    def __getstate__(self) -> dict:
+        # A copy (deepcopy, pickle) gets new buffers: views of the old ones must not go with it.
+        state = self.__dict__.copy()
+        state.pop("_views", None)
+        return state
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalise and clip ``x`` (identity when disabled)."""

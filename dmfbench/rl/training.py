@@ -30,6 +30,7 @@ from dmfbench.rl.fusion import (
 from dmfbench.rl.methods import DDPG_HER, Method
 from dmfbench.rl.mgr import MGRReplayBuffer, MGRWrapper
 from dmfbench.rl.models import load_state, save_policy
+from dmfbench.rl.vec_env import training_vec_env
 
 # Evaluation episodes use env seeds EVAL_SEED_BASE + i for every run, so all methods, seeds and
 # checkpoints are scored on the same initial states and goals.
@@ -95,7 +96,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     if algorithm.action_noise:
         common["action_noise"] = NormalActionNoise(np.zeros(n_actions),
                                                    config.noise_std * np.ones(n_actions))
-    model: BaseAlgorithm = algorithm.model(policy_class, env, **common)
+    model: BaseAlgorithm = algorithm.model(policy_class, training_vec_env(env), **common)
     if fused is not None or (method.init != "scratch" and not primitive_dirs):
         return model  # the caller loads the run's own weights
     if method.init == "tl":
