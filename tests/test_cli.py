@@ -77,7 +77,7 @@ def test_run_unknown_method_and_too_many_primitives(tmp_path) -> None:
     assert result.exit_code == 2 and "needs 7 primitives" in result.output
     result = runner.invoke(app, ["run", "--method", "ddpg-her", "--profile", "huge",
                                  "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "valid: smoke, quick, paper" in result.output
+    assert result.exit_code == 2 and "valid: smoke, quick, slide, paper" in result.output
     result = runner.invoke(app, ["run", "--method", "ddpg-her", "--set", "gama=0.9",
                                  "--out", str(tmp_path)])
     assert result.exit_code == 2 and "unknown key" in result.output

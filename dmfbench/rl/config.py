@@ -192,7 +192,7 @@ def unread_fields(method: Method, algo: str) -> tuple[str, ...]:
     return fields_in(*(s for s in SECTIONS if s not in read))
 
 
-PROFILE_NAMES = ("smoke", "quick", "paper")
+PROFILE_NAMES = ("smoke", "quick", "slide", "paper")
 _PROFILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,39}")
 
 

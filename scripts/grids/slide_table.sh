@@ -1,0 +1,24 @@
+#!/bin/bash
+# The sliding half of Table I (docs/TABLE.md, "What is left to run"): the `slide` profile
+# (quick's recipe at 400k env steps a run, primitives 600k-900k), six arms on env-1..3, seeds
+# 0-2, seed by seed (every cell's seed 0 first, its three primitives before it). One worker a
+# call: two calls keep two cores busy (a folder one call holds, the other waits for and then
+# skips), and a single call runs beside another job. Run it from a worktree at a fixed commit:
+# the code it trains with is this script's checkout, or CODE's.
+#
+#   . .venv/bin/activate
+#   git worktree add ../wt-slide-table <commit> && ../wt-slide-table/scripts/grids/slide_table.sh
+#
+# Records go to ../slide-table (OUT); a later call resumes partial runs from their snapshots
+# and skips finished ones. Export with
+#   dmfbench export -r ../slide-table -o results/slide --profile slide
+set -euo pipefail
+CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+OUT="${OUT:-$CODE/../slide-table}"
+mkdir -p "$OUT"
+# The interpreter on PATH (an activated venv with dmfbench's dependencies), or VENV's.
+if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
+export PYTHONPATH="$CODE"
+ARMS='ddpg-her,ddpg-her-mgr,dmf2-mgr,dmf3-mgr,dmf3-mgr[dmf_critic_init=primitive],tl-mgr'
+nice -n 10 python -m dmfbench grid --profile slide -o "$OUT" --tasks slide \
+  --envs env-1,env-2,env-3 --seeds 3 --order seed --workers 1 --resume --methods "$ARMS" "$@"
