@@ -93,6 +93,8 @@ def _as_test(command: str, workspace: Path) -> list[str]:
         out += [x for item in TINY for x in ("--set", item)]
     if command.startswith(PLANNED_ONLY):
         out.append("--dry-run")
+    if out[:2] == ["primitives", "train"] and "--seeds" in out:
+        out[out.index("--seeds") + 1] = "1"  # one seed's three primitives: nine cost a minute more
     if out[:2] == ["primitives", "zero-shot"]:
         out += ["-n", "2"]  # two episodes a cell, not a hundred
     given = any(a in ("-o", "--out", "-r", "--results") for a in out)
