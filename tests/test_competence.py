@@ -97,9 +97,14 @@ def test_training_stops_at_the_first_competent_checkpoint(tmp_path: Path,
 def _competent_copy(library: Path, root: Path, success: float) -> Path:
     """A copy of the library's p1 whose last evaluation says ``success`` (a fixture: the
     library's reuse rule is under test, not how well a smoke primitive learns)."""
+    from dmfbench.experiments.grid import plan_primitives
     from dmfbench.experiments.rundir import RunFolder
+    from dmfbench.experiments.spec import make_spec
 
-    source = next((library / "primitives" / "push" / "p1").iterdir())
+    # The library's own p1 (the folder its fixture planned): other tests may add primitives
+    # of other configs beside it, in whatever order the workers run them.
+    config = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY).config
+    source = plan_primitives(library, "push", ["p1"], "smoke", [0], config)[0].folder
     target = root / "primitives" / "push" / "p1" / source.name
     shutil.copytree(source, target)
     path = target / "checkpoints.csv"
