@@ -245,3 +245,19 @@ def test_recorded_spec_reads_a_finished_run_back_as_its_spec():
     assert spec.identity() == record["identity"]
     with pytest.raises(KeyError):
         recorded_spec({k: v for k, v in record.items() if k != "seed"})
+
+
+def test_a_built_model_leaves_no_folders_in_the_temp_dir(tmp_path: Path, monkeypatch) -> None:
+    """SB3's default logger makes an empty ``SB3-<date>`` folder in the temp dir at every
+    ``learn``; a model from ``build_model`` logs nowhere until a run gives it its own."""
+    import tempfile
+
+    from dmfbench.rl.config import apply_overrides, get_profile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    config = apply_overrides(get_profile("smoke"), TINY)
+    model = build_model(parse_method("ddpg-her"), config,
+                        make_env("push", "env-1", config, mgr=False, noise_std=0.0), 0)
+    model.learn(100)
+    model.learn(100, reset_num_timesteps=False)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")]

@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 
 from dmfbench.envs import get_variant
@@ -97,6 +98,9 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
         common["action_noise"] = NormalActionNoise(np.zeros(n_actions),
                                                    config.noise_std * np.ones(n_actions))
     model: BaseAlgorithm = algorithm.model(policy_class, training_vec_env(env), **common)
+    # A logger that writes nowhere until a run gives the model its own (its TensorBoard
+    # folder): SB3's default makes an empty folder in the system's temp dir at every learn().
+    model.set_logger(Logger(folder=None, output_formats=[]))
     if fused is not None or (method.init != "scratch" and not primitive_dirs):
         return model  # the caller loads the run's own weights
     if method.init == "tl":
