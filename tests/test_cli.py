@@ -291,3 +291,17 @@ def test_the_logged_eta_of_a_resumed_grid_counts_only_steps_trained_since_it_beg
     hook(250_000, 500_000)  # the snapshot's steps, reported at the start
     hook(260_000, 500_000)  # 10,000 trained in 100 s: 240,000 left take 2,400 s
     assert "ETA 0:40:00" in out.getvalue(), out.getvalue()
+
+
+def test_reading_results_does_not_import_torch() -> None:
+    """``status``, ``report``, ``compare`` and ``export`` read JSON and CSV: importing what they
+    need must not import torch or SB3 (seconds of every call, for tensors they never touch)."""
+    import subprocess
+    import sys
+
+    probe = ("import sys, dmfbench.cli, dmfbench.analysis.report, dmfbench.analysis.comparisons, "
+             "dmfbench.analysis.results, dmfbench.experiments.status; "
+             "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from dmfbench.experiments.locks import is_locked
-from dmfbench.rl.models import META as WEIGHTS_META
-from dmfbench.rl.models import WEIGHTS
+from dmfbench.rl.policy_files import META as WEIGHTS_META
+from dmfbench.rl.policy_files import WEIGHTS
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json_object, read_text
 
 CONFIG, CHECKPOINTS, TIMING = "config.json", "checkpoints.csv", "timing.csv"

@@ -17,10 +17,8 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from dmfbench.rl.policy_files import META, WEIGHTS
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json_object
-
-WEIGHTS = "model.safetensors"
-META = "model.json"
 
 
 class ModelFileError(ValueError):
