@@ -10,7 +10,9 @@
 # Parts: quick-a / quick-b (quick's own recipe to 1M: env-1 ddpg-her s0 and ddpg-her-mgr s1,
 # ddpg-her s1 / p1 s1); recipe-a / recipe-b (OpenAI's HER recipe where quick departs from it:
 # its action penalty, a 1M buffer and three hidden layers together, to 500k); change-a /
-# change-b (one of those changes at a time, and eight relabelled goals per real one, to 500k).
+# change-b (one of those changes at a time, and eight relabelled goals per real one, to 500k);
+# sparse-b (the primitive p1 trained with sparse DDPG-HER instead of MGR, to 1M: on env-1 sparse
+# DDPG-HER overtook DDPG-HER + MGR past 550k).
 # Every change is a named option the run's config records. The screens stop at 500k because
 # quick's recipe levels off by ~400k (0.30-0.46 from there to 1M on seed 0): a recipe that
 # clears 0.5 shows it by then, at half the cost. Records go to ../slide-pilot (the quick-*
@@ -38,5 +40,6 @@ case "${1:-}" in
   recipe-b) gs --envs p1 --methods "$RECIPE" --seeds 0, ;;
   change-a) gs --envs env-1 --methods "$CHANGES" --seeds 0, ;;
   change-b) gs --envs p1 --methods "$CHANGES" --seeds 0, ;;
-  *) echo "usage: $0 quick-a|quick-b|recipe-a|recipe-b|change-a|change-b" >&2; exit 2 ;;
+  sparse-b) g --envs p1 --methods ddpg-her --seeds 0, ;;
+  *) echo "usage: $0 quick-a|quick-b|recipe-a|recipe-b|change-a|change-b|sparse-b" >&2; exit 2 ;;
 esac
