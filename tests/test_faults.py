@@ -323,3 +323,33 @@ def test_an_unexpected_error_keeps_its_traceback() -> None:
     with pytest.raises(typer.Exit) as caught:
         bad_input()
     assert caught.value.exit_code == 2
+
+
+def test_a_lock_is_never_held_on_a_folder_its_last_holder_removed(tmp_path: Path,
+                                                                  monkeypatch) -> None:
+    """A holder that made a folder and wrote nothing removes it (lock file and folder) as it
+    releases; a process waiting for it may have opened the lock file just before and get its
+    lock just after. That lock is on a file no longer at the path (another process would lock
+    a new one and train beside it): the waiter must notice and lock afresh, a folder that
+    exists. Here the removal is made to fall between the waiter's open and its lock."""
+    from dmfbench.experiments import locks
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / locks.LOCK).write_text("")
+    real_open = locks.open_no_follow
+    removed = []
+
+    def open_then_lose_the_race(path: Path, flags: int) -> int:
+        fd = real_open(path, flags)
+        if not removed:  # the previous holder's cleanup, right after this open
+            removed.append(True)
+            (folder / locks.LOCK).unlink()
+            folder.rmdir()
+        return fd
+
+    monkeypatch.setattr(locks, "open_no_follow", open_then_lose_the_race)
+    with folder_lock(folder):
+        assert removed and folder.is_dir()
+        assert locks.lock_held(folder / locks.LOCK)  # the file at the path is the one locked
+    assert not folder.exists()  # this call made the folder again, and wrote nothing in it
