@@ -184,6 +184,29 @@ def test_fast_observations_equal_the_stock_code(task: str, name: str) -> None:
             np.testing.assert_array_equal(np.asarray(a).ravel(), np.asarray(b).ravel())
 
 
+def test_euler_angles_equal_the_stock_codes() -> None:
+    """The observation's Euler angles (``euler_of``) are gymnasium-robotics' ``mat2euler`` bit
+    for bit: on random rotations, and on both sides of its gimbal-lock branch (the first two
+    entries of the last column at or near zero)."""
+    from gymnasium_robotics.utils import rotations
+
+    from dmfbench.envs.fetch import euler_of
+
+    rng = np.random.default_rng(0)
+    mats = [np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(2000)]
+    for tiny in (0.0, 1e-17, -3e-16, 1e-15, 1e-9):
+        for _ in range(20):
+            m = rng.normal(size=(3, 3))
+            m[1, 2], m[2, 2] = tiny * rng.normal(), tiny * rng.normal()
+            mats.append(m)
+    locked = 0
+    for m in mats:
+        ours, stock = euler_of(m.ravel()), rotations.mat2euler(m)
+        assert ours.dtype == stock.dtype and np.array_equal(ours, stock), m
+        locked += ours[0] == 0.0
+    assert locked >= 40  # the gimbal-lock side was taken
+
+
 @pytest.mark.parametrize(("task", "name"), [("push", "env-3"), ("slide", "env-2"), ("pick", "p1")])
 def test_fast_actions_equal_the_stock_code(task: str, name: str) -> None:
     """dmfbench applies an action with the welds looked up once; the mocap targets and controls

@@ -1,6 +1,7 @@
 """The speed-ups that fork library code give the library's numbers: ``GoalTD3Policy.predict``
 returns exactly the actions SB3's own ``predict`` returns, for one env's observation and for a
-batch, deterministic or not, plain and fused (DMF) actors."""
+batch, deterministic or not, plain and fused (DMF) actors; exploring, storing a transition, the
+vector env and the normaliser likewise."""
 
 from __future__ import annotations
 
@@ -64,6 +65,45 @@ def test_storing_a_transition_keeps_sb3s_values() -> None:
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
     assert all(torch.equal(x, y) for x, y in zip(ours.policy.parameters(),
                                                  theirs.policy.parameters()))
+
+
+@pytest.mark.parametrize("method", ["ddpg-her-mgr", "dmf2-mgr"])
+def test_exploring_gives_sb3s_actions(method: str, tmp_path: Path) -> None:
+    """``HerDDPG._explore`` (the policy's output, scaled, noised and unscaled without SB3's
+    calls around it) gives the actions and stored actions SB3's ``_sample_action`` gives for
+    the same random state, one env's observation and a batch, and a run acting with it
+    trains the very weights of one acting with SB3's (noise and random actions included)."""
+    import torch
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    config = apply_overrides(get_profile("smoke"), TINY)
+    parsed = parse_method(method)
+    folders = untrained_primitives(config, tmp_path, parsed.n_primitives)
+
+    def trained(sb3s: bool):
+        model = build_model(parsed, config, make_env("push", "env-1", config, mgr=True,
+                                                     noise_std=0.0, seed=0), 0, folders)
+        if sb3s:
+            model._explore = lambda noise: None
+        model.learn(260, callback=NormalizerCallback())
+        return model
+
+    ours, theirs = trained(False), trained(True)
+    assert ours.random_eps > 0 and ours.action_noise is not None
+    assert all(torch.equal(x, y) for x, y in zip(ours.policy.parameters(),
+                                                 theirs.policy.parameters()))
+    assert np.array_equal(ours.replay_buffer.actions, theirs.replay_buffer.actions)
+    batch = ours._last_obs
+    for obs in (batch, {k: np.repeat(v, 3, axis=0) for k, v in batch.items()}):
+        ours._last_obs = obs
+        for noise in (ours.action_noise, None):
+            np.random.seed(1)
+            explored = ours._explore(noise)
+            np.random.seed(1)
+            sb3s = OffPolicyAlgorithm._sample_action(ours, 0, noise, len(obs["observation"]))
+            assert explored is not None
+            for a, b in zip(explored, sb3s):
+                assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
 
 
 def _same(a: object, b: object) -> bool:

@@ -36,6 +36,20 @@ from dmfbench.envs.tasks import get_task
 MIN_OBJECT_GRIPPER_START = 0.1
 
 
+def euler_of(xmat: np.ndarray) -> np.ndarray:
+    """``rotations.mat2euler`` of one rotation matrix (9 numbers, row-major), as the stock
+    observation takes it: the same operations on the same numbers, so the same bits
+    (``tests/test_envs.py``), in a fifth of the time. The stock code is written for stacks of
+    matrices: it evaluates both sides of each ``np.where`` (six ``arctan2`` for three angles)
+    on 0-d arrays; here only the side it keeps, on floats (the same IEEE products and sums;
+    ``arctan2`` stays numpy's, whose implementation can differ from the C library's)."""
+    m00, m01, m02, m10, m11, m12, _, _, m22 = np.asarray(xmat, dtype=np.float64).ravel().tolist()
+    cy = np.sqrt(m22 * m22 + m12 * m12)
+    if cy > rotations._EPS4:
+        return np.array([-np.arctan2(m12, m22), -np.arctan2(-m02, cy), -np.arctan2(m01, m00)])
+    return np.array([0.0, -np.arctan2(-m02, cy), -np.arctan2(-m10, m11)])
+
+
 def fetch_env(env: Any) -> VariantFetchEnv:
     """The :class:`VariantFetchEnv` under a (wrapped) gymnasium env; a clear error otherwise."""
     base = env.unwrapped
@@ -117,7 +131,7 @@ class VariantFetchEnv(MujocoFetchEnv, EzPickle):
         grip_pos = data.site_xpos[self._grip_site].copy()
         grip_velp = self._site_velocities(self._grip_site)[0] * dt
         object_pos = data.site_xpos[self._object_site].copy()
-        object_rot = rotations.mat2euler(data.site_xmat[self._object_site].reshape(3, 3))
+        object_rot = euler_of(data.site_xmat[self._object_site])
         object_velp, object_velr = self._site_velocities(self._object_site)
         object_velp = object_velp * dt - grip_velp
         object_velr = object_velr * dt

@@ -22,6 +22,7 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 import torch.nn.functional as F
+from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
@@ -67,7 +68,11 @@ class HerDDPG(DDPG):
 
     def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        explored = self._explore(action_noise) if self.num_timesteps >= learning_starts \
+            else None
+        if explored is None:
+            explored = super()._sample_action(learning_starts, action_noise, n_envs)
+        action, buffer_action = explored
         if self.random_eps > 0 and self.num_timesteps >= learning_starts:
             # One draw per env decides; the uniform action replaces policy + noise entirely.
             take_random = self._explore_rng.uniform(size=n_envs) < self.random_eps
@@ -76,6 +81,31 @@ class HerDDPG(DDPG):
                 buffer_action = np.where(take_random[:, None], uniform, buffer_action)
                 action = self.policy.unscale_action(buffer_action)
         return action, buffer_action
+
+    def _explore(self, action_noise: ActionNoise | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """SB3's ``_sample_action`` past the warm-up, for a policy with a fast ``actor_output``:
+        the actor's output unscaled to the action space (as ``predict`` returns it), scaled
+        back, the noise added and clipped, and unscaled again, as SB3 does, by the same numpy
+        operations on the same bounds (the same bits: ``tests/test_fast_paths.py``), without
+        the calls, checks and copies around them (~0.1 ms an env step). None where SB3's own
+        applies (gSDE, a discrete or unsquashed action space, another policy)."""
+        space, policy = self.action_space, self.policy
+        output = getattr(policy, "actor_output", None)
+        if self.use_sde or not isinstance(space, spaces.Box) or not policy.squash_output or \
+                output is None:
+            return None
+        raw = output(self._last_obs)
+        if raw is None:
+            return None
+        actions, vectorized = raw
+        low, high = space.low, space.high
+        unscaled = low + (0.5 * (actions + 1.0) * (high - low))  # SB3's unscale_action
+        if not vectorized:
+            unscaled = unscaled.squeeze(axis=0)
+        scaled = 2.0 * ((unscaled - low) / (high - low)) - 1.0  # SB3's scale_action
+        if action_noise is not None:
+            scaled = np.clip(scaled + action_noise(), -1, 1)
+        return low + (0.5 * (scaled + 1.0) * (high - low)), scaled
 
     def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray,
                           new_obs: Any, reward: np.ndarray, dones: np.ndarray,

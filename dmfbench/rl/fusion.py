@@ -219,16 +219,29 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[Any, Any]:
         """SB3's ``predict`` for a dict observation, without its per-call checks and copies
-        (most of the cost: it runs at every env step and every evaluation step). The actor's
-        input is built in numpy and meets the same normaliser and layers, so the actions are
-        the same bits (``tests/test_fast_paths.py``); anything else (a recurrent state, another
-        observation type, an actor of another kind) goes to SB3's own."""
-        space, actor = self.observation_space, self.actor
-        if state is not None or not isinstance(observation, dict) or \
-                not isinstance(space, spaces.Dict) or observation.keys() != space.spaces.keys() \
-                or type(actor).forward is not Actor.forward or \
-                not isinstance(actor.features_extractor, GoalObsExtractor):
+        (most of the cost: it runs at every env step and every evaluation step). The same
+        actions, bit for bit (``tests/test_fast_paths.py``); anything else (a recurrent state,
+        another observation type, an actor of another kind) goes to SB3's own."""
+        raw = self.actor_output(observation) if state is None else None
+        if raw is None:
             return super().predict(observation, state, episode_start, deterministic)
+        actions, vectorized = raw
+        assert isinstance(self.action_space, spaces.Box)
+        actions = self.unscale_action(actions) if self.squash_output else \
+            np.clip(actions, self.action_space.low, self.action_space.high)
+        return (actions if vectorized else actions.squeeze(axis=0)), None
+
+    def actor_output(self, observation: Any) -> tuple[np.ndarray, bool] | None:
+        """What the actor outputs for ``observation`` (in ``[-1, 1]``, shape (n, action
+        dims), float32) and whether the observation was a batch: the step of ``predict``
+        before SB3 unscales the action. None for what only SB3's ``predict`` knows how to
+        handle (not a dict of the policy's keys, or an actor or extractor of another kind)."""
+        space, actor = self.observation_space, self.actor
+        if not isinstance(observation, dict) or not isinstance(space, spaces.Dict) or \
+                observation.keys() != space.spaces.keys() or \
+                type(actor).forward is not Actor.forward or \
+                not isinstance(actor.features_extractor, GoalObsExtractor):
+            return None
         self.set_training_mode(False)
         first = next(iter(space.spaces))
         vectorized = np.ndim(observation[first]) > len(space[first].shape or ())
@@ -246,28 +259,30 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
             features = torch.from_numpy(inputs) if device.type == "cpu" else \
                 torch.as_tensor(inputs, device=device)
             if normalizer is not None:
-                features = normalizer(features)
+                # forward, not __call__: as _run_mlp does for the layers (no hooks to run).
+                features = normalizer.forward(features)
             actions = _run_mlp(actor.mu, features)
-        shape = self.action_space.shape or ()
-        out = actions.cpu().numpy().reshape((-1, *shape))
-        assert isinstance(self.action_space, spaces.Box)
-        out = self.unscale_action(out) if self.squash_output else \
-            np.clip(out, self.action_space.low, self.action_space.high)
-        return (out if vectorized else out.squeeze(axis=0)), None
+        return actions.cpu().numpy().reshape((-1, *(self.action_space.shape or ()))), vectorized
 
 
 def _run_mlp(mlp: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """``mlp(x)`` for a Sequential of Linear, ReLU and Tanh layers, calling the same kernels
     without ``nn.Module.__call__`` (its hook checks cost more than these small products at one
-    row: ~0.05 ms an env step); the same bits. Any other module is called as usual."""
+    row: ~0.05 ms an env step), and reading each Linear's weights from its parameter table
+    (``nn.Module.__getattr__``, which ``layer.weight`` runs, costs ~1 us a call); the same
+    bits. Any other module (a parametrised Linear is another class) is called as usual."""
     if not isinstance(mlp, nn.Sequential):
         return mlp(x)
     for layer in mlp:
-        if type(layer) is nn.Linear:
-            x = F.linear(x, layer.weight, layer.bias)
-        elif type(layer) is nn.ReLU:
+        kind = type(layer)
+        if kind is nn.Linear:
+            weights = layer._parameters
+            weight = weights["weight"]
+            assert weight is not None  # a Linear always has one; its bias may be None
+            x = F.linear(x, weight, weights["bias"])
+        elif kind is nn.ReLU:
             x = torch.relu(x)
-        elif type(layer) is nn.Tanh:
+        elif kind is nn.Tanh:
             x = torch.tanh(x)
         else:
             x = layer(x)

@@ -40,12 +40,12 @@ class RunningNormalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(size, dtype=torch.float32))
         self.register_buffer("std", torch.ones(size, dtype=torch.float32))
 
-    @torch.no_grad()
     def update(self, batch: np.ndarray | torch.Tensor) -> None:
         """Add a batch (n, size) to the statistics and refresh mean and std."""
         if self.sum.device.type == "cpu":
             # Called once per env step: numpy on views of the CPU buffers costs a fraction of the
-            # equivalent torch calls on such small arrays, for the same float64 arithmetic.
+            # equivalent torch calls on such small arrays, for the same float64 arithmetic (and
+            # needs no ``no_grad``, whose context costs as much as this update's arithmetic).
             count, total, total_sq, mean_out, std_out = self._cpu_views()
             rows = np.asarray(batch, dtype=np.float64).reshape(-1, total.size)
             count += rows.shape[0]
@@ -56,6 +56,10 @@ class RunningNormalizer(nn.Module):
             mean_out[:] = mean
             std_out[:] = np.sqrt(np.maximum(var, self.eps**2))
             return
+        with torch.no_grad():
+            self._update_on_device(batch)
+
+    def _update_on_device(self, batch: np.ndarray | torch.Tensor) -> None:
         x: torch.Tensor = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
                             device=self.sum.device).reshape(-1, self.sum.numel())
         self.count += x.shape[0]
