@@ -14,10 +14,12 @@ ROOT = Path(__file__).parent.parent / "results"
 # The shipped results folders (results/<name>/, reported in results/report/<name>/) and the
 # profile of their runs: a profile's table, the DMF screen's ablations, the compiled
 # learner's learning check, the screen of the paper's DMF given a fair chance, fusion against
-# transfer from the best primitive, and the pilots (one budget a folder).
+# transfer from the best primitive, the pilots (one budget a folder), and the sliding Table I
+# at the slide profile's budget (its records land run by run).
 SHIPPED = {"quick": "quick", "paper": "paper", "ablations": "quick", "learner-check": "quick",
            "fair-chance": "quick", "fusion-vs-tl": "quick", "shift-pilot": "quick",
-           "shift-pilot-300k": "quick", "slide-pilot": "quick", "slide-screen": "quick"}
+           "shift-pilot-300k": "quick", "slide-pilot": "quick", "slide-screen": "quick",
+           "slide": "slide"}
 TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measured.csv",
               "paper_vs_measured.md", "table_beside_paper.md", "table_per_seed.md",
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",

@@ -10,8 +10,9 @@
 #   git worktree add ../wt-slide-table <commit> && ../wt-slide-table/scripts/grids/slide_table.sh
 #
 # Records go to ../slide-table (OUT); a later call resumes partial runs from their snapshots
-# and skips finished ones. Export with
-#   dmfbench export -r ../slide-table -o results/slide --profile slide
+# and skips finished ones. Ship finished runs from the main checkout (export, report, the
+# README's quotes, a commit), once or every ten minutes:
+#   scripts/grids/ship_runs.sh ../slide-table slide slide --every 10
 set -euo pipefail
 CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
 OUT="${OUT:-$CODE/../slide-table}"

@@ -1,0 +1,56 @@
+#!/bin/bash
+# Ship what a grid has finished: export its complete runs (and complete primitives) into
+# results/NAME, regenerate results/report/NAME from them, copy the tables the README and docs
+# quote (scripts/sync_readme.py), and commit exactly those paths when anything changed. Run it
+# from the repository's main checkout with its venv active; the grid itself trains from a
+# worktree at a fixed commit, so shipping never changes the code a grid runs.
+#
+#   scripts/grids/ship_runs.sh ../slide-table slide slide               # SOURCE NAME PROFILE
+#   scripts/grids/ship_runs.sh ../slide-table slide slide --every 10    # every 10 minutes
+#   NO_PRIMITIVES=1 scripts/grids/ship_runs.sh ../slide-pilot slide-pilot quick
+#
+# A partial run is never exported (it has no final record), so a call between two checkpoints
+# ships nothing new and commits nothing. The commit names the runs it adds.
+set -euo pipefail
+if [ $# -lt 3 ]; then
+  echo "usage: $0 SOURCE NAME PROFILE [--every MINUTES]" >&2
+  exit 2
+fi
+SOURCE=$1 NAME=$2 PROFILE=$3
+EVERY=0
+if [ "${4:-}" = "--every" ]; then EVERY=${5:?--every needs minutes}; fi
+cd "$(dirname "$0")/../.."
+case "$NAME" in
+  */*|.*|"") echo "NAME must be one folder name under results/, got '$NAME'" >&2; exit 2 ;;
+esac
+[ -d "$SOURCE" ] || { echo "no results folder at $SOURCE" >&2; exit 2; }
+
+ship_once() {
+  local before after added flag=()
+  before=$(ls "results/$NAME" 2>/dev/null | sort || true)
+  [ -n "${NO_PRIMITIVES:-}" ] && flag=(--no-primitives)
+  python -m dmfbench export -r "$SOURCE" -o "results/$NAME" --profile "$PROFILE" "${flag[@]}"
+  after=$(ls "results/$NAME" 2>/dev/null | sort || true)
+  added=$(comm -13 <(echo "$before") <(echo "$after") | grep -v '^$' || true)
+  if [ -z "$(git status --porcelain -- "results/$NAME")" ]; then
+    return 0
+  fi
+  python -m dmfbench report -r "results/$NAME" -o "results/report/$NAME" --profile "$PROFILE"
+  # The README and docs files whose quoted blocks the sync rewrites go in the commit (whole:
+  # commit edits of your own to them first); no other file does.
+  local quoting=() sums
+  sums=$(md5sum README.md docs/*.md)
+  python scripts/sync_readme.py
+  while read -r file; do quoting+=("$file"); done < <(md5sum --quiet -c <(echo "$sums") 2>/dev/null \
+    | sed -n 's/: FAILED$//p')
+  git add -- "results/$NAME" "results/report/$NAME" "${quoting[@]}"
+  git commit -q -m "results/$NAME: $(echo "$added" | wc -w) more finished ($PROFILE profile, \
+from $SOURCE)${added:+: $(echo $added)}" -- "results/$NAME" "results/report/$NAME" "${quoting[@]}"
+  git log --oneline -1
+}
+
+ship_once
+while [ "$EVERY" -gt 0 ]; do
+  sleep $((EVERY * 60))
+  ship_once
+done
