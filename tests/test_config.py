@@ -9,8 +9,8 @@ from dmfbench.rl.config import PROFILES, apply_overrides, config_from_dict, get_
 
 def test_profiles_checkpoints_and_budgets() -> None:
     for name, config in PROFILES.items():
-        # Table I's checkpoints; slide's run four times as long, scored every 50k (100 units).
-        expected = tuple(range(100, 801, 100)) if name == "slide" else (50, 100, 150, 200)
+        # Table I's checkpoints; slide's run six times as long, scored every 50k (100 units).
+        expected = tuple(range(100, 1201, 100)) if name == "slide" else (50, 100, 150, 200)
         assert config.checkpoints == expected, name
         # Every checkpoint falls on a whole training cycle.
         cycle = config.episodes_per_cycle * 50

@@ -27,7 +27,7 @@ def _own_profiles() -> Iterator[None]:
 def test_the_shipped_profiles_keep_the_shipped_runs_keys() -> None:
     # The digests every shipped run folder and primitive key was made under.
     assert {n: PROFILES[n].digest() for n in PROFILE_NAMES} == {
-        "smoke": "69ed7583", "quick": "51a32a37", "slide": "8f0f9878", "paper": "1b169836"}
+        "smoke": "69ed7583", "quick": "51a32a37", "slide": "c3f68597", "paper": "1b169836"}
     assert PROFILES["paper"] == TrainConfig()  # the dataclass's defaults are the paper's
 
 
@@ -75,9 +75,9 @@ def test_an_integer_where_a_float_belongs_names_the_same_run(tmp_path: Path) -> 
 
 
 def test_the_slide_profile_is_quicks_recipe_at_a_longer_budget() -> None:
-    """``slide`` changes only how long a run and a primitive train and when they are scored:
-    every field of the learner, exploration, HER, MGR, TL, DMF and compute sections is
-    quick's, so slide's table and push's are one recipe at two budgets."""
+    """``slide`` changes only how long a run and a primitive train, when they are scored and
+    the primitives' reward: every field of the learner, exploration, HER, MGR, TL, DMF and
+    compute sections is quick's, so slide's table and push's are one recipe at two budgets."""
     import dataclasses
 
     from dmfbench.rl.config import fields_in
@@ -85,7 +85,8 @@ def test_the_slide_profile_is_quicks_recipe_at_a_longer_budget() -> None:
     quick, slide = PROFILES["quick"], PROFILES["slide"]
     changed = {f.name for f in dataclasses.fields(TrainConfig)
                if getattr(quick, f.name) != getattr(slide, f.name)}
-    assert changed == {"checkpoints", "primitive_steps", "primitive_min_success",
-                       "primitive_max_steps"}
+    assert changed == {"checkpoints", "primitive_steps", "primitive_reward",
+                       "primitive_min_success", "primitive_max_steps"}
     assert changed <= set(fields_in("budget", "primitives"))
-    assert slide.checkpoints[-1] * slide.epoch_steps == 400_000
+    assert slide.checkpoints[-1] * slide.epoch_steps == 600_000
+    assert slide.primitive_reward == "sparse"  # the slide pilot's p1 learned better without MGR
