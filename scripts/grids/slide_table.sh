@@ -1,8 +1,8 @@
 #!/bin/bash
 # The sliding half of Table I (docs/TABLE.md, "What is left to run"): the `slide` profile
 # (quick's recipe at 600k env steps a run, primitives of sparse DDPG-HER for 600k-900k), six
-# arms on env-1..3, seeds
-# 0-2, seed by seed (every cell's seed 0 first, its three primitives before it). One worker a
+# arms on env-1..3, seeds 0-2, seed by seed (every cell's seed 0 first, its three primitives
+# before it). One worker a
 # call: two calls keep two cores busy (a folder one call holds, the other waits for and then
 # skips), and a single call runs beside another job. Run it from a worktree at a fixed commit:
 # the code it trains with is this script's checkout, or CODE's.
