@@ -24,28 +24,42 @@ case "$NAME" in
   */*|.*|"") echo "NAME must be one folder name under results/, got '$NAME'" >&2; exit 2 ;;
 esac
 [ -d "$SOURCE" ] || { echo "no results folder at $SOURCE" >&2; exit 2; }
+# .gitignore keeps results/* out of git but for the shipped folders: a new one needs its lines.
+for shipped in "results/$NAME/x" "results/report/$NAME/x"; do
+  if git check-ignore -q "$shipped"; then
+    echo "git ignores ${shipped%/x}/: add !${shipped%/x}/ to .gitignore (beside the other" \
+         "shipped folders) first" >&2
+    exit 2
+  fi
+done
 
 ship_once() {
-  local before after added flag=()
-  before=$(ls "results/$NAME" 2>/dev/null | sort || true)
+  local added flag=()
   [ -n "${NO_PRIMITIVES:-}" ] && flag=(--no-primitives)
   python -m dmfbench export -r "$SOURCE" -o "results/$NAME" --profile "$PROFILE" "${flag[@]}"
-  after=$(ls "results/$NAME" 2>/dev/null | sort || true)
-  added=$(comm -13 <(echo "$before") <(echo "$after") | grep -v '^$' || true)
   if [ -z "$(git status --porcelain -- "results/$NAME")" ]; then
     return 0
   fi
-  python -m dmfbench report -r "results/$NAME" -o "results/report/$NAME" --profile "$PROFILE"
-  # The README and docs files whose quoted blocks the sync rewrites go in the commit (whole:
-  # commit edits of your own to them first); no other file does.
-  local quoting=() sums
-  sums=$(md5sum README.md docs/*.md)
-  python scripts/sync_readme.py
-  while read -r file; do quoting+=("$file"); done < <(md5sum --quiet -c <(echo "$sums") 2>/dev/null \
-    | sed -n 's/: FAILED$//p')
-  git add -- "results/$NAME" "results/report/$NAME" "${quoting[@]}"
+  # Each record new to git (its manifest), named by its folder: runs and primitives alike.
+  added=$(git status --porcelain --untracked-files=all -- "results/$NAME" \
+    | sed -n "s|^?? results/$NAME/\(.*\)/manifest.json$|\1|p" | sed 's|^primitives/||')
+  local shipped=("results/$NAME") quoting=() sums
+  # A report needs runs: finished primitives alone (a table's first jobs) ship without one, as
+  # the shipped-results test expects (records and report go together).
+  if find "results/$NAME" -mindepth 1 -maxdepth 1 -type d ! -name primitives ! -name transfer \
+      | grep -q .; then
+    python -m dmfbench report -r "results/$NAME" -o "results/report/$NAME" --profile "$PROFILE"
+    shipped+=("results/report/$NAME")
+    # The README and docs files whose quoted blocks the sync rewrites go in the commit (whole:
+    # commit edits of your own to them first); no other file does.
+    sums=$(md5sum README.md docs/*.md)
+    python scripts/sync_readme.py
+    while read -r file; do quoting+=("$file"); done < <(md5sum --quiet -c <(echo "$sums") \
+      2>/dev/null | sed -n 's/: FAILED$//p')
+  fi
+  git add -- "${shipped[@]}" "${quoting[@]}"
   git commit -q -m "results/$NAME: $(echo "$added" | wc -w) more finished ($PROFILE profile, \
-from $SOURCE)${added:+: $(echo $added)}" -- "results/$NAME" "results/report/$NAME" "${quoting[@]}"
+from $SOURCE)${added:+: $(echo $added)}" -- "${shipped[@]}" "${quoting[@]}"
   git log --oneline -1
 }
 
