@@ -57,18 +57,15 @@ class RunningNormalizer(nn.Module):
             std_out[:] = np.sqrt(np.maximum(var, self.eps**2))
             return
         with torch.no_grad():
-            self._update_on_device(batch)
-
-    def _update_on_device(self, batch: np.ndarray | torch.Tensor) -> None:
-        x: torch.Tensor = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
-                            device=self.sum.device).reshape(-1, self.sum.numel())
-        self.count += x.shape[0]
-        self.sum += x.sum(0)
-        self.sumsq += (x * x).sum(0)
-        mean_t = self.sum / self.count
-        var_t = torch.clamp(self.sumsq / self.count - mean_t * mean_t, min=0.0)
-        self.mean.copy_(mean_t.float())
-        self.std.copy_(torch.sqrt(torch.clamp(var_t, min=self.eps**2)).float())
+            x: torch.Tensor = torch.as_tensor(np.asarray(batch), dtype=torch.float64,
+                                device=self.sum.device).reshape(-1, self.sum.numel())
+            self.count += x.shape[0]
+            self.sum += x.sum(0)
+            self.sumsq += (x * x).sum(0)
+            mean_t = self.sum / self.count
+            var_t = torch.clamp(self.sumsq / self.count - mean_t * mean_t, min=0.0)
+            self.mean.copy_(mean_t.float())
+            self.std.copy_(torch.sqrt(torch.clamp(var_t, min=self.eps**2)).float())
 
     def _cpu_views(self) -> tuple[np.ndarray, ...]:
         """numpy views of the five CPU buffers (count, sum, sumsq, mean, std), made once: a
