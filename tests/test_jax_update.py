@@ -137,3 +137,34 @@ def test_learner_jax_refuses_what_it_does_not_implement(tmp_path: Path) -> None:
     for method in ("tl-mgr", "dmf3-mgr"):
         spec = make_spec(method, "push", "env-1", 0, "smoke", ["learner=jax"])
         assert spec.config.learner == "jax"
+
+
+# Starts JAX as a run does (one torch thread), runs a cycle-sized jitted loop, and prints the
+# names of XLA's Eigen pool threads and whether every thread may still use the process's CPUs.
+_THREADS = """
+import os, torch
+torch.set_num_threads(1)
+before = os.sched_getaffinity(0)
+from dmfbench.rl.jax_update import _import_jax
+jax = _import_jax()
+jnp = jax.numpy
+a = jnp.full((256, 256), 0.01)
+jax.jit(lambda a: jax.lax.fori_loop(0, 40, lambda i, x: jnp.tanh(x @ a), a))(a).block_until_ready()
+tasks = os.listdir("/proc/self/task")
+names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks]
+print(sum(n.startswith("tf_XLAEigen") for n in names),
+      all(os.sched_getaffinity(int(t)) == before for t in tasks))
+"""
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_getaffinity"),
+                    reason="CPU affinity is Linux's")
+def test_a_one_thread_run_gets_one_xla_thread_and_keeps_its_cpus() -> None:
+    # XLA sizes its pool from the CPUs the process may use: on a machine of several CPUs
+    # a pool of one each is what keeps two runs on two cores from delaying each other.
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _THREADS], capture_output=True, text=True,
+                         check=True, timeout=120).stdout.split()
+    assert int(out[0]) <= 1 and out[1] == "True", out

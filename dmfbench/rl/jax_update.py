@@ -22,6 +22,7 @@ read as constants.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -44,10 +45,31 @@ Apply = Callable[[Sequence[Any], Sequence[Any], Any], Any]
 
 
 def _import_jax() -> Any:
-    if torch.get_num_threads() == 1:
-        os.environ.setdefault("XLA_FLAGS", _XLA_ONE_THREAD)
-    import jax
+    """JAX, on one thread when the run has one torch thread (a grid gives each run a core).
 
+    The flag above is not enough: XLA's CPU client sizes its thread pool from the CPUs the
+    process may run on when the client starts, and has no setting for it (jax-ml/jax#1539).
+    With a pool of two on two cores, each cycle's work is split over both, so a run beside
+    another waits for whichever of its threads the other run delays (a cycle took 1.7x as long
+    beside a grid's two runs, docs/PERFORMANCE.md). So the client starts while this thread
+    may use one CPU, and then every thread of the process gets back the CPUs it had."""
+    one_thread = torch.get_num_threads() == 1
+    if one_thread:
+        os.environ.setdefault("XLA_FLAGS", _XLA_ONE_THREAD)
+    allowed = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if not one_thread or len(allowed) < 2:
+        import jax
+
+        return jax
+    os.sched_setaffinity(0, {min(allowed)})
+    try:
+        import jax
+
+        jax.devices("cpu")  # starts the CPU client, and its pool, now
+    finally:
+        for task in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError):  # a thread that has exited since
+                os.sched_setaffinity(int(task), allowed)
     return jax
 
 
