@@ -94,3 +94,34 @@ def test_interleaved_refuses_bad_input_in_one_line(args: list[str], says: str) -
     done = subprocess.run([sys.executable, str(INTERLEAVED), *args], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 2 and says in done.stderr.strip().splitlines()[-1]
+
+
+STEP_PARTS = SCRIPT.parent / "step_parts.py"
+
+
+@pytest.mark.slow
+def test_step_parts_account_for_the_whole_env_step(tmp_path: Path) -> None:
+    out = tmp_path / "perf.md"
+    done = subprocess.run([sys.executable, str(STEP_PARTS), "--profile", "smoke", "--steps",
+                           "200", "--methods", "ddpg-her-mgr", "--append", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    total = float(re.search(r"env steps/s, ([\d.]+) ms an env step", text).group(1))
+    rows = {m.group(1): (float(m.group(2)), m.group(3))
+            for m in re.finditer(r"^\| ([^|]+?) \| ([\d.]+) \| \d+% \|\s*(\d*)\s*\|", text,
+                                 flags=re.M)}
+    assert len(rows) == 5 and "CPU: " in text
+    # Every timed env step acts, steps the env and stores once; smoke's cycle is 2 episodes of
+    # 50 env steps, so 200 steps train twice.
+    assert rows["env step (vector env)"][1] == rows["acting (`actor_output`)"][1] == "200"
+    assert rows["storing the transition (`add`)"][1] == "200"
+    assert rows["training cycle (`train`)"][1] == "2"
+    assert abs(sum(ms for ms, _ in rows.values()) - total) < 0.01 + 0.01 * total
+
+
+def test_step_parts_refuse_an_unknown_method_in_one_line() -> None:
+    done = subprocess.run([sys.executable, str(STEP_PARTS), "--methods", "td4"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr" in done.stderr.splitlines()[-1]
