@@ -19,6 +19,7 @@ fi
 SOURCE=$1 NAME=$2 PROFILE=$3
 EVERY=0
 if [ "${4:-}" = "--every" ]; then EVERY=${5:?--every needs minutes}; fi
+SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
 cd "$(dirname "$0")/../.."
 case "$NAME" in
   */*|.*|"") echo "NAME must be one folder name under results/, got '$NAME'" >&2; exit 2 ;;
@@ -63,8 +64,14 @@ from $SOURCE)${added:+: $(echo $added)}" -- "${shipped[@]}" "${quoting[@]}"
   git log --oneline -1
 }
 
-ship_once
-while [ "$EVERY" -gt 0 ]; do
-  sleep $((EVERY * 60))
+if [ "$EVERY" -le 0 ]; then
   ship_once
+  exit 0
+fi
+# Each round in a process of its own, so that one that fails (an export while the checkout's
+# code is being edited, a git lock) is reported and the next round still comes.
+while true; do
+  "$SELF" "$SOURCE" "$NAME" "$PROFILE" || \
+    echo "ship_runs.sh: this round failed (above); the next in $EVERY minutes" >&2
+  sleep $((EVERY * 60))
 done
