@@ -70,7 +70,7 @@ TaskOpt = Annotated[str, _choice("--task", "-t", names=TASK_SPECS, help="the tas
 ProfileOpt = Annotated[str, _choice(
     "--profile", "-p", names=[*PROFILES, "FILE.toml"], callback=_profile_value,
     help="budget and sizes: smoke (seconds, plumbing only), quick (100k env steps), slide "
-         "(quick's recipe at 400k, for FetchSlide), paper (the paper's 1M), or a profile file "
+         "(quick's recipe at 600k env steps, for FetchSlide), paper (the paper's 1M), or a profile file "
          "(a copy of dmfbench/profiles/*.toml, edited); docs/USAGE.md 'Profiles'")]
 
 
