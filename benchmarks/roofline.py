@@ -105,7 +105,9 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     import torch
 
     import dmfbench  # noqa: F401
+    from dmfbench.rl.buffers import HerBuffer
     from dmfbench.rl.config import apply_overrides, get_profile
+    from dmfbench.rl.ddpg import HerDDPG
     from dmfbench.rl.methods import parse_method
     from dmfbench.rl.normalize import NormalizerCallback
     from dmfbench.rl.training import build_model, make_env, untrained_primitives
@@ -119,8 +121,11 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
     model = build_model(parsed, config, env, 0, folders)
+    assert isinstance(model, HerDDPG)  # the update measured is DDPG's
+    buffer = model.replay_buffer
+    assert isinstance(buffer, HerBuffer)
     model.learn(max(config.learning_starts, 500), callback=NormalizerCallback())
-    batch = model.replay_buffer.sample(config.batch_size)
+    batch = buffer.sample(config.batch_size)
     # The GEMMs as the eager update runs them (a compiled graph runs the same ones).
     shapes = record_gemms(lambda: model.gradient_step(batch))
     if config.learner == "compiled":
@@ -137,7 +142,7 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
 
         model.use_jax_update()
         n = config.updates_per_cycle
-        stacked = model.replay_buffer.sample_batches(config.batch_size, n)
+        stacked = buffer.sample_batches(config.batch_size, n)
         features = _BatchFeatures.of(model, stacked)
         model.jax_update(features, stacked, n)  # compiles
         for _ in range(max(3, updates // n)):

@@ -32,6 +32,7 @@ import platform
 import resource
 import sys
 import time
+from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -62,6 +63,8 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
     import torch
 
     import dmfbench  # noqa: F401
+    from dmfbench.rl.buffers import HerBuffer
+    from dmfbench.rl.ddpg import HerDDPG
     from dmfbench.rl.methods import parse_method
     from dmfbench.rl.normalize import NormalizerCallback
     from dmfbench.rl.training import build_model, make_env
@@ -79,8 +82,11 @@ def measure_limit(profile: str, steps: int) -> dict[str, float]:
     t_env = (time.perf_counter() - start) / steps
     model = build_model(parse_method("ddpg-her"), config,
                         make_env("push", "p1", config, mgr=False, noise_std=0.0), 0)
+    assert isinstance(model, HerDDPG)  # every method timed here is DDPG's
     model.learn(max(config.learning_starts, 500), callback=NormalizerCallback())
-    batch = model.replay_buffer.sample(config.batch_size)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, HerBuffer)
+    batch = buffer.sample(config.batch_size)
     n = 100
     model.gradient_step(batch)  # warm-up (allocations, optimiser state)
     start = time.perf_counter()
@@ -199,6 +205,7 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
 
     import dmfbench  # noqa: F401
     from dmfbench.rl.config import apply_overrides
+    from dmfbench.rl.ddpg import HerDDPG
     from dmfbench.rl.learners import compile_cache, resolve_learner
     from dmfbench.rl.methods import parse_method
     from dmfbench.rl.normalize import NormalizerCallback
@@ -213,6 +220,7 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
     folders = untrained_primitives(config, Path(tempfile.mkdtemp(prefix="dmfbench-bench-")),
                                    parsed.n_primitives)
     model = build_model(parsed, config, env, 0, folders)
+    assert isinstance(model, HerDDPG)  # every method timed here is DDPG's
     learner = resolve_learner(config, "cpu")
     if learner == "compiled":  # as trainer.train_run does
         os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
@@ -223,7 +231,7 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
 
 
 def measure_dmfbench(profile: str, steps: int, method: str,
-                     overrides: dict[str, Any] | None = None) -> dict[str, float]:
+                     overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """dmfbench's env steps per second (``build_dmfbench``)."""
     model, config, callback = build_dmfbench(profile, method, overrides)
     return {**_timed_learn(model, config, callback, steps=steps),
@@ -277,8 +285,9 @@ def pin_to_one_core() -> int | None:
 
 def _child(queue: Any, name: str, args: tuple) -> None:
     pin_to_one_core()
-    functions = {"limit": measure_limit, "plain-sb3": measure_plain_sb3, "sbx": measure_sbx,
-                 "dmfbench": measure_dmfbench, "roofline": measure_roofline}
+    functions: dict[str, Callable[..., dict[str, Any]]] = {
+        "limit": measure_limit, "plain-sb3": measure_plain_sb3, "sbx": measure_sbx,
+        "dmfbench": measure_dmfbench, "roofline": measure_roofline}
     try:
         queue.put((name, functions[args[0]](*args[1:])))
     except Exception as exc:  # report, do not hang the parent
