@@ -121,10 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="SBX's DDPG + HER too (this interpreter needs sbx-rl)")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
     args = parser.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods or any(m not in throughput.METHODS for m in methods):
-        parser.error(f"--methods {args.methods!r}: valid methods are "
-                     f"{', '.join(throughput.METHODS)}")
+    methods = throughput.parse_methods(args.methods, parser)
     learners = throughput.parse_learners(args.learners, parser)
     if args.rounds < 2 or args.cycles < 1:
         parser.error(f"--rounds {args.rounds} --cycles {args.cycles}: need at least 2 rounds "

@@ -84,10 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=2000, help="timed env steps a method")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
     args = parser.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if not methods or any(m not in throughput.METHODS for m in methods):
-        parser.error(f"--methods {args.methods!r}: valid methods are "
-                     f"{', '.join(throughput.METHODS)}")
+    methods = throughput.parse_methods(args.methods, parser)
     if args.steps < 1:
         parser.error(f"--steps {args.steps}: at least 1")
     core = throughput.pin_to_one_core()

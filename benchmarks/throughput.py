@@ -241,6 +241,14 @@ def measure_dmfbench(profile: str, steps: int, method: str,
 LEARNERS = ("default", "eager", "compiled", "jax")
 
 
+def parse_methods(text: str, parser: argparse.ArgumentParser) -> list[str]:
+    """``--methods``: names from :data:`METHODS` (a one-line error naming them otherwise)."""
+    methods = [name.strip() for name in text.split(",") if name.strip()]
+    if not methods or any(name not in METHODS for name in methods):
+        parser.error(f"--methods {text!r}: valid methods are {', '.join(METHODS)}")
+    return methods
+
+
 def parse_learners(text: str, parser: argparse.ArgumentParser) -> list[str]:
     """``--learners``: names from :data:`LEARNERS` (``default``: what ``learner=auto`` picks)."""
     learners = [name.strip() for name in text.split(",") if name.strip()]
@@ -379,10 +387,7 @@ def main(argv: list[str] | None = None) -> int:
                              "default: default,eager; default is what learner=auto picks)")
     parser.add_argument("--sbx-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if not methods or unknown:
-        parser.error(f"--methods {args.methods!r}: valid methods are {', '.join(METHODS)}")
+    methods = parse_methods(args.methods, parser)
     learners = parse_learners(args.learners, parser)
     if args.sbx_only:  # the child of --sbx-python: one JSON line
         import json

@@ -15,8 +15,8 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "throughput.py"
 
 
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True,
+def _run(*args: str, script: Path = SCRIPT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
                           timeout=600, cwd=SCRIPT.parent.parent)
 
 
@@ -70,9 +70,8 @@ INTERLEAVED = SCRIPT.parent / "interleaved.py"
 @pytest.mark.slow
 def test_interleaved_paths_take_turns_in_one_process(tmp_path: Path) -> None:
     out = tmp_path / "perf.md"
-    done = subprocess.run([sys.executable, str(INTERLEAVED), "--profile", "smoke", "--rounds",
-                           "3", "--methods", "ddpg-her-mgr", "--append", str(out)],
-                          capture_output=True, text=True, timeout=600)
+    done = _run("--profile", "smoke", "--rounds", "3", "--methods", "ddpg-her-mgr",
+                "--append", str(out), script=INTERLEAVED)
     assert done.returncode == 0, done.stderr[-2000:]
     text = out.read_text()
     assert "interleaved" in text and "3 rounds" in text and "CPU: " in text
@@ -86,25 +85,26 @@ def test_interleaved_paths_take_turns_in_one_process(tmp_path: Path) -> None:
         assert rate > 0 and abs(ratio - rate / plain_rate) < 0.02 + 0.01 * ratio
 
 
-@pytest.mark.parametrize("args, says", [
-    (["--rounds", "1"], "need at least 2 rounds"),
-    (["--methods", "sac"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
-])
-def test_interleaved_refuses_bad_input_in_one_line(args: list[str], says: str) -> None:
-    done = subprocess.run([sys.executable, str(INTERLEAVED), *args], capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 2 and says in done.stderr.strip().splitlines()[-1]
-
-
 STEP_PARTS = SCRIPT.parent / "step_parts.py"
+
+
+@pytest.mark.parametrize("script, args, says", [
+    (INTERLEAVED, ["--rounds", "1"], "need at least 2 rounds"),
+    (INTERLEAVED, ["--methods", "sac"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
+    (STEP_PARTS, ["--methods", "td4"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
+    (STEP_PARTS, ["--steps", "0"], "--steps 0: at least 1"),
+])
+def test_benchmarks_refuse_bad_input_in_one_line(script: Path, args: list[str], says: str
+                                                 ) -> None:
+    done = _run(*args, script=script)
+    assert done.returncode == 2 and says in done.stderr.strip().splitlines()[-1]
 
 
 @pytest.mark.slow
 def test_step_parts_account_for_the_whole_env_step(tmp_path: Path) -> None:
     out = tmp_path / "perf.md"
-    done = subprocess.run([sys.executable, str(STEP_PARTS), "--profile", "smoke", "--steps",
-                           "200", "--methods", "ddpg-her-mgr", "--append", str(out)],
-                          capture_output=True, text=True, timeout=600)
+    done = _run("--profile", "smoke", "--steps", "200", "--methods", "ddpg-her-mgr",
+                "--append", str(out), script=STEP_PARTS)
     assert done.returncode == 0, done.stderr[-2000:]
     text = out.read_text()
     total = float(re.search(r"env steps/s, ([\d.]+) ms an env step", text).group(1))
@@ -118,10 +118,3 @@ def test_step_parts_account_for_the_whole_env_step(tmp_path: Path) -> None:
     assert rows["storing the transition (`add`)"][1] == "200"
     assert rows["training cycle (`train`)"][1] == "2"
     assert abs(sum(ms for ms, _ in rows.values()) - total) < 0.01 + 0.01 * total
-
-
-def test_step_parts_refuse_an_unknown_method_in_one_line() -> None:
-    done = subprocess.run([sys.executable, str(STEP_PARTS), "--methods", "td4"],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2
-    assert "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr" in done.stderr.splitlines()[-1]
