@@ -647,12 +647,17 @@ def test_every_label_a_report_prints_can_be_asked_for() -> None:
 
 
 def test_table_one_shows_the_papers_cells_only_for_a_table_grid() -> None:
-    """Results holding any of the paper's cells show every one (an empty cell is a gap to fill);
-    results of other targets alone show only the cells they hold."""
+    """Results holding any of the paper's cells show every one of the tasks they hold (an empty
+    cell is a gap to fill); results of other targets alone show only the cells they hold."""
     from dmfbench.analysis.report import table_envs
 
     shift = pd.DataFrame({"task": ["push", "push"], "env": ["shift-lemon", "shift-ice"]})
     assert table_envs(shift) == {"push": ["shift-ice", "shift-lemon"]}
     table = pd.DataFrame({"task": ["push", "push"], "env": ["env-1", "shift-ice"]})
-    assert table_envs(table) == {"push": ["env-1", "env-2", "env-3", "shift-ice"],
-                                 "slide": ["env-1", "env-2", "env-3"]}
+    assert table_envs(table) == {"push": ["env-1", "env-2", "env-3", "shift-ice"]}
+    # A grid of one task (the sliding half's) leaves the other task out, not as gaps.
+    slide = pd.DataFrame({"task": ["slide"], "env": ["env-1"]})
+    assert table_envs(slide) == {"slide": ["env-1", "env-2", "env-3"]}
+    both = pd.DataFrame({"task": ["slide", "push"], "env": ["env-1", "env-2"]})
+    assert table_envs(both) == {"push": ["env-1", "env-2", "env-3"],
+                                "slide": ["env-1", "env-2", "env-3"]}

@@ -66,12 +66,13 @@ from dmfbench.safe_io import atomic_write_text, make_dir
 def table_envs(frame: pd.DataFrame) -> dict[str, list[str]]:
     """Table I's rows: per task (registry order), the paper's target envs, then any other
     target variant the results hold (a user's), in registry order. Results of a Table I grid
-    (any of the paper's cells measured) show every paper cell, an empty one as a gap to fill;
+    (any of the paper's cells measured) show every paper cell of the tasks they hold, an empty
+    one as a gap to fill (a grid of one task, as the sliding half's, shows that task's alone);
     results of other targets alone (a study of shift targets) show only what they hold."""
     paper = paper_table()
     in_paper = set(zip(paper.task, paper.env))
     table_grid = any(cell in in_paper for cell in zip(frame.task, frame.env))
-    tasks = [t for t in TASK_SPECS if (table_grid and t in set(paper.task)) or t in set(frame.task)]
+    tasks = [t for t in TASK_SPECS if t in set(frame.task)]
     tasks += sorted(set(frame.task) - set(tasks))
     out = {}
     for task in tasks:
