@@ -52,6 +52,41 @@ def test_local_grid_completes_then_skips(local_results: Path) -> None:
 
 
 @pytest.mark.slow
+def test_two_calls_on_one_grid_each_report_the_whole_grids_progress(tmp_path: Path) -> None:
+    """Two grid calls of one worker each on the same folder (one a core) share its jobs: each
+    call's progress counts the steps the other trains and the jobs it completes, so each ends
+    at its whole total and its ETA is the pair's (counting its own alone, a call whose jobs the
+    other finished ended short of its total, and its ETA was about twice the truth)."""
+    import threading
+
+    grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2", "env-3"],
+                    seeds=[0], profile="smoke", overrides=TINY)
+    reports: dict[int, list[tuple[int, int]]] = {0: [], 1: []}
+    states: dict[int, list[str]] = {}
+
+    def call(i: int) -> None:
+        jobs = plan(grid, tmp_path)
+        outcomes = run_grid(jobs, LocalBackend(1),
+                            on_progress=lambda done, total: reports[i].append((done, total)))
+        states[i] = [o.state for o in outcomes]
+
+    calls = [threading.Thread(target=call, args=(i,)) for i in (0, 1)]
+    for thread in calls:
+        thread.start()
+        time.sleep(0.5)  # the second call finds the first's job locked
+    for thread in calls:
+        thread.join()
+    assert all(s in ("done", "skipped") for i in states for s in states[i]), states
+    trained = [sum(s == "done" for s in states[i]) for i in (0, 1)]
+    assert sum(trained) == 3, states
+    whole = sum(job.spec.config.checkpoint_steps()[-1] for job in plan(grid, tmp_path / "new"))
+    for i in (0, 1):
+        done, total = reports[i][-1]
+        assert total == whole and done == total, (i, reports[i][-1], states[i])
+        assert [d for d, _ in reports[i]] == sorted(d for d, _ in reports[i])  # never backwards
+
+
+@pytest.mark.slow
 def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> None:
     results = tmp_path / "faults"
     jobs = plan(GRID, results)

@@ -292,6 +292,9 @@ class _Schedule:
         self.attempts: dict[str, int] = {}
         self.waiting: set[str] = set()  # jobs another process holds, announced once
         self.totals = {j.key: j.spec.config.checkpoint_steps()[-1] for j in jobs}
+        # The jobs left to train when this call began: whoever trains them (this call, or
+        # another on the same grid), their env steps are this grid's progress.
+        self.unfinished = {j.key for j in jobs if not j.is_complete()}
 
     def end(self, job: Job, state: str, reason: str = "", detail: str = "") -> None:
         self.outcomes[job.key] = Outcome(job, state, self.attempts.get(job.key, 0), reason)
@@ -352,10 +355,16 @@ class _Schedule:
                 self.end(job, "failed", message or last_error(job.folder) or f"exit code {code}")
 
     def env_steps_done(self) -> int:
-        """Env steps trained by this grid: the jobs it trained to the end, plus the running ones
-        so far (a job found complete, skipped, trained nothing here)."""
-        done = sum(self.totals[k] for k, o in self.outcomes.items() if o.state == "done")
-        for key, (job, _) in self.running.items():
+        """Env steps the jobs left at the start hold now, whoever trains them: those since
+        complete (here, or by another process on the same grid), and the progress of those
+        running here or in another process (a job this call waits for). Two calls sharing a
+        grid, one a core, so each see the whole grid's progress, and an ETA from its rate is
+        the pair's, not one call's."""
+        done = sum(self.totals[k] for k, o in self.outcomes.items()
+                   if o.state in ("done", "skipped") and k in self.unfinished)
+        training = {key: job for key, (job, _) in self.running.items()}
+        training.update({job.key: job for job in self.pending if job.key in self.waiting})
+        for key, job in training.items():
             progress = read_progress(job.folder) or {}
             done += min(int(progress.get("env_steps", 0)), self.totals[key])
         return done
@@ -375,8 +384,8 @@ def run_grid(jobs: Sequence[Job], backend: Backend, retries: int = 1, resume: bo
             copy_primitive(job.copy_from, job.folder)
             on_event("copied", job, f"from {job.copy_from}")
     schedule = _Schedule(jobs, backend, retries, resume, on_event)
-    # What this grid will train: the jobs not complete already (a partial one counts whole).
-    grand_total = sum(schedule.totals[j.key] for j in jobs if not j.is_complete())
+    # What the grid has left to train: the jobs not complete already (a partial one counts whole).
+    grand_total = sum(schedule.totals[key] for key in schedule.unfinished)
     try:
         while schedule.pending or schedule.running:
             schedule.launch_ready()
