@@ -402,6 +402,12 @@ def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
         shown = CliRunner().invoke(app, ["status", "--results", str(tmp_path)],
                                    env={"COLUMNS": "150"})
         assert shown.exit_code == 0 and "50/s, 0 min" in shown.output, shown.output
+        # The whole grid's steps, and how long the rest takes at the running jobs' rate: the
+        # running job's 100 of 400 and the other plan's job's 0 of its total.
+        whole = 400 + second[0].spec.config.checkpoint_steps()[-1]
+        assert f"env steps 100 of {whole}" in shown.output, shown.output
+        assert "at the running jobs' 50 env steps/s together, the rest takes ~" \
+            f"{(whole - 100) / 50 / 3600:.1f} h" in shown.output, shown.output
         # The first grid goes on to its next job after the second wrote its plan: status
         # still lists it, from the folder's own record.
         with folder_lock(idle.folder):

@@ -372,6 +372,16 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                  *((r["error"],) if errors else ()))
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
+    total = sum(r["total_env_steps"] for r in rows)
+    if total:
+        done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
+        rate = sum(r.get("steps_per_s") or 0.0 for r in rows)
+        # The rate of the jobs running now: a grid whose next jobs are slower (DMF after DDPG)
+        # or that stop early (a primitive at its competence rule) takes longer or shorter.
+        pace = (f"; at the running jobs' {rate:,.0f} env steps/s together, the rest takes "
+                f"~{(total - done) / rate / 3600:.1f} h" if rate else "")
+        typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
+                   + pace)
 
 
 @app.command("demo")
