@@ -15,7 +15,7 @@ DOCS = [ROOT / "README.md", ROOT / "results" / "README.md", *sorted((ROOT / "doc
 FORBIDDEN = {
     "work-period wording": re.compile(r"\bsessions?\b", re.I),
     "a machine-local path": re.compile(r"(?<![\w.~/-])/(?:work|tmp|root|home|opt|mnt)/"),
-    "an issue item number": re.compile(r"#\d+ items?\b|\bitems? \d+\b", re.I),
+    "an issue item number": re.compile(r"#\d+ items?\b|\bitems? \d+\b|\bissues? #\d+", re.I),
 }
 
 
@@ -32,6 +32,8 @@ def test_the_forbidden_patterns_catch_what_they_name() -> None:
     assert FORBIDDEN["a machine-local path"].search("dmfbench grid -o /work/table")
     assert not FORBIDDEN["a machine-local path"].search("results/quick/primitives/")
     assert FORBIDDEN["an issue item number"].search("#17 item 6: the screen")
+    assert FORBIDDEN["an issue item number"].search("| goal (issue #8) |")
+    assert not FORBIDDEN["an issue item number"].search("(jax-ml/jax#1539)")  # upstream's
 
 
 def test_the_readme_is_a_front_door() -> None:
