@@ -118,3 +118,35 @@ def test_step_parts_account_for_the_whole_env_step(tmp_path: Path) -> None:
     assert rows["storing the transition (`add`)"][1] == "200"
     assert rows["training cycle (`train`)"][1] == "2"
     assert abs(sum(ms for ms, _ in rows.values()) - total) < 0.01 + 0.01 * total
+
+
+VERSUS = SCRIPT.parent / "versus_commit.py"
+
+
+@pytest.mark.slow
+def test_a_commit_and_this_tree_take_turns_and_their_ratios_are_per_round(tmp_path: Path
+                                                                           ) -> None:
+    out = tmp_path / "perf.md"
+    done = _run("--ref", "HEAD", "--method", "ddpg-her", "--profile", "smoke", "--steps", "100",
+                "--rounds", "2", "--learners", "default,eager", "--append", str(out),
+                script=VERSUS)
+    assert done.returncode == 0, done.stderr[-2000:]
+    text = out.read_text()
+    assert "HEAD against this tree" in text and "2 rounds" in text and "CPU: " in text
+    rows = {m.group(1): ([float(v) for v in m.group(2).split(" / ")], float(m.group(3)))
+            for m in re.finditer(r"^\| ([^|]+?) \| ([\d. /]+) \| ([\d.]+)x \|", text,
+                                 flags=re.M)}
+    assert list(rows) == ["plain SB3", "HEAD", "this tree, default", "this tree, eager"]
+    assert rows["HEAD"][1] == 1.0  # the commit against itself
+    for rates, _ in rows.values():
+        assert len(rates) == 2 and all(rate > 0 for rate in rates)
+    ref = rows["HEAD"][0]
+    for rates, ratio in rows.values():  # the median of two per-round ratios is their mean
+        expected = (rates[0] / ref[0] + rates[1] / ref[1]) / 2
+        assert abs(ratio - expected) < 0.006
+
+
+def test_an_unknown_commit_is_refused_in_one_line() -> None:
+    done = _run("--ref", "no-such-commit-xyz", script=VERSUS)
+    assert done.returncode == 2
+    assert "--ref 'no-such-commit-xyz': not a commit" in done.stderr.strip().splitlines()[-1]
