@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from dmfbench.cli import app
 from dmfbench.experiments.backends import LocalBackend
 from dmfbench.experiments.grid import GridSpec, plan, run_grid
+from dmfbench.experiments.jobs import RecentRate
 from dmfbench.experiments.primitives import is_complete
 from dmfbench.experiments.status import status_rows, write_plan
 
@@ -417,3 +418,25 @@ def test_status_keeps_a_concurrent_grids_running_jobs(tmp_path: Path) -> None:
     write_plan(second, tmp_path)  # nothing runs now: the plan is the last grid's alone
     assert [r["folder"] for r in status_rows(tmp_path)] == [str(second[0].folder)]
     assert str(idle.folder) not in json.dumps(status_rows(tmp_path))
+
+
+def test_a_runs_rate_is_its_own_again_a_window_after_a_pause() -> None:
+    now = [0.0]
+    rate = RecentRate(window_s=300.0, clock=lambda: now[0])
+    steps = 0
+    for _ in range(60):  # ten minutes at 100 env steps/s, a report every 10 s
+        now[0] += 10.0
+        steps += 1000
+        last = rate.update(steps)
+    assert last == pytest.approx(100.0)
+    now[0] += 900.0  # stopped for 15 minutes (kill -STOP), no reports
+    now[0] += 10.0
+    steps += 1000
+    assert rate.update(steps) < 30.0  # the pause is in the window
+    for _ in range(31):  # five minutes and more at 100/s again
+        now[0] += 10.0
+        steps += 1000
+        last = rate.update(steps)
+    assert last == pytest.approx(100.0)
+    assert steps / now[0] < 70.0  # what the mean since the start still says
+    assert len(rate.samples) <= 32  # the window, not the whole run, is kept

@@ -218,11 +218,14 @@ def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int]
     steps 30,000/75,000, elapsed 3:10, ETA 5:00`` once every :data:`LOG_PROGRESS_EVERY_S`."""
     import time
 
+    from dmfbench.experiments.jobs import RecentRate
+
     start = time.monotonic()
     last = {"at": start, "steps": -1}
-    # The rate counts only the steps trained since this grid began: a resumed run reports the
-    # steps its snapshot holds at once, and counting them would promise an ETA of minutes.
-    first: dict[str, float] = {}
+    # The rate counts only the steps trained since this grid began (a resumed run reports the
+    # steps its snapshot holds at once, and counting them would promise an ETA of minutes),
+    # over the last half hour: a grid paused for a while (kill -STOP) is not slow ever after.
+    rate = RecentRate(window_s=1800.0)
 
     def clock(seconds: float) -> str:
         minutes, secs = divmod(int(seconds), 60)
@@ -230,15 +233,13 @@ def _progress_log(jobs: int, finished: Callable[[], int]) -> Callable[[int, int]
 
     def hook(done: int, total: int) -> None:
         now = time.monotonic()
-        first.setdefault("steps", done)
-        first.setdefault("at", now)
+        speed = rate.update(done, now)
         if err_console.is_terminal or now - last["at"] < LOG_PROGRESS_EVERY_S or \
                 done == last["steps"]:
             return
         last.update(at=now, steps=done)
         elapsed = now - start
-        trained, spent = done - first["steps"], now - first["at"]
-        eta = clock(spent * (total - done) / trained) if trained > 0 and spent > 0 else "unknown"
+        eta = clock((total - done) / speed) if speed > 0 else "unknown"
         err_console.print(f"progress: jobs {finished()}/{jobs}, env steps {done:,}/{total:,}, "
                           f"elapsed {clock(elapsed)}, ETA {eta}", highlight=False)
 

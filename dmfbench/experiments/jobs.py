@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -133,6 +136,31 @@ class Job:
 
         for path in self.variants_files:
             load_variants_file(path)
+
+
+class RecentRate:
+    """Env steps per second over about the last ``window_s`` seconds of progress reports.
+
+    A rate averaged since the process started stays low long after a pause (a ``kill -STOP``
+    to free the cores for a measurement, a laptop asleep): after 15 minutes stopped, an hour's
+    run would report half its speed, and ``status`` twice the time left. Over a window, the
+    rate is the run's own again ``window_s`` after it resumes."""
+
+    def __init__(self, window_s: float = 300.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.window_s, self.clock = window_s, clock
+        self.samples: deque[tuple[float, int]] = deque()
+
+    def update(self, steps: int, now: float | None = None) -> float:
+        """Record a report of ``steps`` env steps done (at ``now``, by default the clock's
+        time); the rate over the window up to it."""
+        now = self.clock() if now is None else now
+        self.samples.append((now, steps))
+        # Keep one report at least window_s old, so the rate spans the whole window.
+        while len(self.samples) > 2 and now - self.samples[1][0] >= self.window_s:
+            self.samples.popleft()
+        then, steps_then = self.samples[0]
+        return (steps - steps_then) / max(now - then, 1e-9)
 
 
 def write_progress(folder: Path, steps: int, total: int, steps_per_s: float) -> None:

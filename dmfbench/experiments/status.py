@@ -191,7 +191,8 @@ def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dic
 
 
 def _live_rate(folder: Path) -> float | None:
-    """A running job's env steps per second since its process started, from ``progress.json``."""
+    """A running job's env steps per second over its last minutes (``RecentRate``), from
+    ``progress.json``."""
     rate = (read_progress(folder) or {}).get("steps_per_s", 0.0)
     return rate if rate > 0 else None
 

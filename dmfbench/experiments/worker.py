@@ -7,13 +7,12 @@ standard input, as the local backend passes it) and exits with :class:`~.exits.E
 from __future__ import annotations
 
 import sys
-import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
 
 from dmfbench.experiments.exits import AlreadyComplete, ExitCode, exit_code
-from dmfbench.experiments.jobs import ERRORS, Job, write_progress
+from dmfbench.experiments.jobs import ERRORS, Job, RecentRate, write_progress
 from dmfbench.experiments.locks import folder_lock
 from dmfbench.experiments.rundir import CheckpointResult, RunFolder
 from dmfbench.experiments.trainer import train_run
@@ -34,13 +33,10 @@ def execute_job(job: Job, resume: bool = False,
     with folder_lock(job.folder):
         if job.is_complete():
             raise AlreadyComplete(f"{job.folder} is already complete")
-        start = time.perf_counter()
-        first: list[int] = []  # env steps at this process's first report (a resumed run's start)
+        rate = RecentRate()  # from this process's first report on (a resumed run's start)
 
         def progress(steps: int, total: int) -> None:
-            first[:] = first or [steps]
-            rate = (steps - first[0]) / max(time.perf_counter() - start, 1e-9)
-            write_progress(job.folder, steps, total, rate)
+            write_progress(job.folder, steps, total, rate.update(steps))
             if on_progress is not None:
                 on_progress(steps, total)
 
