@@ -440,3 +440,32 @@ def test_a_runs_rate_is_its_own_again_a_window_after_a_pause() -> None:
     assert last == pytest.approx(100.0)
     assert steps / now[0] < 70.0  # what the mean since the start still says
     assert len(rate.samples) <= 32  # the window, not the whole run, is kept
+
+
+def test_status_says_how_long_a_quiet_running_job_has_been_silent(tmp_path: Path) -> None:
+    """A running job that has not reported for 20 minutes (stopped, starved, hung): its last
+    rate is not counted in the time left, and status says how long it has been quiet."""
+    from dmfbench.experiments.jobs import PROGRESS
+    from dmfbench.experiments.locks import folder_lock
+
+    jobs = plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1", "env-2"],
+                         seeds=[0], profile="smoke", overrides=TINY), tmp_path)
+    write_plan(jobs, tmp_path)
+    quiet, busy = jobs
+    with folder_lock(quiet.folder), folder_lock(busy.folder):
+        for job in jobs:
+            (job.folder / PROGRESS).write_text(json.dumps(
+                {"env_steps": 100, "total_env_steps": 400, "steps_per_s": 50.0}))
+        then = time.time() - 1200
+        os.utime(quiet.folder / PROGRESS, (then, then))
+        rows = {r["folder"]: r for r in status_rows(tmp_path)}
+        assert rows[str(quiet.folder)]["state"] == "running"
+        assert rows[str(quiet.folder)]["steps_per_s"] is None
+        assert rows[str(quiet.folder)]["since_report_s"] >= 1200
+        assert rows[str(busy.folder)]["steps_per_s"] == 50.0
+        assert rows[str(busy.folder)]["since_report_s"] < 60
+        shown = CliRunner().invoke(app, ["status", "--results", str(tmp_path)],
+                                   env={"COLUMNS": "150"})
+        assert shown.exit_code == 0, shown.output
+        assert "no report for 20 min" in shown.output and "50/s, 0 min" in shown.output
+        assert "at the running jobs' 50 env steps/s together" in shown.output, shown.output

@@ -347,7 +347,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     """
     from dmfbench.analysis.display import steps_text
     from dmfbench.experiments.jobs import job_name
-    from dmfbench.experiments.status import status_rows
+    from dmfbench.experiments.status import QUIET_AFTER_S, status_rows
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = status_rows(out)
@@ -357,7 +357,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     counts: dict[str, int] = {}
     table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
-    live = any(r.get("steps_per_s") for r in rows)
+    live = any(r.get("steps_per_s") or r.get("since_report_s") for r in rows)
     # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
     for col in ("state", "job", "env steps", *(("rate, left",) if live else ()),
                 *(("error",) if errors else ())):
@@ -365,9 +365,10 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
         steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
-        rate = r.get("steps_per_s")
+        rate, quiet = r.get("steps_per_s"), r.get("since_report_s")
         left = (f"{rate:.0f}/s, {max(r['total_env_steps'] - r['env_steps'], 0) / rate / 60:.0f} min"
-                if rate else "")
+                if rate else f"no report for {quiet / 60:.0f} min"
+                if quiet is not None and quiet >= QUIET_AFTER_S else "")
         name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
         _add_row(table, r["state"], name, steps, *((left,) if live else ()),
                  *((r["error"],) if errors else ()))

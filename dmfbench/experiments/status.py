@@ -13,13 +13,14 @@ import fcntl
 import json
 import os
 import re
+import time
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from dmfbench.experiments.arms import ablation_label
-from dmfbench.experiments.jobs import ERRORS, Job, last_error, read_progress
+from dmfbench.experiments.jobs import ERRORS, PROGRESS, Job, last_error, read_progress
 from dmfbench.experiments.locks import is_locked, lock_held
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
@@ -164,12 +165,29 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
         if state == "missing" and grid_running(results, entry.get("grid")):
             state = "queued"
         record = _read_record_or_none(folder)
+        quiet = _since_report_s(folder) if state == "running" else None
         rows.append({**entry, "folder": str(folder),
                      "label": entry.get("label") or _label_of(entry, record),
                      "state": state, "env_steps": _env_steps(folder, record),
-                     "steps_per_s": _live_rate(folder) if state == "running" else None,
+                     "steps_per_s": (_live_rate(folder) if state == "running"
+                                     and (quiet or 0.0) < QUIET_AFTER_S else None),
+                     "since_report_s": quiet,
                      "error": last_error(folder) if state == "failed" else ""})
     return rows
+
+
+# A running job reports every 50 env steps; its longest silence is an evaluation (seconds to a
+# minute or two). One quiet for longer is stopped (kill -STOP), starved or hung: its last rate
+# is not its rate now, so status leaves it out of the time left and says how long it has been.
+QUIET_AFTER_S = 600.0
+
+
+def _since_report_s(folder: Path) -> float | None:
+    """Seconds since a running job last wrote ``progress.json`` (None before its first)."""
+    try:
+        return max(time.time() - (folder / PROGRESS).stat().st_mtime, 0.0)
+    except OSError:
+        return None
 
 
 def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dict[str, Any]]:
