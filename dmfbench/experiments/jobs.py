@@ -142,8 +142,8 @@ class RecentRate:
     """Env steps per second over about the last ``window_s`` seconds of progress reports.
 
     A rate averaged since the process started stays low long after a pause (a ``kill -STOP``
-    to free the cores for a measurement, a laptop asleep): after 15 minutes stopped, an hour's
-    run would report half its speed, and ``status`` twice the time left. Over a window, the
+    to free the cores for a measurement, a laptop asleep): stopped for 15 of its 30 minutes,
+    a run would report half its speed, and ``status`` twice the time left. Over a window, the
     rate is the run's own again ``window_s`` after it resumes."""
 
     def __init__(self, window_s: float = 300.0,
