@@ -366,9 +366,13 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         counts[r["state"]] = counts.get(r["state"], 0) + 1
         steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
         rate, quiet = r.get("steps_per_s"), r.get("since_report_s")
-        left = (f"{rate:.0f}/s, {max(r['total_env_steps'] - r['env_steps'], 0) / rate / 60:.0f} min"
-                if rate else f"no report for {quiet / 60:.0f} min"
-                if quiet is not None and quiet >= QUIET_AFTER_S else "")
+        if rate:
+            left_s = max(r["total_env_steps"] - r["env_steps"], 0) / rate
+            left = f"{rate:.0f}/s, {left_s / 60:.0f} min"
+        elif quiet is not None and quiet >= QUIET_AFTER_S:
+            left = f"no report for {quiet / 60:.0f} min"
+        else:
+            left = ""
         name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
         _add_row(table, r["state"], name, steps, *((left,) if live else ()),
                  *((r["error"],) if errors else ()))

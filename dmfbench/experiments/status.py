@@ -185,7 +185,7 @@ QUIET_AFTER_S = 600.0
 def _since_report_s(folder: Path) -> float | None:
     """Seconds since a running job last wrote ``progress.json`` (None before its first)."""
     try:
-        return max(time.time() - (folder / PROGRESS).stat().st_mtime, 0.0)
+        return max(time.time() - (folder / PROGRESS).lstat().st_mtime, 0.0)  # no link followed
     except OSError:
         return None
 
