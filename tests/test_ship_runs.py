@@ -93,6 +93,16 @@ def test_ship_runs_commits_the_finished_run_its_report_and_quotes_and_nothing_el
     assert again.returncode == 0, again.stderr[-2000:]
     assert _git(repo, "rev-list", "--count", f"{start}..HEAD").strip() == "1"
 
+    # A transfer matrix measured in the grid's folder, no new run: the commit says what changed.
+    shutil.copytree(ROOT / "results" / "quick" / "transfer", grid / "transfer")
+    matrix = ship()
+    assert matrix.returncode == 0, matrix.stderr[-2000:]
+    assert _git(repo, "rev-list", "--count", f"{start}..HEAD").strip() == "2"
+    assert _git(repo, "log", "-1", "--format=%s").startswith(
+        "results/demo: transfer updated (smoke profile")
+    assert "results/demo/transfer/zero_shot.csv" in _git(repo, "show", "--name-only", "--format=",
+                                                         "HEAD").split()
+
 
 def test_ship_runs_refuses_a_name_outside_results_in_one_line(tmp_path: Path) -> None:
     done = subprocess.run(["bash", str(ROOT / "scripts" / "grids" / "ship_runs.sh"),

@@ -58,9 +58,18 @@ ship_once() {
     while read -r file; do quoting+=("$file"); done < <(md5sum --quiet -c <(echo "$sums") \
       2>/dev/null | sed -n 's/: FAILED$//p')
   fi
+  # The subject names the new runs; a round with none names what else changed (a transfer
+  # matrix measured anew, say), never "0 more finished".
+  local subject
+  if [ -n "$added" ]; then
+    subject="$(echo "$added" | wc -w) more finished ($PROFILE profile, from $SOURCE): $(echo $added)"
+  else
+    subject="$(git status --porcelain --untracked-files=all -- "results/$NAME" \
+      | sed -n "s|^.. results/$NAME/\([^/]*\).*|\1|p" | sort -u | paste -sd ' ') updated \
+($PROFILE profile, from $SOURCE)"
+  fi
   git add -- "${shipped[@]}" "${quoting[@]}"
-  git commit -q -m "results/$NAME: $(echo "$added" | wc -w) more finished ($PROFILE profile, \
-from $SOURCE)${added:+: $(echo $added)}" -- "${shipped[@]}" "${quoting[@]}"
+  git commit -q -m "results/$NAME: $subject" -- "${shipped[@]}" "${quoting[@]}"
   git log --oneline -1
 }
 
