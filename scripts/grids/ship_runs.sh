@@ -35,15 +35,16 @@ for shipped in "results/$NAME/x" "results/report/$NAME/x"; do
 done
 
 ship_once() {
-  local added flag=()
+  local changes added flag=()
   [ -n "${NO_PRIMITIVES:-}" ] && flag=(--no-primitives)
   python -m dmfbench export -r "$SOURCE" -o "results/$NAME" --profile "$PROFILE" "${flag[@]}"
   if [ -z "$(git status --porcelain -- "results/$NAME")" ]; then
     return 0
   fi
   # Each record new to git (its manifest), named by its folder: runs and primitives alike.
-  added=$(git status --porcelain --untracked-files=all -- "results/$NAME" \
-    | sed -n "s|^?? results/$NAME/\(.*\)/manifest.json$|\1|p" | sed 's|^primitives/||')
+  changes=$(git status --porcelain --untracked-files=all -- "results/$NAME")
+  added=$(echo "$changes" | sed -n "s|^?? results/$NAME/\(.*\)/manifest.json$|\1|p" \
+    | sed 's|^primitives/||')
   local shipped=("results/$NAME") quoting=() sums
   # A report needs runs: finished primitives alone (a table's first jobs) ship without one, as
   # the shipped-results test expects (records and report go together).
@@ -64,9 +65,8 @@ ship_once() {
   if [ -n "$added" ]; then
     subject="$(echo "$added" | wc -w) more finished ($PROFILE profile, from $SOURCE): $(echo $added)"
   else
-    subject="$(git status --porcelain --untracked-files=all -- "results/$NAME" \
-      | sed -n "s|^.. results/$NAME/\([^/]*\).*|\1|p" | sort -u | paste -sd ' ') updated \
-($PROFILE profile, from $SOURCE)"
+    subject="$(echo "$changes" | sed -n "s|^.. results/$NAME/\([^/]*\).*|\1|p" | sort -u \
+      | paste -sd ' ') updated ($PROFILE profile, from $SOURCE)"
   fi
   git add -- "${shipped[@]}" "${quoting[@]}"
   git commit -q -m "results/$NAME: $subject" -- "${shipped[@]}" "${quoting[@]}"
