@@ -153,6 +153,11 @@ class TrainConfig:
     # repay the compile, on a CPU with a C compiler; eager otherwise). docs/PERFORMANCE.md has
     # what each costs.
     learner: str = _in("compute", "auto", added_later=True)
+    # How the actor computes an action on the CPU: ``torch`` (the reference: its modules, the
+    # bits of SB3's ``predict``) or ``numpy`` (the same forward pass on numpy views of the same
+    # tensors, dmfbench.rl.acting: equal up to float rounding, at a third to a half of the cost
+    # an env step; DDPG and TD3). docs/PERFORMANCE.md has what each costs.
+    acting: str = _in("compute", "torch", added_later=True)
 
     def checkpoint_steps(self) -> list[int]:
         """Env steps behind each checkpoint label."""
@@ -311,6 +316,7 @@ _CHOICES = {
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
     "learner": ("auto", "eager", "compiled", "jax"),
+    "acting": ("torch", "numpy"),
 }
 _FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
 _POSITIVE_INT = {"epoch_steps", "eval_episodes", "primitive_steps", "batch_size", "buffer_size",
@@ -394,6 +400,9 @@ def validate(config: TrainConfig) -> TrainConfig:
         if not value or key.startswith("primitive_") or key not in _FIELD_NAMES:
             raise ValueError(f"primitive_set={item!r}: expected key=value with a config key "
                              "other than primitive_*")
+    if config.acting == "numpy" and config.algo == "sac":
+        raise ValueError("acting=numpy computes deterministic actors (algo ddpg or td3); SAC's "
+                         "policy acts through its modules: use acting=torch")
     check_terms(config.dmf_terms)
     if config.dmf_head == "primitive" and "sum" not in config.dmf_terms:
         raise ValueError("dmf_head=primitive reads the fusion's sum term: keep sum in dmf_terms")

@@ -30,6 +30,7 @@ from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 from torch.nn import functional as F
 
+from dmfbench.rl import acting
 from dmfbench.rl.config import BRANCH_NORMS, TERM_NORMS
 from dmfbench.rl.fusion_terms import PAPER_TERMS, TERMS, check_terms
 from dmfbench.rl.normalize import (
@@ -103,6 +104,29 @@ class NormalizedFusion(nn.Module):
             return self.fusion([norm(x) for norm in self.normalizers])
         obs, rest = x[..., :self.normalized], x[..., self.normalized:]
         return self.fusion([torch.cat([norm(obs), rest], dim=-1) for norm in self.normalizers])
+
+
+@acting.runs(FusionLayer)
+def _fusion_on_arrays(m: FusionLayer, x: Any) -> np.ndarray:
+    """:meth:`FusionLayer.forward` for acting (:mod:`dmfbench.rl.acting`): the same steps."""
+    inputs = list(x) if isinstance(x, list) else [x] * len(m.branches)
+    h = [acting.run(m.activation, acting.run(layer, xi)) for layer, xi in zip(m.branches, inputs)]
+    names = acting.FoldedNames()
+    blocks = [TERMS[t](names, h, lambda z: acting.run(m.fc, z)) for t in m.terms]
+    if m.term_norm == "layer":
+        blocks = [acting.layer_norm(b) for b in blocks]
+    return np.concatenate(blocks, axis=-1)
+
+
+@acting.runs(NormalizedFusion)
+def _normalized_fusion_on_arrays(m: NormalizedFusion, x: np.ndarray) -> np.ndarray:
+    """:meth:`NormalizedFusion.forward` for acting: the same steps."""
+    norms = m.normalizers
+    if x.shape[-1] == m.normalized:
+        return acting.run(m.fusion, [acting.run(norm, x) for norm in norms])
+    obs, rest = x[..., :m.normalized], x[..., m.normalized:]
+    return acting.run(m.fusion, [np.concatenate([acting.run(norm, obs), rest], axis=-1)
+                                 for norm in norms])
 
 
 @dataclass
@@ -215,6 +239,11 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
     """SB3's TD3/DDPG policy on observation || goal, normalised by one shared running normaliser."""
 
     first_layer = "actor.mu.0"  # the actor's first Linear, which DMF fuses
+    # How actor_output computes on the CPU: "torch" (the actor's modules, SB3's bits) or
+    # "numpy" (dmfbench.rl.acting; equal up to float rounding, ~1/3 of the cost). A run sets
+    # it from its config's ``acting``.
+    acting = "torch"
+    _no_array_forward: tuple[nn.Module, ...] = ()  # an actor MLP without a forward on arrays
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = False) -> tuple[Any, Any]:
@@ -253,16 +282,25 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
                  for k in GOAL_OBS_KEYS}
         inputs = flatten_goal_obs(batch).astype(np.float32, copy=False)
         normalizer = actor.features_extractor.normalizer
+        shape = (-1, *(self.action_space.shape or ()))
         with torch.no_grad():
             # SB3's ``self.device`` walks every module; the normaliser lives with the weights.
             device = self.obs_normalizer.mean.device
-            features = torch.from_numpy(inputs) if device.type == "cpu" else \
-                torch.as_tensor(inputs, device=device)
+            if self.acting == "numpy" and device.type == "cpu" and \
+                    self._no_array_forward != (actor.mu,):
+                try:
+                    features = inputs if normalizer is None else acting.run(normalizer, inputs)
+                    return acting.run(actor.mu, features).reshape(shape), vectorized
+                except acting.NoArrayForward:
+                    # Remembered (in a tuple: an attribute that is a module would become a
+                    # submodule): this MLP acts through its modules from now on.
+                    self._no_array_forward = (actor.mu,)
+            features = torch.as_tensor(inputs, device=device)
             if normalizer is not None:
                 # forward, not __call__: as _run_mlp does for the layers (no hooks to run).
                 features = normalizer.forward(features)
             actions = _run_mlp(actor.mu, features)
-        return actions.cpu().numpy().reshape((-1, *(self.action_space.shape or ()))), vectorized
+        return actions.cpu().numpy().reshape(shape), vectorized
 
 
 def _run_mlp(mlp: nn.Module, x: torch.Tensor) -> torch.Tensor:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -101,6 +101,8 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     # A logger that writes nowhere until a run gives the model its own (its TensorBoard
     # folder): SB3's default makes an empty folder in the system's temp dir at every learn().
     model.set_logger(Logger(folder=None, output_formats=[]))
+    if config.acting != "torch":
+        cast(Any, model.policy).acting = config.acting  # GoalTD3Policy.actor_output reads it
     if fused is not None or (method.init != "scratch" and not primitive_dirs):
         return model  # the caller loads the run's own weights
     if method.init == "tl":
