@@ -155,8 +155,8 @@ class TrainConfig:
     learner: str = _in("compute", "auto", added_later=True)
     # How the actor computes an action on the CPU: ``torch`` (the reference: its modules, the
     # bits of SB3's ``predict``) or ``numpy`` (the same forward pass on numpy views of the same
-    # tensors, dmfbench.rl.acting: equal up to float rounding, at a third to a half of the cost
-    # an env step; DDPG and TD3). docs/PERFORMANCE.md has what each costs.
+    # tensors, dmfbench.rl.acting: equal up to float rounding, at about half the cost of
+    # the modules; DDPG and TD3). docs/PERFORMANCE.md has what each costs.
     acting: str = _in("compute", "torch", added_later=True)
 
     def checkpoint_steps(self) -> list[int]:

@@ -240,7 +240,7 @@ class GoalTD3Policy(_GoalPolicy, TD3Policy):
 
     first_layer = "actor.mu.0"  # the actor's first Linear, which DMF fuses
     # How actor_output computes on the CPU: "torch" (the actor's modules, SB3's bits) or
-    # "numpy" (dmfbench.rl.acting; equal up to float rounding, ~1/3 of the cost). A run sets
+    # "numpy" (dmfbench.rl.acting; equal up to float rounding, about half the cost). A run sets
     # it from its config's ``acting``.
     acting = "torch"
     _no_array_forward: tuple[nn.Module, ...] = ()  # an actor MLP without a forward on arrays
