@@ -12,9 +12,10 @@ torch`` (the default) keeps SB3's bits.
 
 Each module runs by the function registered for its exact type (:func:`runs`; the fusion's
 live beside its modules in :mod:`dmfbench.rl.fusion`), looked up at every call, as are its
-tensors: an optimiser step, a loaded snapshot, a learner that writes the weights back or a
-module swapped for another is always what acts. A module without one raises
-:class:`NoArrayForward`, and the policy acts through its modules.
+tensors (each tensor's numpy view is kept on it and made again where its memory moves): an
+optimiser step, a loaded snapshot, a learner that writes the weights back or a module swapped
+for another is always what acts. A module without one raises :class:`NoArrayForward`, and the
+policy acts through its modules.
 """
 
 from __future__ import annotations
