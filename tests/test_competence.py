@@ -45,13 +45,14 @@ def test_competence_recipe_extends_the_primitives_budget() -> None:
 
 
 def test_run_only_options_leave_the_primitives_alone() -> None:
-    """A DMF arm's critic warm-up (or learner) is the run's: its primitives are the library's."""
+    """A DMF arm's critic warm-up (or learner, or acting) is the run's: its primitives are the
+    library's."""
     from dmfbench.experiments.primitives import primitive_key
     from dmfbench.rl.config import apply_overrides, get_profile
 
     quick = get_profile("quick")
     base = primitive_key("push", "p1", "quick", 0, quick)
-    for option in ("critic_warmup=2500", "learner=eager", "dmf_head=exact"):
+    for option in ("critic_warmup=2500", "learner=eager", "acting=numpy", "dmf_head=exact"):
         assert primitive_key("push", "p1", "quick", 0, apply_overrides(quick, [option])) == base
     warmed = apply_overrides(quick, ["primitive_set=critic_warmup=100"])
     assert primitive_key("push", "p1", "quick", 0, warmed) != base

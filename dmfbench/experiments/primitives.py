@@ -25,13 +25,13 @@ from dmfbench.safe_io import copy_file, typed
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
-# primitive_config), the run's learner and its critic warm-up. primitive_reward stays: it is the
-# primitive's own method.
+# primitive_config), the run's learner, acting and critic warm-up. primitive_reward stays: it
+# is the primitive's own method.
 _USER_ONLY_FIELDS = (*fields_in("budget", "tl", "dmf"), "primitive_steps", "primitive_set",
                      "primitive_min_success", "primitive_max_steps",
-                     # How the run's own updates are computed (equal up to rounding), not what
-                     # its primitives learn: they train with the default learner.
-                     "learner",
+                     # How the run's own updates and actions are computed (equal up to
+                     # rounding), not what its primitives learn: they train with the defaults.
+                     "learner", "acting",
                      # A remedy for a transferred actor meeting a fresh critic: the run's, not
                      # the primitives' (a primitive learns from scratch; to warm one up anyway,
                      # put critic_warmup=N in primitive_set).
