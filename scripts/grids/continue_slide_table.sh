@@ -7,6 +7,9 @@
 #
 #   . .venv/bin/activate && scripts/grids/continue_slide_table.sh
 #
+# Each call runs from the worktree: `python -m` puts the working directory on sys.path ahead
+# of PYTHONPATH, so a call started here would plan with this checkout's code while its
+# workers train with the worktree's (a config field this checkout added then fails every job).
 # Each call is started in a session of its own (setsid: it outlives the terminal) at nice 19,
 # with its autogroup at 19 too: where the kernel schedules by autogroup, nice alone orders
 # processes only within one, and a call in its own autogroup would take a full share of the
@@ -40,7 +43,7 @@ fi
 CODE=$(cd "$CODE" && pwd) VENV=${VIRTUAL_ENV:?no venv is active}
 for core in a b; do
   setsid nohup bash -c 'echo 19 > /proc/self/autogroup 2>/dev/null || true
-    CODE="$0" OUT="$1" VENV="$2" exec nice -n 19 "$0/scripts/grids/slide_table.sh"' \
+    cd "$0" && CODE="$0" OUT="$1" VENV="$2" exec nice -n 19 "$0/scripts/grids/slide_table.sh"' \
     "$CODE" "$OUT" "$VENV" >> "$OUT/chain-$core.log" 2>&1 < /dev/null &
   sleep 20  # the first call writes the plan; the second reads it and takes the next job
 done
