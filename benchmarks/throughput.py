@@ -116,6 +116,15 @@ def _peer_settings(c: Any) -> dict[str, Any]:
             "policy_kwargs": {"net_arch": list(c.net_arch)}, "seed": 0, "verbose": 0}
 
 
+def _quiet(model: Any) -> Any:
+    """The model with a logger that writes nowhere: SB3's default makes an empty SB3-<date>
+    folder in the system's temp dir at every ``learn()`` (a benchmark run left hundreds)."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
 def build_plain_sb3(profile: str) -> tuple[Any, Any, Any]:
     """Plain SB3 DDPG + HerReplayBuffer on stock FetchPush-v4 with the profile's settings:
     (model, config, callback)."""
@@ -127,7 +136,7 @@ def build_plain_sb3(profile: str) -> tuple[Any, Any, Any]:
     torch.set_num_threads(1)
     gym.register_envs(gymnasium_robotics)
     c = _settings(profile)
-    return DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), **_peer_settings(c)), c, None
+    return _quiet(DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), **_peer_settings(c))), c, None
 
 
 def measure_plain_sb3(profile: str, steps: int) -> dict[str, float]:
@@ -150,7 +159,7 @@ def build_sbx(profile: str) -> tuple[Any, Any, Any]:
     c = _settings(profile)
     # SBX's DDPG names only "MlpPolicy"; its TD3Policy (the same class, as SBX's TD3 names it
     # "MultiInputPolicy") flattens dict observations.
-    return sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), **_peer_settings(c)), c, None
+    return _quiet(sbx.DDPG(TD3Policy, gym.make("FetchPush-v4"), **_peer_settings(c))), c, None
 
 
 def measure_sbx(profile: str, steps: int) -> dict[str, float]:

@@ -42,9 +42,11 @@ print(json.dumps({"steps_per_s": result["steps_per_s"]}))
 
 
 def time_path(tree: Path, what: str, profile: str, steps: int, method: str,
-              overrides: dict[str, Any]) -> float:
-    """Env steps per second of one path, in its own process with ``tree``'s package."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+              overrides: dict[str, Any], scratch: Path) -> float:
+    """Env steps per second of one path, in its own process with ``tree``'s package. Its temp
+    files go to a folder of the benchmark's own (TMPDIR), removed with it: an older commit
+    may leave SB3's logger folders and untrained primitives behind."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "TMPDIR": str(scratch)}
     done = subprocess.run([sys.executable, "-c", CHILD, str(tree), what, profile, str(steps),
                            method, json.dumps(overrides)],
                           env=env, cwd=tree, capture_output=True, text=True, check=False)
@@ -87,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     paths = ["plain SB3", f"{args.ref}", *(f"this tree, {name}" for name in learners)]
     rows: dict[str, list[float]] = {path: [] for path in paths}
     with tempfile.TemporaryDirectory(prefix="dmfbench-versus-") as tmp:
+        scratch = Path(tmp) / "scratch"
+        scratch.mkdir()
         old = Path(tmp) / "ref"
         added = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach",
                                 str(old), args.ref], capture_output=True, text=True, check=False)
@@ -96,13 +100,13 @@ def main(argv: list[str] | None = None) -> int:
         try:
             for round_ in range(args.rounds):
                 rows["plain SB3"].append(time_path(ROOT, "plain-sb3", args.profile, args.steps,
-                                                   args.method, {}))
+                                                   args.method, {}, scratch))
                 rows[args.ref].append(time_path(old, "dmfbench", args.profile, args.steps,
-                                                args.method, {}))
+                                                args.method, {}, scratch))
                 for name in learners:
                     chosen = overrides if name == "default" else {**overrides, "learner": name}
                     rows[f"this tree, {name}"].append(time_path(
-                        ROOT, "dmfbench", args.profile, args.steps, args.method, chosen))
+                        ROOT, "dmfbench", args.profile, args.steps, args.method, chosen, scratch))
                 print(f"round {round_ + 1}/{args.rounds}: "
                       + ", ".join(f"{path} {rows[path][-1]:.1f}" for path in paths),
                       file=sys.stderr, flush=True)

@@ -5,6 +5,7 @@ cores, not to the tests."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -15,9 +16,14 @@ import pytest
 SCRIPT = Path(__file__).parent.parent / "benchmarks" / "throughput.py"
 
 
-def _run(*args: str, script: Path = SCRIPT) -> subprocess.CompletedProcess[str]:
+def _run(*args: str, script: Path = SCRIPT, tmp: Path | None = None
+         ) -> subprocess.CompletedProcess[str]:
+    """The benchmark as a user runs it; with ``tmp``, that folder is its temp dir (TMPDIR)."""
+    env = None if tmp is None else {**os.environ, "TMPDIR": str(tmp)}
+    if tmp is not None:
+        tmp.mkdir()
     return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
-                          timeout=600, cwd=SCRIPT.parent.parent)
+                          timeout=600, cwd=SCRIPT.parent.parent, env=env)
 
 
 @pytest.mark.slow
@@ -25,8 +31,11 @@ def test_one_method_is_timed_beside_plain_sb3_and_appended(tmp_path: Path) -> No
     out = tmp_path / "perf.md"
     out.write_text("# earlier measurements\n")
     done = _run("--profile", "smoke", "--steps", "60", "--methods", "ddpg-her-mgr",
-                "--append", str(out))
+                "--append", str(out), tmp=tmp_path / "tmp")
     assert done.returncode == 0, done.stderr[-2000:]
+    # Nothing of its own left in the temp dir (torch's kernel cache may be): no SB3 logger
+    # folder, no scratch primitives.
+    assert [p.name for p in (tmp_path / "tmp").iterdir() if "torch" not in p.name] == []
     text = out.read_text()
     assert text.startswith("# earlier measurements\n")  # appended, not overwritten
     assert "### smoke profile" in text and "CPU: " in text
@@ -129,8 +138,10 @@ def test_a_commit_and_this_tree_take_turns_and_their_ratios_are_per_round(tmp_pa
     out = tmp_path / "perf.md"
     done = _run("--ref", "HEAD", "--method", "ddpg-her", "--profile", "smoke", "--steps", "100",
                 "--rounds", "2", "--learners", "default,eager", "--append", str(out),
-                script=VERSUS)
+                script=VERSUS, tmp=tmp_path / "tmp")
     assert done.returncode == 0, done.stderr[-2000:]
+    # Neither its worktree nor the paths' temp files are left (torch's kernel cache may be).
+    assert [p.name for p in (tmp_path / "tmp").iterdir() if "torch" not in p.name] == []
     text = out.read_text()
     assert "HEAD against this tree" in text and "2 rounds" in text and "CPU: " in text
     rows = {m.group(1): ([float(v) for v in m.group(2).split(" / ")], float(m.group(3)))
