@@ -80,7 +80,8 @@ def test_no_comparison_where_a_cell_has_tl_from_one_primitive_only() -> None:
 
 
 def test_the_report_judges_fusion_against_the_best_transfer(tmp_path: Path) -> None:
-    report = write_report(RESULTS / "fusion-vs-tl", tmp_path / "report", profile="quick")
+    report = write_report(RESULTS / "fusion-vs-tl", tmp_path / "report", profile="quick",
+                          figures=False)
     text = (tmp_path / "report" / "fusion_vs_best_tl.md").read_text()
     assert "TL from the best primitive is `tl-mgr [tl_source=p2]`" in text
     assert "## Fusion against TL from the best primitive" in (

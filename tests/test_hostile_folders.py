@@ -170,12 +170,16 @@ def alarm() -> Iterator[None]:
         yield
 
 
-def _commands(results: Path, out: Path) -> dict[str, list[str]]:
+def _commands(results: Path, out: Path, figures: bool = True) -> dict[str, list[str]]:
+    """Every command that reads folders; the report without its figures where the damage is
+    to files, not values (the figures are drawn from the runs that passed reading, as the
+    tables are, and drawing them is most of a report's time)."""
     finished = _folder(results, 1)
     return {
         "status": ["status", "-r", str(results)],
         "status --json": ["status", "-r", str(results), "--json"],
-        "report": ["report", "-r", str(results), "-o", str(out / "report")],
+        "report": ["report", "-r", str(results), "-o", str(out / "report"),
+                   *([] if figures else ["--no-figures"])],
         "primitives list": ["primitives", "list", "-r", str(results)],
         "export": ["export", "-r", str(results), "-o", str(out / "export")],
         "evaluate": ["evaluate", "--run", str(finished), "-n", "1"],
@@ -199,7 +203,7 @@ def test_a_hostile_file_never_breaks_a_command(pristine: Path, tmp_path: Path, t
     (sentinel / "precious.txt").write_text("precious")
     before = _tree_digest(sentinel)
     out = tmp_path / "out"
-    for command, args in _commands(results, out).items():
+    for command, args in _commands(results, out, figures=mutation not in SPECIAL).items():
         result = runner.invoke(app, args)
         where = f"{command} on {target} ({mutation}): exit {result.exit_code}\n{result.output}"
         assert result.exit_code in (0, 2, 3), where + repr(result.exception)

@@ -264,7 +264,7 @@ def test_every_corruption_is_detected_skipped_and_retrained(name: str, finished:
     assert folder_state(folder) == "corrupt"
     # The report skips it and says why (here it is the only run: a clear error instead).
     with pytest.raises(ValueError, match="no complete runs"):
-        write_report(results, tmp_path / "out")
+        write_report(results, tmp_path / "out", figures=False)
     status = runner.invoke(app, ["status", "--results", str(results)])
     assert "corrupt" in status.output
     # A plain run trains it again and keeps the damaged folder aside as evidence.
@@ -284,7 +284,7 @@ def test_report_names_a_corrupt_run_beside_good_ones(finished: Path, tmp_path: P
     bad = results / (finished.name[:-1] + "x")
     shutil.copytree(finished, bad)
     _replace_value(bad / "checkpoints.csv")
-    report = write_report(results, tmp_path / "out")
+    report = write_report(results, tmp_path / "out", figures=False)
     skipped = dict(report.skipped)
     assert bad.name in skipped and "SHA-256" in skipped[bad.name]
 
@@ -449,8 +449,8 @@ def test_exported_records_give_the_same_report(tmp_path: Path, library: Path) ->
     assert len([w for w in written if "primitives" not in str(w)]) == 4
     assert not list(shipped.glob("*/model.safetensors")) and not list(shipped.glob("*/tb"))
     assert list(shipped.glob("primitives/push/p1/*/model.safetensors"))
-    write_report(results, tmp_path / "a")
-    write_report(shipped, tmp_path / "b")
+    write_report(results, tmp_path / "a", figures=False)
+    write_report(shipped, tmp_path / "b", figures=False)
     for name in ("table.csv", "table.md", "table.tex", "paper_vs_measured.csv", "verdicts.json"):
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text(), name
     # Exported onto itself: a one-line error before anything is written (it once copied each

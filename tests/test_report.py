@@ -95,10 +95,38 @@ def test_numbers_equal_a_direct_pandas_computation(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_same_results_same_report(tmp_path: Path) -> None:
     grid(tmp_path, {"ddpg-her": 0.4, "dmf3-mgr": 0.8}, seeds=2)
-    write_report(tmp_path, tmp_path / "a")
-    write_report(tmp_path, tmp_path / "b")
+    write_report(tmp_path, tmp_path / "a", figures=False)
+    write_report(tmp_path, tmp_path / "b", figures=False)
     for name in ("table.csv", "paper_vs_measured.csv", "report.md", "verdicts.json"):
         assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
+
+
+@pytest.mark.slow
+def test_a_report_without_figures_is_the_same_report_less_its_figures(tmp_path: Path) -> None:
+    from dmfbench.analysis.figures import FIGURES
+
+    grid(tmp_path, {"ddpg-her": 0.4, "dmf3-mgr": 0.8}, seeds=2)
+    write_report(tmp_path, tmp_path / "with")
+    without = CliRunner().invoke(app, ["report", "-r", str(tmp_path), "-o",
+                                       str(tmp_path / "without"), "--no-figures"])
+    assert without.exit_code == 0, without.output
+    drawn = {f"{figure.stem}.{suffix}" for figure in FIGURES for suffix in ("png", "svg")}
+    with_files = {p.name for p in (tmp_path / "with").iterdir()}
+    assert drawn <= with_files
+    assert {p.name for p in (tmp_path / "without").iterdir()} == with_files - drawn
+    for name in with_files - drawn - {"report.md"}:
+        assert (tmp_path / "with" / name).read_bytes() == \
+            (tmp_path / "without" / name).read_bytes(), name
+    # report.md says where the figures would be, instead of linking files that are not there.
+    lines = [ln for ln in (tmp_path / "with" / "report.md").read_text().splitlines() if ln]
+    said = [ln for ln in (tmp_path / "without" / "report.md").read_text().splitlines() if ln]
+    assert [ln for ln in lines if not ln.startswith("![")] == \
+        [ln for ln in said if "not drawn" not in ln] and sum("not drawn" in ln for ln in said) == 2
+    # Written over a report with figures, it leaves none of the old ones beside its tables.
+    again = CliRunner().invoke(app, ["report", "-r", str(tmp_path), "-o", str(tmp_path / "with"),
+                                     "--no-figures"])
+    assert again.exit_code == 0, again.output
+    assert not drawn & {p.name for p in (tmp_path / "with").iterdir()}
 
 
 def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:
@@ -119,7 +147,7 @@ def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:
 def _status(tmp_path: Path, levels: dict[str, float], seeds: int = 3
             ) -> dict[tuple[str, str], str]:
     grid(tmp_path, levels, seeds=seeds, noise=0.0)
-    report = write_report(tmp_path, tmp_path / "out")
+    report = write_report(tmp_path, tmp_path / "out", figures=False)
     return {(v.task, v.claim[:3]): v.status for v in report.verdicts}
 
 
@@ -155,7 +183,7 @@ def test_verdicts_in_short_name_the_weakest_comparison(tmp_path: Path) -> None:
     for seed in range(3):
         for method, level in (("dmf3", 0.9), ("tl", 0.5)):  # ddpg-her's runs are the grid's
             make_run(tmp_path, "push", "env-1", method, seed, [level] * 4)
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     fig5 = next(line for line in (tmp_path / "out" / "verdicts.md").read_text().splitlines()
                 if "(Push) (4)" in line)
     assert fig5.startswith("- **not enough data**") and "cannot reach p <= 0.05" in fig5
@@ -298,7 +326,7 @@ def test_ablations_share_a_report_labelled_by_what_differs(tmp_path: Path) -> No
 @pytest.mark.parametrize("seeds", [1, 3])
 def test_csv_dtypes_are_stable(tmp_path: Path, seeds: int) -> None:
     grid(tmp_path, {"ddpg-her": 0.0, "ddpg-her-mgr": 0.0}, seeds=seeds, noise=0.0)
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     table = pd.read_csv(tmp_path / "out" / "table.csv")
     for column in ("mean", "ci_low", "ci_high"):
         assert table[column].dtype == np.float64, column
@@ -321,7 +349,7 @@ def test_a_users_target_variant_joins_the_table_not_the_claims(tmp_path: Path) -
     grid(tmp_path, {"ddpg-her": 0.3, "ddpg-her-mgr": 0.5}, seeds=3, noise=0.0)
     for seed in range(3):
         make_run(tmp_path, "push", "test-extra", "ddpg-her", seed, [0.1] * 4)
-    report = write_report(tmp_path, tmp_path / "out")
+    report = write_report(tmp_path, tmp_path / "out", figures=False)
     assert "| Push | test-extra |" in report.table_markdown
     mgr = next(v for v in report.verdicts if v.claim.startswith("(2)") and v.task == "push")
     assert mgr.status == SUPPORTED and mgr.cells == ["push/env-1", "push/env-2", "push/env-3"]
@@ -334,7 +362,7 @@ def test_the_long_table_shows_every_arm_beside_the_papers_value(tmp_path: Path) 
         make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [success] * 4)
         make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.9] * 4, digest="def45678",
                  config={"dmf_critic_init": "primitive"})
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     lines = (tmp_path / "out" / "table_beside_paper.md").read_text().splitlines()
     assert lines[0] == ("| Push | arm | seeds | 50 (15k steps) | 100 (30k steps) | "
                         "150 (45k steps) | 200 (60k steps) |")
@@ -356,7 +384,7 @@ def test_the_per_seed_table_lists_each_seed_in_order(tmp_path: Path) -> None:
     for seed, success in enumerate((0.2, 0.4, 0.1)):
         make_run(tmp_path, "push", "env-2", "ddpg-her-mgr", seed, [success, 0.5, 0.6, 0.7])
     make_run(tmp_path, "push", "env-2", "dmf3-mgr", 1, [0.9] * 4, digest="def45678")
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     lines = (tmp_path / "out" / "table_per_seed.md").read_text().splitlines()
     assert lines[0] == "**Push env-2**, seeds 0 / 1 / 2:"
     assert "| `ddpg-her-mgr` | 0.20 / 0.40 / 0.10 | 0.50 / 0.50 / 0.50 |" in lines[4]
@@ -375,7 +403,7 @@ def test_an_arm_missing_seeds_is_compared_on_the_seeds_it_has(tmp_path: Path) ->
     for seed in range(2):
         make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.9, 0.9, 0.9, 1.0 - 0.1 * seed],
                  digest="abc00000", config={"gamma": 0.9})
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     arms = pd.read_csv(tmp_path / "out" / "arms.csv").set_index(["arm", "checkpoint"])
     one = arms.loc[("ddpg-her-mgr [action_l2=1]", 200)]
     assert one.vs_scratch_seeds == 1 and one.vs_scratch_diff == pytest.approx(0.95 - 0.05)
@@ -396,11 +424,11 @@ def test_one_config_per_cell_not_per_task(tmp_path: Path) -> None:
         for seed in range(2):
             make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.1, 0.2, 0.3, 0.4],
                      digest=digest)
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     assert "| Push | env-2 | 0.100 |" in (tmp_path / "out" / "table.md").read_text()
     make_run(tmp_path, "push", "env-2", "ddpg-her-mgr", 2, [0.1, 0.2, 0.3, 0.4], digest="bbbb0002")
     with pytest.raises(ResultsError, match=r"ddpg-her-mgr on push env-2 .*aaaa0002, bbbb0002"):
-        write_report(tmp_path, tmp_path / "out2")
+        write_report(tmp_path, tmp_path / "out2", figures=False)
 
 
 def test_report_names_each_code_version_with_its_runs(tmp_path: Path) -> None:
@@ -411,7 +439,7 @@ def test_report_names_each_code_version_with_its_runs(tmp_path: Path) -> None:
     record = json.loads((folder / "config.json").read_text())
     (folder / "config.json").write_text(json.dumps({**record, "code_version": "other"}))
     RunFolder(folder).write_manifest()
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     text = (tmp_path / "out" / "report.md").read_text()
     assert "- code versions: other (1 run), test (2 runs);" in text
 
@@ -422,7 +450,7 @@ def test_dmf_arms_are_compared_with_transfer_learning(tmp_path: Path) -> None:
         make_run(tmp_path, "push", "env-1", "ddpg-her-mgr", seed, [0.0, 0.1, 0.2, 0.3])
         make_run(tmp_path, "push", "env-1", "tl-mgr", seed, [0.8, 0.8, 0.9, 0.9])
         make_run(tmp_path, "push", "env-1", "dmf3-mgr", seed, [0.1, 0.2, 0.3, 0.4 + 0.1 * seed])
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     arms = pd.read_csv(tmp_path / "out" / "arms.csv").set_index(["arm", "checkpoint"])
     dmf = arms.loc[("dmf3-mgr", 200)]
     assert dmf.vs_transfer == "tl-mgr" and dmf.vs_transfer_seeds == 3
@@ -607,8 +635,8 @@ def test_checkpoint_0_is_shown_but_never_judged(tmp_path: Path) -> None:
                                          ("tl-mgr", 0.8, [0.9, 0.9, 0.95, 0.95])):
                 make_run(root, "push", "env-1", method, seed, curve,
                          start=start + 0.02 * seed if with_start else None)
-    write_report(plain, tmp_path / "r-plain", profile="quick")
-    write_report(started, tmp_path / "r-started", profile="quick")
+    write_report(plain, tmp_path / "r-plain", profile="quick", figures=False)
+    write_report(started, tmp_path / "r-started", profile="quick", figures=False)
     per_seed = (tmp_path / "r-started" / "table_per_seed.md").read_text()
     assert "| arm | 0 (start) | 50 (15k steps) |" in per_seed
     assert "| `tl-mgr` | 0.80 / 0.82 / 0.84 | 0.90 / 0.90 / 0.90 |" in per_seed

@@ -219,7 +219,7 @@ def test_impossible_values_make_a_run_corrupt_named_by_the_report(
     (bad / "checkpoints.csv").write_text(out.getvalue())
     RunFolder(bad).write_manifest()
     assert not RunFolder(bad).is_complete()
-    report = write_report(results, tmp_path / "report")
+    report = write_report(results, tmp_path / "report", figures=False)
     skipped = dict(report.skipped)
     assert bad.name in skipped and column.split("_")[0] in skipped[bad.name].replace(
         " ", "_").lower(), skipped

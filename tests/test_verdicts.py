@@ -236,7 +236,7 @@ def test_mixed_budgets_are_refused_naming_methods_and_budgets(tmp_path: Path) ->
         (folder / "checkpoints.csv").write_text(rows)
         RunFolder(folder).write_manifest()  # as if trained with 100 evaluation episodes
     with pytest.raises(ResultsError) as error:
-        write_report(tmp_path, tmp_path / "out")
+        write_report(tmp_path, tmp_path / "out", figures=False)
     message = str(error.value)
     assert "ddpg-her" in message and "dmf3-mgr" in message and "20 eval episodes" in message
     assert "100 eval episodes" in message and "\n" not in message
@@ -258,7 +258,7 @@ def test_report_header_and_verdicts_json_carry_budgets_and_numbers(tmp_path: Pat
         for seed in range(3):
             make_run(tmp_path, "push", env, "ddpg-her", seed, [0.1, 0.2, 0.3, 0.4])
             make_run(tmp_path, "push", env, "ddpg-her-mgr", seed, [0.3, 0.5, 0.7, 0.9])
-    write_report(tmp_path, tmp_path / "out")
+    write_report(tmp_path, tmp_path / "out", figures=False)
     report = (tmp_path / "out" / "report.md").read_text()
     assert "budget of every method: env steps at checkpoint 50 = 15,000" in report
     assert "20 eval episodes" in report

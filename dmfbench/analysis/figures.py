@@ -257,11 +257,23 @@ FIGURES: list[Figure] = [
 ]
 
 
-def figure_links(section: str) -> list[str]:
-    """``report.md``'s image lines for the figures of ``section``."""
+def figure_links(section: str, drawn: bool = True) -> list[str]:
+    """``report.md``'s image lines for the figures of ``section``; where they were not drawn,
+    a line that says so."""
+    if not drawn:
+        return ["(figures not drawn: `report --no-figures`)", ""]
     return [line for f in FIGURES if f.section == section
             for line in (f"![{f.alt}]({f.stem}.png)", "")]
 
 
+def remove_figures(out: Path) -> None:
+    """Delete the report's own figure files in ``out`` (a report written without figures
+    leaves none of an earlier report's beside its new tables); a link is removed, never what
+    it points to."""
+    for figure in FIGURES:
+        for suffix in ("png", "svg"):
+            (out / f"{figure.stem}.{suffix}").unlink(missing_ok=True)
+
+
 __all__ = ["FIGURES", "Figure", "FigureData", "figure_links", "plot_aggregate", "plot_curves",
-           "plot_seeds", "save_figure"]
+           "plot_seeds", "remove_figures", "save_figure"]

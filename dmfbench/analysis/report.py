@@ -24,7 +24,7 @@ from dmfbench.analysis.display import (
     seeds_text,
     steps_text,
 )
-from dmfbench.analysis.figures import FIGURES, FigureData, figure_links
+from dmfbench.analysis.figures import FIGURES, FigureData, figure_links, remove_figures
 from dmfbench.analysis.results import (
     ResultsError,
     load_results,
@@ -447,8 +447,9 @@ def _check_report_folder(out: Path) -> None:
 
 
 def write_report(results_dir: Path, out_dir: Path | None = None,
-                 profile: str | None = None) -> Report:
-    """Write the report files for the runs under ``results_dir`` into ``out_dir``."""
+                 profile: str | None = None, figures: bool = True) -> Report:
+    """Write the report files for the runs under ``results_dir`` into ``out_dir``; without
+    ``figures``, every file but the figures (drawing them is most of a report's time)."""
     if out_dir is not None:
         _check_report_folder(out_dir)  # before reading: a wrong -o costs nothing
     results = load_results(results_dir)
@@ -513,8 +514,11 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
                                         "ci_high"]]
     pooled = ", ".join(f"{task_title(t)} {e}" for t, e in sorted(set(zip(frame.task, frame.env))))
     figure_data = FigureData(shown, caption, paper_table(), aggregates, pooled)
-    for figure in FIGURES:
-        files += figure.draw(figure_data, out)
+    if figures:
+        for figure in FIGURES:
+            files += figure.draw(figure_data, out)
+    else:
+        remove_figures(out)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.md", verdicts_markdown(judged))
@@ -589,7 +593,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         f"## Aggregate (checkpoint{'s' if len(aggregates) > 1 else ''} "
         + " and ".join(map(str, aggregates)) + ")", "",
         _markdown_frame(agg),
-        *figure_links("aggregate"),
+        *figure_links("aggregate", figures),
         "Probability that DMF-3 + MGR improves on each method:", "",
         _markdown_frame(poi) if len(poi) else "(no dmf3-mgr runs)\n", "",
         "## Every arm against scratch, TL and the method it varies", "",
@@ -622,7 +626,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
         metrics_md,
         "Each seed's own time to those thresholds, its best and its last success, every arm "
         "(scratch too): `time_to_threshold.md`.", "",
-        "## Curves", "", *figure_links("curves"),
+        "## Curves", "", *figure_links("curves", figures),
         "## Compute", "", compute_markdown(compute),
     ]
     write("report.md", "\n".join(header + body))

@@ -71,7 +71,12 @@ def report_command(results: ReadOpt = Path("results"),
                    old_report_dir: Annotated[Path | None, _path_option(
                        "--report-dir", hidden=True,
                        help="deprecated spelling of -o/--out")] = None,
-                   profile: OnlyProfileOpt = None) -> None:
+                   profile: OnlyProfileOpt = None,
+                   figures: Annotated[bool, typer.Option(
+                       "--figures/--no-figures",
+                       help="draw the figures (PNG and SVG); --no-figures writes the tables "
+                            "and verdicts alone, in less than half the time")] = True
+                   ) -> None:
     """Regenerate Table I, the curves and the verdicts from the results folder alone.
 
     Example: dmfbench report --results results/quick -o results/report/quick
@@ -80,7 +85,7 @@ def report_command(results: ReadOpt = Path("results"),
 
     report_dir = _renamed(report_dir, old_report_dir, "--report-dir", "-o/--out")
 
-    report = write_report(results, report_dir, profile)
+    report = write_report(results, report_dir, profile, figures=figures)
     _print_report(report)
     typer.echo(f"report in {report.files[-1].parent}")
     if _any_unreadable(results, [name for name, _ in report.skipped]):
