@@ -24,7 +24,6 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
-from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 # The matrix products torch's CPU kernels run; each recorded as (M, K, N, batch).
@@ -100,7 +99,6 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     """The update of ``method`` at ``profile``: its GEMMs and FLOPs, its time on a fixed batch
     (median of ``updates``), the roofline at its shapes and the share of it achieved."""
     import statistics
-    import tempfile
 
     import torch
 
@@ -116,8 +114,7 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
     config = apply_overrides(get_profile(profile), overrides or {})
     parsed = parse_method(method)
     # Untrained primitives: the cost is the same.
-    folders = untrained_primitives(config, Path(tempfile.mkdtemp(prefix="dmfbench-roofline-")),
-                                   parsed.n_primitives)
+    folders = untrained_primitives(config, None, parsed.n_primitives)
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
     model = build_model(parsed, config, env, 0, folders)

@@ -208,10 +208,6 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
                    ) -> tuple[Any, Any, Any]:
     """dmfbench's training path (build_model + its callbacks) for ``method`` on push p1, with
     the learner a run of it gets: (model, config, callback)."""
-    import atexit
-    import shutil
-    import tempfile
-
     import torch
 
     import dmfbench  # noqa: F401
@@ -227,11 +223,8 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
     parsed = parse_method(method)
     env = make_env("push", "p1", config, mgr=parsed.uses_mgr, noise_std=config.mgr_noise_std,
                    seed=0)
-    # Throughput does not depend on what primitives learned: untrained ones will do. The
-    # model holds their weights once built; their folder goes when the process ends.
-    scratch = tempfile.mkdtemp(prefix="dmfbench-bench-")
-    atexit.register(shutil.rmtree, scratch, True)
-    folders = untrained_primitives(config, Path(scratch), parsed.n_primitives)
+    # Throughput does not depend on what primitives learned: untrained ones will do.
+    folders = untrained_primitives(config, None, parsed.n_primitives)
     model = build_model(parsed, config, env, 0, folders)
     assert isinstance(model, HerDDPG)  # every method timed here is DDPG's
     learner = resolve_learner(config, "cpu")

@@ -58,8 +58,10 @@ def test_the_jax_learner_is_timed_with_its_roofline_row(tmp_path: Path) -> None:
     pytest.importorskip("jax", reason="learner=jax needs the jax extra")
     out = tmp_path / "perf.md"
     done = _run("--profile", "smoke", "--steps", "60", "--methods", "ddpg-her",
-                "--learners", "jax", "--append", str(out))
+                "--learners", "jax", "--append", str(out), tmp=tmp_path / "tmp")
     assert done.returncode == 0, done.stderr[-2000:]
+    # The roofline's process leaves nothing in the temp dir either (torch's cache may stay).
+    assert [p.name for p in (tmp_path / "tmp").iterdir() if "torch" not in p.name] == []
     text = out.read_text()
     assert re.search(r"^\| dmfbench ddpg-her, learner=jax \| \d+ \|", text, flags=re.M)
     assert re.search(r"^\| ddpg-her \| jax \| 28 \| ", text, flags=re.M)  # its roofline row
@@ -161,3 +163,19 @@ def test_an_unknown_commit_is_refused_in_one_line() -> None:
     done = _run("--ref", "no-such-commit-xyz", script=VERSUS)
     assert done.returncode == 2
     assert "--ref 'no-such-commit-xyz': not a commit" in done.stderr.strip().splitlines()[-1]
+
+
+def test_scratch_primitives_are_removed_when_the_process_exits(tmp_path: Path) -> None:
+    """The untrained primitives a DMF timing builds (``untrained_primitives(config, None, n)``)
+    live in a temp folder of their own, gone with the process."""
+    code = ("from dmfbench.rl.config import get_profile\n"
+            "from dmfbench.rl.training import untrained_primitives\n"
+            "folders = untrained_primitives(get_profile('smoke'), None, 2)\n"
+            "assert all((f / 'model.safetensors').is_file() for f in folders), folders\n"
+            "print(folders[0].parent)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "TMPDIR": str(tmp_path)})
+    assert done.returncode == 0, done.stderr[-2000:]
+    scratch = Path(done.stdout.strip().splitlines()[-1])
+    assert scratch.parent == tmp_path and not scratch.exists()
+    assert [p.name for p in tmp_path.iterdir() if "torch" not in p.name] == []

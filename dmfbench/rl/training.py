@@ -170,10 +170,18 @@ def evaluate(model: BaseAlgorithm, env: MGRWrapper, episodes: int) -> tuple[floa
             float(np.mean([e.mgr_return for e in results])))
 
 
-def untrained_primitives(config: TrainConfig, folder: Path, n: int) -> list[Path]:
+def untrained_primitives(config: TrainConfig, folder: Path | None, n: int) -> list[Path]:
     """``n`` primitive folders of untrained DDPG-HER models on push p1 (weights and metadata, as
     DMF and TL load them): for measuring a cost or checking a code path, where what the
-    primitives learned does not matter."""
+    primitives learned does not matter. With ``folder`` None, in a temp folder removed when
+    the process exits (a model holds their weights once built)."""
+    if folder is None:
+        import atexit
+        import shutil
+        import tempfile
+
+        folder = Path(tempfile.mkdtemp(prefix="dmfbench-primitives-"))
+        atexit.register(shutil.rmtree, folder, True)
     folders = []
     for i in range(n):
         donor = build_model(DDPG_HER, config,
