@@ -38,22 +38,23 @@ PLAIN = "plain SB3 DDPG+HER"
 
 
 def build_paths(profile: str, methods: list[str], sbx: bool,
-                learners: Sequence[str] = ("default", "eager")
-                ) -> dict[str, tuple[Any, Any, Any]]:
+                learners: Sequence[str] = ("default", "eager"),
+                overrides: dict[str, str] | None = None) -> dict[str, tuple[Any, Any, Any]]:
     """Every path's (model, config, callback), warmed up, in the table's order: plain SB3, SBX
     when asked, then each method with each of ``learners`` (``default`` is what
-    ``learner=auto`` picks)."""
+    ``learner=auto`` picks), every dmfbench path with ``overrides`` (``--set``)."""
+    overrides = overrides or {}
     paths = {PLAIN: throughput.build_plain_sb3(profile)}
     if sbx:
         paths["SBX DDPG+HER"] = throughput.build_sbx(profile)
     for method, learner in throughput.method_learners(methods, list(learners)):
         if learner == "default":
-            model, config, callback = throughput.build_dmfbench(profile, method)
+            model, config, callback = throughput.build_dmfbench(profile, method, overrides)
             name = f"dmfbench {method} ({throughput.learner_of(model)})"
             paths[name] = (model, config, callback)
         else:
             paths[f"dmfbench {method}, learner={learner}"] = throughput.build_dmfbench(
-                profile, method, {"learner": learner})
+                profile, method, {**overrides, "learner": learner})
     for model, config, callback in paths.values():
         throughput.warm_up(model, config, callback)
     return paths
@@ -119,8 +120,11 @@ def main(argv: list[str] | None = None) -> int:
                              "; default: default,eager; default is what learner=auto picks)")
     parser.add_argument("--sbx", action="store_true",
                         help="SBX's DDPG + HER too (this interpreter needs sbx-rl)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config field for every dmfbench path, e.g. --set acting=numpy")
     parser.add_argument("--append", type=Path, default=None, help="Markdown file to append to")
     args = parser.parse_args(argv)
+    overrides = throughput.parse_set(args.set, parser)
     methods = throughput.parse_methods(args.methods, parser)
     learners = throughput.parse_learners(args.learners, parser)
     if args.rounds < 2 or args.cycles < 1:
@@ -134,14 +138,16 @@ def main(argv: list[str] | None = None) -> int:
                          "interpreter that has it (docs/PERFORMANCE.md: its venv)")
     core = throughput.pin_to_one_core()
     started = time.perf_counter()
-    turns = interleave(build_paths(args.profile, methods, args.sbx, learners), args.rounds, args.cycles)
+    turns = interleave(build_paths(args.profile, methods, args.sbx, learners, overrides),
+                       args.rounds, args.cycles)
     info = throughput.versions()
     where = f"pinned to core {core}" if core is not None else "not pinned (no affinity here)"
     lines = [f"### {args.profile} profile, interleaved, "
              f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC", "",
              f"One process {where}, 1 torch thread; {args.rounds} rounds, each path "
              f"{args.cycles} training cycle(s) a turn in rotating order, after its warm-up "
-             f"({time.perf_counter() - started:.0f} s in all). "
+             f"({time.perf_counter() - started:.0f} s in all)"
+             f"{'; every dmfbench path with ' + ' '.join(args.set) if args.set else ''}. "
              f"{throughput.versions_text(info)}", "", *table(turns)]
     throughput.emit(lines, args.append)
     return 0

@@ -263,6 +263,17 @@ def parse_learners(text: str, parser: argparse.ArgumentParser) -> list[str]:
     return learners
 
 
+def parse_set(pairs: list[str], parser: argparse.ArgumentParser) -> dict[str, str]:
+    """``--set KEY=VALUE`` options (a one-line error for one without ``=``)."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            parser.error(f"--set {pair!r}: expected KEY=VALUE, e.g. --set learner=jax")
+        out[key] = value
+    return out
+
+
 def method_learners(methods: list[str], learners: list[str]) -> list[tuple[str, str]]:
     """Every (method, learner) to time, method by method."""
     return [(method, learner) for method in methods for learner in learners]

@@ -55,17 +55,6 @@ def time_path(tree: Path, what: str, profile: str, steps: int, method: str,
     return float(json.loads(done.stdout.strip().splitlines()[-1])["steps_per_s"])
 
 
-def parse_set(pairs: list[str], parser: argparse.ArgumentParser) -> dict[str, str]:
-    """``--set KEY=VALUE`` options (a one-line error for one without ``=``)."""
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            parser.error(f"--set {pair!r}: expected KEY=VALUE, e.g. --set learner=jax")
-        out[key] = value
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ref", required=True, help="the commit to compare with, e.g. a0c808d")
@@ -81,7 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.rounds < 1 or args.steps < 1:
         parser.error("--rounds and --steps must be at least 1")
-    overrides = parse_set(args.set, parser)
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import throughput  # benchmarks/ is not a package
+
+    overrides = throughput.parse_set(args.set, parser)
     learners = [name.strip() for name in args.learners.split(",") if name.strip()]
     valid = ("default", "eager", "compiled", "jax")
     if not learners or any(name not in valid for name in learners):
@@ -113,9 +105,6 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
                            check=False, capture_output=True)
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import throughput
-
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                           capture_output=True, text=True, check=False).stdout.strip()
     lines = [f"`{args.method}`, {args.profile} profile, {args.ref} against this tree "

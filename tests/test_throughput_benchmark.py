@@ -82,10 +82,11 @@ INTERLEAVED = SCRIPT.parent / "interleaved.py"
 def test_interleaved_paths_take_turns_in_one_process(tmp_path: Path) -> None:
     out = tmp_path / "perf.md"
     done = _run("--profile", "smoke", "--rounds", "3", "--methods", "ddpg-her-mgr",
-                "--append", str(out), script=INTERLEAVED)
+                "--set", "acting=numpy", "--append", str(out), script=INTERLEAVED)
     assert done.returncode == 0, done.stderr[-2000:]
     text = out.read_text()
     assert "interleaved" in text and "3 rounds" in text and "CPU: " in text
+    assert "every dmfbench path with acting=numpy" in text
     rows = {m.group(1): (float(m.group(2)), float(m.group(3)))
             for m in re.finditer(r"^\| ([^|]+?) \| (\d+) \| ([\d.]+)x \|", text, flags=re.M)}
     assert list(rows) == ["plain SB3 DDPG+HER", "dmfbench ddpg-her-mgr (eager)",
@@ -102,6 +103,7 @@ STEP_PARTS = SCRIPT.parent / "step_parts.py"
 @pytest.mark.parametrize("script, args, says", [
     (INTERLEAVED, ["--rounds", "1"], "need at least 2 rounds"),
     (INTERLEAVED, ["--methods", "sac"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
+    (INTERLEAVED, ["--set", "acting"], "--set 'acting': expected KEY=VALUE"),
     (STEP_PARTS, ["--methods", "td4"], "valid methods are ddpg-her, ddpg-her-mgr, dmf3-mgr"),
     (STEP_PARTS, ["--steps", "0"], "--steps 0: at least 1"),
 ])
