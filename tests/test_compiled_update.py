@@ -78,14 +78,23 @@ def test_the_compiled_learner_refuses_what_it_does_not_implement(tmp_path: Path)
 
 
 def test_auto_compiles_only_runs_long_enough_to_repay_it() -> None:
+    """``auto``: JAX where the extra is installed, else the compiled learner where a C compiler
+    is, for a DDPG run on the CPU long enough to repay the compile; eager otherwise."""
+    import shutil
+
+    from dmfbench.rl.learners import jax_available
+
     smoke, quick = get_profile("smoke"), get_profile("quick")
     assert smoke.checkpoint_steps()[-1] < COMPILE_FROM_ENV_STEPS <= quick.checkpoint_steps()[-1]
     assert resolve_learner(smoke, "cpu") == "eager"
     assert resolve_learner(apply_overrides(quick, ["learner=eager"]), "cpu") == "eager"
-    import shutil
-
-    if shutil.which("g++") or shutil.which("c++") or shutil.which("clang++"):
-        assert resolve_learner(quick, "cpu") == "compiled"
+    compiler = bool(shutil.which("g++") or shutil.which("c++") or shutil.which("clang++"))
+    compiled_or_eager = "compiled" if compiler else "eager"
+    assert resolve_learner(quick, "cpu") == ("jax" if jax_available() else compiled_or_eager)
+    # What JAX cannot run (targets updated every step, or TD3) goes to the next one that can.
+    step = apply_overrides(quick, ["target_update=step"])
+    assert resolve_learner(step, "cpu") == compiled_or_eager
+    assert resolve_learner(apply_overrides(quick, ["algo=td3"]), "cpu") == "eager"
     assert resolve_learner(quick, "cuda") == "eager"
 
 

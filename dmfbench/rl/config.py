@@ -149,9 +149,9 @@ class TrainConfig:
     # How DDPG's update runs: ``eager`` (the reference: SB3's modules and optimisers, op by op),
     # ``compiled`` (the same update as one torch.compile graph on the same tensors; equal up to
     # float rounding), ``jax`` (a cycle's updates as one JAX scan, written back to the same
-    # tensors; the optional ``jax`` extra) or ``auto`` (compiled for a DDPG run long enough to
-    # repay the compile, on a CPU with a C compiler; eager otherwise). docs/PERFORMANCE.md has
-    # what each costs.
+    # tensors; the optional ``jax`` extra) or ``auto`` (for a DDPG run on the CPU long enough to
+    # repay a compile: jax where the extra is installed, else compiled where a C compiler is;
+    # eager otherwise). docs/PERFORMANCE.md has what each costs.
     learner: str = _in("compute", "auto", added_later=True)
     # How the actor computes an action on the CPU: ``torch`` (the reference: its modules, the
     # bits of SB3's ``predict``) or ``numpy`` (the same forward pass on numpy views of the same

@@ -16,8 +16,9 @@ import torch
 from dmfbench.rl.config import TrainConfig
 
 # A DDPG run shorter than this trains eagerly under learner=auto: compiling the update costs
-# 5-30 s per process (warm or cold inductor cache, docs/PERFORMANCE.md) and saves ~0.6 ms an env
-# step, so a run of fewer env steps would not repay it (the smoke profile and the tests).
+# 5-30 s per process (warm or cold inductor cache; JAX's scan ~4 s, docs/PERFORMANCE.md) and
+# saves ~0.6 ms an env step, so a run of fewer env steps would not repay it (the smoke profile
+# and the tests).
 COMPILE_FROM_ENV_STEPS = 50_000
 
 
@@ -37,10 +38,11 @@ def jax_available() -> bool:
 
 def resolve_learner(config: TrainConfig, device: str) -> str:
     """``eager``, ``compiled`` or ``jax``: what ``config.learner`` means for this run here.
-    ``compiled`` needs DDPG on the CPU and a C compiler (inductor builds its kernels with it);
-    ``auto`` takes it when those hold and the run is at least :data:`COMPILE_FROM_ENV_STEPS`
-    long. ``jax`` (only when asked for) needs DDPG on the CPU, the target networks updated once a
-    cycle (then they are constant inside it) and the ``jax`` extra installed."""
+    ``jax`` needs DDPG on the CPU, the target networks updated once a cycle (then they are
+    constant inside it) and the ``jax`` extra installed; ``compiled`` needs DDPG on the CPU and
+    a C compiler (inductor builds its kernels with it). ``auto`` takes the faster one whose
+    needs hold (``jax``, then ``compiled``; docs/PERFORMANCE.md) for a run of at least
+    :data:`COMPILE_FROM_ENV_STEPS` env steps, and ``eager`` otherwise."""
     if config.learner == "eager":
         return "eager"
     possible = config.algo == "ddpg" and device == "cpu"
@@ -63,7 +65,11 @@ def resolve_learner(config: TrainConfig, device: str) -> str:
                              "kernels; install one or use learner=eager")
         return "compiled"
     long_enough = config.checkpoint_steps()[-1] >= COMPILE_FROM_ENV_STEPS
-    return "compiled" if possible and compiler and long_enough else "eager"
+    if not (possible and long_enough):
+        return "eager"
+    if config.target_update == "cycle" and jax_available():
+        return "jax"
+    return "compiled" if compiler else "eager"
 
 
 def compile_cache() -> Path:
