@@ -7,6 +7,9 @@ checkpoint, wall time), ``checkpoints.csv`` (one row per checkpoint), the final 
 
 from __future__ import annotations
 
+import atexit
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,10 +179,6 @@ def untrained_primitives(config: TrainConfig, folder: Path | None, n: int) -> li
     primitives learned does not matter. With ``folder`` None, in a temp folder removed when
     the process exits (a model holds their weights once built)."""
     if folder is None:
-        import atexit
-        import shutil
-        import tempfile
-
         folder = Path(tempfile.mkdtemp(prefix="dmfbench-primitives-"))
         atexit.register(shutil.rmtree, folder, True)
     folders = []
