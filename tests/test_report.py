@@ -127,6 +127,13 @@ def test_a_report_without_figures_is_the_same_report_less_its_figures(tmp_path: 
                                      "--no-figures"])
     assert again.exit_code == 0, again.output
     assert not drawn & {p.name for p in (tmp_path / "with").iterdir()}
+    # A folder where a figure would be: a one-line error, and nothing written beside it.
+    (tmp_path / "blocked" / "seeds_last.svg").mkdir(parents=True)
+    blocked = CliRunner().invoke(app, ["report", "-r", str(tmp_path), "-o",
+                                       str(tmp_path / "blocked"), "--no-figures"])
+    assert blocked.exit_code == 2 and "cannot remove the earlier report's figure" in \
+        blocked.output.strip().splitlines()[-1], blocked.output
+    assert [p.name for p in (tmp_path / "blocked").iterdir()] == ["seeds_last.svg"]
 
 
 def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:

@@ -272,7 +272,12 @@ def remove_figures(out: Path) -> None:
     it points to."""
     for figure in FIGURES:
         for suffix in ("png", "svg"):
-            (out / f"{figure.stem}.{suffix}").unlink(missing_ok=True)
+            path = out / f"{figure.stem}.{suffix}"
+            try:
+                path.unlink(missing_ok=True)
+            except OSError as exc:  # a folder in its place, or no permission
+                raise OSError(exc.errno, f"cannot remove the earlier report's figure {path}: "
+                                         f"{exc.strerror or exc}") from None
 
 
 __all__ = ["FIGURES", "Figure", "FigureData", "figure_links", "plot_aggregate", "plot_curves",

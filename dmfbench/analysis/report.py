@@ -456,6 +456,8 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     frame, profile = select(results, profile)
     out = out_dir or results_dir / "report" / profile
     make_dir(out, results_dir)  # a `report` link planted in the results folder is refused
+    if not figures:
+        remove_figures(out)  # first: one that cannot go stops the report before it writes
     # Checkpoint 0 (the policy before any update) where the records have it: Table I, the
     # per-seed table, the curves and the transfer metrics (its jumpstart) show it; the
     # verdicts, the arm comparisons and the aggregates judge the trained checkpoints.
@@ -517,8 +519,6 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     if figures:
         for figure in FIGURES:
             files += figure.draw(figure_data, out)
-    else:
-        remove_figures(out)
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.md", verdicts_markdown(judged))
