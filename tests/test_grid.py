@@ -3,6 +3,8 @@ backends, skipping, retry after a killed worker, and a failing run that spares t
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import json
 import os
 import signal
@@ -119,6 +121,45 @@ def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> N
     assert all(s == "done" for k, s in states.items() if k != broken.key)
     assert ("retry", killed["job"]) in events
     assert is_complete(Path(killed["job"]))
+
+
+def test_a_local_worker_trains_with_the_grids_code_whatever_pythonpath_names(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Another dmfbench first on PYTHONPATH, as when a grid started with `python -m` in one
+    # checkout has PYTHONPATH naming another: the worker must still import the grid's.
+    other = tmp_path / "other" / "dmfbench"
+    other.mkdir(parents=True)
+    (other / "__init__.py").write_text("raise ImportError('the other checkout was imported')\n")
+    monkeypatch.setenv("PYTHONPATH", str(other.parent))
+    spec = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                    profile="smoke", overrides=TINY)
+    outcomes = run_grid(plan(spec, tmp_path / "results"), LocalBackend(1), retries=0)
+    assert [o.state for o in outcomes] == ["done"], [o.reason for o in outcomes]
+
+
+def test_a_worker_refuses_a_job_that_other_code_planned(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from dmfbench.experiments import worker
+    from dmfbench.experiments.exits import ExitCode
+    from dmfbench.experiments.provenance import code_digest, code_version
+
+    spec = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                    profile="smoke", overrides=TINY)
+    job = plan(spec, tmp_path / "results")[0]
+    # The same version string, other files (a tree edited since its last commit, say).
+    other = dataclasses.replace(job, planned_by={"version": code_version(),
+                                                 "digest": "0123456789ab"})
+    monkeypatch.setattr("sys.stdin", io.StringIO(other.to_json()))
+    assert worker.main(["-"]) == ExitCode.FAILED
+    error = capsys.readouterr().err
+    assert "0123456789ab" in error and code_digest() in error
+    assert not job.folder.exists() or not any(job.folder.iterdir())  # nothing trained
+    # The grid's own code is taken.
+    same = dataclasses.replace(job, planned_by=worker.planned_here())
+    monkeypatch.setattr("sys.stdin", io.StringIO(same.to_json()))
+    assert worker.main(["-"]) == ExitCode.OK
+    assert is_complete(job.folder)
 
 
 @pytest.fixture(scope="module")

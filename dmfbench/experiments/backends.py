@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import dataclasses
 import os
 import signal
+import site
 import subprocess
 import sys
 import tempfile
@@ -28,8 +30,24 @@ from typing import Any, Protocol
 from dmfbench.experiments.exits import ExitCode, exit_code
 from dmfbench.experiments.jobs import ERRORS, Job, Outcome
 from dmfbench.experiments.rundir import CONFIG, MANIFEST, MODEL_FILES
-from dmfbench.experiments.worker import execute_job
+from dmfbench.experiments.worker import execute_job, planned_here, refuse_other_code
 from dmfbench.safe_io import append_text, atomic_write_bytes, make_dir
+
+
+def _worker_environment() -> dict[str, str]:
+    """The environment of a local worker: the grid's own, with the tree this process imported
+    dmfbench from first on PYTHONPATH. A worker starts in its run folder, where ``python -m``
+    finds no package, so without it the worker imports whatever PYTHONPATH or the installed
+    package names, which need not be the grid's code (a grid started with ``python -m`` in a
+    checkout other than its PYTHONPATH plans with the checkout's). An installed package's
+    site-packages is left out: it is on every worker's path already, and put first it would
+    reorder the user's PYTHONPATH."""
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ)
+    sites = {str(Path(p).resolve()) for p in [*site.getsitepackages(), site.getusersitepackages()]}
+    if root not in sites:
+        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    return env
 
 
 def _die_with_parent() -> None:
@@ -113,7 +131,8 @@ class LocalBackend:
 
     def start(self, job: Job, resume: bool) -> Any:
         """Launch a worker process for ``job``."""
-        job = job.absolute()  # the worker starts in the run folder, not here
+        # The worker starts in the run folder, not here; it refuses a job of other code.
+        job = dataclasses.replace(job.absolute(), planned_by=planned_here())
         # The job goes to the worker on its standard input: no job files to leave behind in the
         # temporary folder when the grid is killed.
         args = [sys.executable, "-m", "dmfbench.experiments.worker", "-",
@@ -121,7 +140,7 @@ class LocalBackend:
         # cwd: MuJoCo writes MUJOCO_LOG.TXT into the working folder on unstable inputs.
         process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                    stderr=subprocess.PIPE, text=True, cwd=job.make_folder(),
-                                   preexec_fn=_die_with_parent)
+                                   env=_worker_environment(), preexec_fn=_die_with_parent)
         assert process.stdin is not None
         process.stdin.write(job.to_json())
         process.stdin.close()
@@ -149,9 +168,11 @@ class LocalBackend:
 
 def _ray_task(job_json: str, resume: bool, shared: bool,
               inputs: dict[str, bytes]) -> dict[str, bytes]:
-    """Run a job inside a Ray worker; in driver-storage mode, in a temporary folder."""
+    """Run a job inside a Ray worker; in driver-storage mode, in a temporary folder. A node whose
+    dmfbench is not the driver's refuses the job."""
 
     job = Job.from_json(job_json)
+    refuse_other_code(job.planned_by)
     job.load_variants()
     if shared:
         execute_job(job, resume=resume)
@@ -197,7 +218,8 @@ class RayBackend:
 
     def start(self, job: Job, resume: bool) -> Any:
         """Submit ``job`` as a Ray task."""
-        job = job.absolute()  # a Ray task starts in a working folder of Ray's
+        # A Ray task starts in a working folder of Ray's, on a node with its own install.
+        job = dataclasses.replace(job.absolute(), planned_by=planned_here())
         inputs: dict[str, bytes] = {}
         if not self.shared:
             for folder in job.primitive_dirs:

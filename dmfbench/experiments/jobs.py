@@ -64,6 +64,10 @@ class Job:
     # A complete primitive in another library (``--primitives-from``, the shipped one) that
     # this job copies instead of training; the driver copies it, so workers never see it.
     copy_from: Path | None = None
+    # The code of the grid that planned the job, which chose its folder by that code's run
+    # keys: its ``version`` and ``digest`` (provenance.code_version, code_digest). A worker
+    # of other code refuses the job (``worker.refuse_other_code``).
+    planned_by: dict[str, str] | None = None
 
     def is_complete(self) -> bool:
         """Finished and intact; a primitive also needs its weights (DMF and TL load them)."""
@@ -106,7 +110,8 @@ class Job:
         return json.dumps({"kind": self.kind, "spec": spec, "folder": str(self.folder),
                            "primitive_dirs": [str(p) for p in self.primitive_dirs],
                            "depends_on": self.depends_on,
-                           "variants_files": self.variants_files})
+                           "variants_files": self.variants_files,
+                           "planned_by": self.planned_by})
 
     @classmethod
     def from_json(cls, text: str) -> Job:
@@ -118,7 +123,7 @@ class Job:
             spec["primitives"] = tuple(spec["primitives"])
         return cls(data["kind"], RunSpec(**spec), Path(data["folder"]),
                    [Path(p) for p in data["primitive_dirs"]], list(data["depends_on"]),
-                   list(data.get("variants_files", [])))
+                   list(data.get("variants_files", [])), planned_by=data.get("planned_by"))
 
     @property
     def results_root(self) -> Path:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import hashlib
 import platform
 import re
 import subprocess
@@ -48,6 +49,20 @@ def code_version() -> str:
     Read once per process (the first run it trains calls it), so a long run records the code it
     loaded, not a commit made while it was training."""
     return source_version(Path(__file__).resolve().parent.parent)  # the dmfbench package
+
+
+@functools.cache
+def code_digest() -> str:
+    """A hash of the dmfbench package's files as this process found them (read once, like
+    :func:`code_version`): equal in two processes exactly when they import the same code,
+    whatever commit either checkout's HEAD names (a commit of docs moves HEAD, not the code)."""
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*")):
+        if path.is_file() and "__pycache__" not in path.parts:
+            digest.update(f"{path.relative_to(package).as_posix()}\0".encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()[:12]
 
 
 @functools.cache
