@@ -213,7 +213,7 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
     import dmfbench  # noqa: F401
     from dmfbench.rl.config import apply_overrides
     from dmfbench.rl.ddpg import HerDDPG
-    from dmfbench.rl.learners import compile_cache, resolve_learner
+    from dmfbench.rl.learners import use_learner
     from dmfbench.rl.methods import parse_method
     from dmfbench.rl.normalize import NormalizerCallback
     from dmfbench.rl.training import build_model, make_env, untrained_primitives
@@ -227,12 +227,7 @@ def build_dmfbench(profile: str, method: str, overrides: dict[str, Any] | None =
     folders = untrained_primitives(config, None, parsed.n_primitives)
     model = build_model(parsed, config, env, 0, folders)
     assert isinstance(model, HerDDPG)  # every method timed here is DDPG's
-    learner = resolve_learner(config, "cpu")
-    if learner == "compiled":  # as trainer.train_run does
-        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
-        model.use_compiled_update()
-    elif learner == "jax":
-        model.use_jax_update()
+    use_learner(model, config, "cpu")  # as trainer.train_run does
     return model, config, NormalizerCallback()
 
 

@@ -13,7 +13,8 @@ import torch
 from dmfbench.rl.buffers import split_batches
 from dmfbench.rl.config import apply_overrides, get_profile
 from dmfbench.rl.ddpg import _BatchFeatures
-from dmfbench.rl.learners import resolve_learner
+from dmfbench.rl.errors import LearnerUnsupported
+from dmfbench.rl.learners import resolve_learner, use_learner
 from dmfbench.rl.methods import parse_method
 from dmfbench.rl.normalize import NormalizerCallback
 from dmfbench.rl.training import build_model, make_env, untrained_primitives
@@ -137,6 +138,27 @@ def test_learner_jax_refuses_what_it_does_not_implement(tmp_path: Path) -> None:
     for method in ("tl-mgr", "dmf3-mgr"):
         spec = make_spec(method, "push", "env-1", 0, "smoke", ["learner=jax"])
         assert spec.config.learner == "jax"
+
+
+@pytest.mark.parametrize("learner", ["auto", "jax"])
+def test_auto_takes_the_next_learner_where_jax_cannot_run_a_module(learner: str) -> None:
+    # A user's own method whose actor holds a module JAX has no translation of (LeakyReLU),
+    # in a run long enough for auto to take JAX.
+    config = apply_overrides(get_profile("smoke"), [*CONFIG, "checkpoints=25000",
+                                                    f"learner={learner}"])
+    assert resolve_learner(config, "cpu") == "jax"
+    env = make_env("push", "p1", config, mgr=True, noise_std=0.0, seed=0)
+    model = build_model(parse_method("ddpg-her-mgr"), config, env, 0, [])
+    model.actor.mu[1] = torch.nn.LeakyReLU()
+    said: list[str] = []
+    if learner == "jax":  # asked for by name: the run fails with the reason
+        with pytest.raises(LearnerUnsupported, match="cannot run the actor's LeakyReLU"):
+            use_learner(model, config, "cpu", said.append)
+        return
+    taken = use_learner(model, config, "cpu", said.append)
+    assert taken == resolve_learner(config, "cpu", refused=["jax"]) != "jax"
+    assert model.jax_update is None
+    assert len(said) == 1 and "LeakyReLU" in said[0] and "next learner" in said[0]
 
 
 # Starts JAX as a run does (one torch thread), runs a cycle-sized jitted loop, and prints the

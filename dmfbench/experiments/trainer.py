@@ -43,7 +43,7 @@ from dmfbench.experiments.spec import RunSpec
 from dmfbench.rl.algorithms import get_algorithm
 from dmfbench.rl.config import TrainConfig
 from dmfbench.rl.errors import TrainingDiverged
-from dmfbench.rl.learners import compile_cache, resolve_device, resolve_learner
+from dmfbench.rl.learners import resolve_device, use_learner
 from dmfbench.rl.methods import Method
 from dmfbench.rl.mgr import MGRWrapper
 from dmfbench.rl.models import save_policy
@@ -67,8 +67,9 @@ class ProgressCallback(BaseCallback):
 
 
 def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], device: str,
-               status: str, rows: Sequence[CheckpointResult], wall_s: float) -> dict[str, Any]:
-    """The content of ``config.json``."""
+               learner: str, status: str, rows: Sequence[CheckpointResult], wall_s: float
+               ) -> dict[str, Any]:
+    """The content of ``config.json`` (``learner``: the one that trains the run)."""
     record: dict[str, Any] = {
         "run_id": run.run_id, "status": status, "method": run.method, "task": run.task,
         "env": run.env, "seed": run.seed, "profile": run.profile,
@@ -92,7 +93,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "host": {"machine": platform.machine(), "processor": platform.processor(),
                  "cpu": cpu_model(), "isa": isa_flags(), "node": platform.node(),
                  "torch_threads": torch.get_num_threads()},
-        "learner": resolve_learner(run.config, device),
+        "learner": learner,
     }
     if reached_stop(run.config, rows) and rows[-1].label != run.config.checkpoints[-1]:
         record["stopped_at"] = rows[-1].label  # the stopping rule ended training here
@@ -246,12 +247,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
     eval_env = make_env(run.task, run.env, config, mgr=True, noise_std=0.0)
     assert isinstance(eval_env, MGRWrapper)
     model = build_model(method, config, env, run.seed, primitive_dirs, device)
-    learner = resolve_learner(config, device)
-    if learner == "compiled":
-        os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
-        model.use_compiled_update()  # type: ignore[attr-defined]
-    elif learner == "jax":
-        model.use_jax_update()  # type: ignore[attr-defined]
+    learner = use_learner(model, config, device, log)
     total = config.checkpoint_steps()[-1]
     callbacks: list[BaseCallback] = [NormalizerCallback()]
     if on_progress is not None:
@@ -275,14 +271,14 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
                       if rows and np.isfinite(rows[-1].steps_per_s) else 0.0)
     start = time.perf_counter() - previous_wall
     train_s = previous_train
-    atomic_write_text(out / CONFIG, json.dumps(
-        run_record(run, method, primitive_dirs, device, "running", rows, previous_wall), indent=2))
+    atomic_write_text(out / CONFIG, json.dumps(run_record(
+        run, method, primitive_dirs, device, learner, "running", rows, previous_wall), indent=2))
     try:
         _train_checkpoints(model, run, out, eval_env, callbacks, rows, done_label, start,
                            train_s, log)
     except BaseException as exc:
         status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        record = run_record(run, method, primitive_dirs, device, status, rows,
+        record = run_record(run, method, primitive_dirs, device, learner, status, rows,
                             time.perf_counter() - start)
         record["error"] = f"{type(exc).__name__}: {exc}"
         record["failed_at_env_step"] = int(model.num_timesteps)
@@ -306,7 +302,7 @@ def train_run(run: RunSpec, out: Path, primitive_dirs: Sequence[Path] = (),
         "obs_clip": config.obs_clip, "first_layer": first_layer if method.init != "dmf" else None,
         "env_steps": int(model.num_timesteps), "code_version": code_version()})
     atomic_write_text(out / CONFIG, json.dumps(
-        run_record(run, method, primitive_dirs, device, "done", rows,
+        run_record(run, method, primitive_dirs, device, learner, "done", rows,
                    time.perf_counter() - start), indent=2))
     RunFolder(out).write_manifest()  # last: the run is complete once this verifies
     # The snapshot (replay buffer included) is only needed to resume; a finished run drops it.

@@ -9,6 +9,8 @@ from typing import Any
 
 import torch
 
+from dmfbench.rl.errors import LearnerUnsupported
+
 
 def check_plain_adam(optimizers: Sequence[torch.optim.Optimizer], learner: str) -> None:
     """Refuse what those learners do not implement: weight decay, AMSGrad, maximising, more than
@@ -17,7 +19,8 @@ def check_plain_adam(optimizers: Sequence[torch.optim.Optimizer], learner: str) 
         group = optimizer.param_groups[0]
         if group.get("weight_decay", 0) or group.get("amsgrad") or group.get("maximize") or \
                 len(optimizer.param_groups) != 1:
-            raise ValueError(f"learner={learner} implements plain Adam; use learner=eager")
+            raise LearnerUnsupported(f"learner={learner} implements plain Adam; use "
+                                     "learner=eager")
 
 
 def adam_states(optimizer: torch.optim.Optimizer, params: Sequence[torch.Tensor]

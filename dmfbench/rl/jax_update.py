@@ -33,6 +33,7 @@ import torch
 from torch import nn
 
 from dmfbench.rl.adam_state import adam_states, check_plain_adam
+from dmfbench.rl.errors import LearnerUnsupported
 from dmfbench.rl.fusion import FusionLayer, NormalizedFusion
 from dmfbench.rl.fusion_terms import TERMS
 from dmfbench.rl.normalize import RunningNormalizer
@@ -158,8 +159,8 @@ class _Translation:
                 return fusion(p, c, [jnp.concatenate([norm(p, c, obs), rest], -1)
                                      for norm in norms])
             return normalized
-        raise ValueError(f"learner=jax cannot run the {self.what}'s {type(m).__name__}; use "
-                         "learner=compiled or eager")
+        raise LearnerUnsupported(f"learner=jax cannot run the {self.what}'s "
+                                 f"{type(m).__name__}; use learner=compiled or eager")
 
     def _fusion(self, m: FusionLayer, branch_inputs: bool = False) -> Apply:
         """Eq. 2 as :meth:`FusionLayer.forward` computes it (``branch_inputs``: one input for

@@ -9,11 +9,14 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+from collections.abc import Callable, Collection
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from dmfbench.rl.config import TrainConfig
+from dmfbench.rl.errors import LearnerUnsupported
 
 # A DDPG run shorter than this trains eagerly under learner=auto: compiling the update costs
 # 5-30 s per process (warm or cold inductor cache; JAX's scan ~4 s, docs/PERFORMANCE.md) and
@@ -36,13 +39,15 @@ def jax_available() -> bool:
     return importlib.util.find_spec("jax") is not None
 
 
-def resolve_learner(config: TrainConfig, device: str) -> str:
+def resolve_learner(config: TrainConfig, device: str, refused: Collection[str] = ()) -> str:
     """``eager``, ``compiled`` or ``jax``: what ``config.learner`` means for this run here.
     ``jax`` needs DDPG on the CPU, the target networks updated once a cycle (then they are
     constant inside it) and the ``jax`` extra installed; ``compiled`` needs DDPG on the CPU and
     a C compiler (inductor builds its kernels with it). ``auto`` takes the faster one whose
     needs hold (``jax``, then ``compiled``; docs/PERFORMANCE.md) for a run of at least
-    :data:`COMPILE_FROM_ENV_STEPS` env steps, and ``eager`` otherwise."""
+    :data:`COMPILE_FROM_ENV_STEPS` env steps, and ``eager`` otherwise, passing over those in
+    ``refused`` (the learners that met something of the model they cannot run:
+    :func:`use_learner`)."""
     if config.learner == "eager":
         return "eager"
     possible = config.algo == "ddpg" and device == "cpu"
@@ -67,9 +72,32 @@ def resolve_learner(config: TrainConfig, device: str) -> str:
     long_enough = config.checkpoint_steps()[-1] >= COMPILE_FROM_ENV_STEPS
     if not (possible and long_enough):
         return "eager"
-    if config.target_update == "cycle" and jax_available():
+    if config.target_update == "cycle" and jax_available() and "jax" not in refused:
         return "jax"
-    return "compiled" if compiler else "eager"
+    return "compiled" if compiler and "compiled" not in refused else "eager"
+
+
+def use_learner(model: Any, config: TrainConfig, device: str,
+                log: Callable[[str], None] = lambda _: None) -> str:
+    """Put the run's learner in place on ``model`` (a ``HerDDPG`` for ``compiled`` and ``jax``)
+    and return its name, as the run's record gives it. Where ``auto``'s pick cannot run the
+    model (JAX has no translation of a module of a user's own method, say), ``auto`` takes the
+    next learner and says so; an explicit learner fails with the reason."""
+    refused: list[str] = []
+    while True:
+        learner = resolve_learner(config, device, refused)
+        try:
+            if learner == "compiled":
+                os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", str(compile_cache()))
+                model.use_compiled_update()
+            elif learner == "jax":
+                model.use_jax_update()
+            return learner
+        except LearnerUnsupported as exc:
+            if config.learner != "auto":
+                raise
+            refused.append(learner)
+            log(f"learner=auto: {exc}; taking the next learner")
 
 
 def compile_cache() -> Path:
