@@ -36,6 +36,20 @@ def test_the_forbidden_patterns_catch_what_they_name() -> None:
     assert not FORBIDDEN["an issue item number"].search("(jax-ml/jax#1539)")  # upstream's
 
 
+# A shipped file the docs name: `docs/...` in code spans, and every relative Markdown link.
+# (Other paths in code spans are often what a command writes, e.g. `results/demo`.)
+NAMED_FILE = re.compile(r"`(docs/[^`\s*{}<>]+)`")
+LINK = re.compile(r"\]\((?!https?:)([^)#\s]+)[^)]*\)")
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_file_the_docs_point_at_is_there(doc: Path) -> None:
+    text = doc.read_text()
+    missing = [name for name in NAMED_FILE.findall(text) if not (ROOT / name).exists()]
+    missing += [link for link in LINK.findall(text) if not (doc.parent / link).exists()]
+    assert not missing, f"{doc.relative_to(ROOT)} points at files that are not there: {missing}"
+
+
 def test_the_readme_is_a_front_door() -> None:
     lines = (ROOT / "README.md").read_text().splitlines()
     assert len(lines) < 250
