@@ -27,7 +27,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import HParam, Logger, TensorBoardOutputFormat
 
 from dmfbench.envs import get_variant
-from dmfbench.experiments.provenance import blas_version, code_version, cpu_model, isa_flags
+from dmfbench.experiments.provenance import (
+    blas_version,
+    code_digest,
+    code_version,
+    cpu_model,
+    isa_flags,
+)
 from dmfbench.experiments.rundir import (
     CHECKPOINTS,
     CONFIG,
@@ -87,6 +93,8 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
         "wall_s": round(wall_s, 3), "device": device,
         "updated_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "code_version": code_version(),
+        # The package's files: which code exactly, where a `.dirty` version cannot say.
+        "code_digest": code_digest(),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__,
                      "mujoco": mujoco.__version__, "blas": blas_version()},
