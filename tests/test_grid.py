@@ -311,6 +311,34 @@ def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> Non
     assert measured_rates(tmp_path, "quick") == ({"scratch": 200.0}, True)
 
 
+def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
+        tmp_path: Path) -> None:
+    """Records that name their learner give rates per learner, and a job is costed at the rate
+    of the one it will train with here; a learner no record names costs its kind's median."""
+    import json
+
+    from dmfbench.experiments.grid import _learner_of, estimate, measured_rates
+    from dmfbench.experiments.provenance import cpu_model
+
+    grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                    profile="quick")
+    job = plan(grid, tmp_path / "plan")[0]
+    here = _learner_of(job)  # what `auto` means on this machine for a quick run
+    other = "eager" if here != "eager" else "compiled"
+    for name, rate, learner in (("a", 100.0, other), ("b", 300.0, here)):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(
+            {"method": "ddpg-her", "profile": "quick", "host": {"cpu": cpu_model()},
+             "learner": learner}))
+        (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
+                                           f"200,100000,1.0,{rate}\n")
+    rates, _ = measured_rates(tmp_path, "quick")
+    assert rates == {"scratch": 200.0, f"scratch/{other}": 100.0, f"scratch/{here}": 300.0}
+    cost = estimate([job], tmp_path, workers=1)
+    assert cost.core_hours == pytest.approx(job.spec.config.checkpoint_steps()[-1] / 300 / 3600)
+
+
 def test_arms_parse_as_reports_label_them() -> None:
     from dmfbench.rl.methods import parse_arm, split_arms
 

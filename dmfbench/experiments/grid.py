@@ -31,6 +31,7 @@ from dmfbench.experiments.provenance import cpu_model
 from dmfbench.experiments.rundir import CONFIG, TIMING
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
+from dmfbench.rl.learners import resolve_device, resolve_learner
 from dmfbench.rl.methods import find_method, parse_arm
 from dmfbench.rl.snapshot import read_pointer
 from dmfbench.safe_io import load_json_object, read_text
@@ -220,11 +221,21 @@ def _init_of(job: Job) -> str:
     return job.spec.parsed_method.init
 
 
+def _learner_of(job: Job) -> str:
+    """The learner ``job`` will train with here (what its record will name)."""
+    config = job.spec.config
+    try:
+        return resolve_learner(config, resolve_device(config.device))
+    except ValueError:  # not runnable here (a GPU asked for, say): the job itself will say so
+        return config.learner
+
+
 def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]:
     """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's timing.csv files
-    of ``profile`` (another profile's networks and batches run at another speed), and whether
-    they come from this machine's CPU: when some runs name it, only theirs count, because a
-    results folder carried between machines holds rates several times apart."""
+    of ``profile`` (another profile's networks and batches run at another speed), and per kind
+    and learner where records name theirs (``dmf/jax``: the JAX learner is ~1.2x the compiled
+    one), and whether they come from this machine's CPU: when some runs name it, only theirs
+    count, because a results folder carried between machines holds rates several times apart."""
     here = cpu_model()
     samples: dict[str, list[float]] = {}
     same_cpu: dict[str, list[float]] = {}
@@ -244,9 +255,12 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
         if not math.isfinite(rate):
             continue
         if rate > 0:
-            samples.setdefault(init, []).append(rate)
-            if here and (record.get("host") or {}).get("cpu") == here:
-                same_cpu.setdefault(init, []).append(rate)
+            kinds = [init, *([f"{init}/{record['learner']}"]
+                             if isinstance(record.get("learner"), str) else [])]
+            for kind in kinds:
+                samples.setdefault(kind, []).append(rate)
+                if here and (record.get("host") or {}).get("cpu") == here:
+                    same_cpu.setdefault(kind, []).append(rate)
     chosen = same_cpu or samples
     return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
 
@@ -268,7 +282,9 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int, resume: bool = Tr
     todo = [j for j in jobs if not j.is_complete() and j.copy_from is None]
     held = {j.key: _resumable_steps(j) if resume else 0 for j in todo}
     left = {j.key: j.spec.config.checkpoint_steps()[-1] - held[j.key] for j in todo}
-    seconds = {j.key: left[j.key] / rates[_init_of(j)] for j in todo}
+    # The job's own learner's rate where the folder has one, else its kind's over all learners.
+    seconds = {j.key: left[j.key] / rates.get(f"{_init_of(j)}/{_learner_of(j)}",
+                                              rates[_init_of(j)]) for j in todo}
     core = sum(seconds.values())
     # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
     chain = max((seconds[j.key] + max((seconds.get(str(d), 0.0) for d in j.depends_on),
