@@ -162,6 +162,49 @@ def test_status_names_each_job_on_one_line_in_80_columns(tmp_path) -> None:
     assert max(len(line) for line in result.output.splitlines()) <= 80
 
 
+def test_status_names_the_code_of_each_job_where_grids_of_two_versions_share_a_folder(
+        tmp_path) -> None:
+    """A plan names the code its grid trains with; where a folder holds grids of two code
+    versions, status gives each job's commit (its record's once it started) and counts them."""
+    from dmfbench.experiments.grid import GridSpec, plan
+    from dmfbench.experiments.provenance import code_version
+    from dmfbench.experiments.status import status_rows, write_plan
+    from tests.conftest import TINY
+
+    ours = tmp_path / "ours"
+    write_plan(plan(GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                             profile="smoke", overrides=TINY), ours), ours)
+    assert {r["code_version"] for r in status_rows(ours)} == {code_version()}
+    one = runner.invoke(app, ["status", "-r", str(ours)], terminal_width=80).output
+    (header,) = [line for line in one.splitlines() if line.startswith("state")]
+    assert "code" not in header and f"code: {code_version()} (" in one, one  # one version
+
+    def entry(name, code=None):
+        return {"kind": "run", "folder": name, "task": "push", "env": "env-1",
+                "method": "ddpg-her", "seed": 0, "total_env_steps": 100000,
+                **({"code": code} if code else {})}
+
+    (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
+        entry("a", "0.1.0+gaaaaaaa"), entry("b", "0.1.0+gbbbbbbb"), entry("c", "0.1.0+gbbbbbbb"),
+        entry("d")]}))
+    (tmp_path / "c").mkdir()  # begun by other code than its plan names: the record decides
+    (tmp_path / "c" / "config.json").write_text(json.dumps(
+        {"status": "running", "code_version": "0.1.0+gccccccc"}))
+    (tmp_path / "c" / "state.json").write_text("{}")
+    result = runner.invoke(app, ["status", "-r", str(tmp_path)], terminal_width=80)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    (header,) = [line for line in lines if line.startswith("state")]
+    assert header.split()[-1] == "code"
+    assert [line.split()[::len(line.split()) - 1] for line in lines
+            if line.startswith(("missing", "interr"))] == [
+        ["missing", "aaaaaaa"], ["missing", "bbbbbbb"], ["interrupted", "ccccccc"],
+        ["missing", "0/100k"]], result.output  # the last names no code
+    assert ("code: 0.1.0+gaaaaaaa (1 job), 0.1.0+gbbbbbbb (1 job), 0.1.0+gccccccc (1 job); "
+            "not named (1 job)" in result.output), result.output
+    assert max(len(line) for line in lines if not line.startswith("code:")) <= 80
+
+
 def _commands(group, path=()):
     # typer's groups and commands (typer >= 0.29 carries its own click: no click import here)
     for name, command in group.commands.items():

@@ -361,6 +361,27 @@ def test_status_and_grid_plan_errors(tmp_path: Path) -> None:
         assert "not a grid plan" in result.output
 
 
+@pytest.mark.parametrize("record", [
+    {"status": "running"}, {"status": "running", "method": 3},
+    {"status": "running", "method": "dmf2-mgr", "profile": "quick", "config": {"algo": [1]}},
+    {"status": "running", "method": "dmf2-mgr", "profile": "quick", "config": {},
+     "identity": {"primitives": 7}},
+    {"status": "running", "method": "ddpg-her", "code_version": ["x"]},
+])
+def test_status_reads_a_malformed_record_as_data(record: dict, tmp_path: Path) -> None:
+    """A run folder someone handed you whose ``config.json`` lacks a field or holds one of the
+    wrong type is still a row of ``status`` (its plan's name for it), never a traceback."""
+    (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
+        {"kind": "run", "folder": "r", "task": "push", "env": "env-1", "method": "ddpg-her",
+         "seed": 0, "total_env_steps": 100}]}))
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "config.json").write_text(json.dumps(record))
+    (tmp_path / "r" / "state.json").write_text("{}")
+    result = runner.invoke(app, ["status", "--results", str(tmp_path)], terminal_width=120)
+    assert result.exit_code == 0 and "interrupted" in result.output, result.output
+    assert "push/env-1 " in result.output
+
+
 @pytest.mark.slow
 def test_grid_exit_codes(tmp_path: Path) -> None:
     base = ["grid", "--methods", "ddpg-her", "--tasks", "push", "--envs", "env-1", "--seeds", "1",

@@ -358,9 +358,13 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") or r.get("since_report_s") for r in rows)
+    # Grids of two code versions may share a folder (a compared set finished with the code that
+    # began it, the next seeds with newer code): then each job names the commit that trains it.
+    codes = {r["code_version"] for r in rows if r["code_version"]}
+    mixed = len(codes) > 1
     # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
     for col in ("state", "job", "env steps", *(("rate, left",) if live else ()),
-                *(("error",) if errors else ())):
+                *(("code",) if mixed else ()), *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
@@ -375,9 +379,16 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
             left = ""
         name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
         _add_row(table, r["state"], name, steps, *((left,) if live else ()),
+                 *((_commit(r["code_version"]),) if mixed else ()),
                  *((r["error"],) if errors else ()))
     console.print(table)
     typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
+    if codes:
+        unsaid = sum(not r["code_version"] for r in rows)
+        typer.echo("code: " + ", ".join(
+            _jobs(v, sum(r["code_version"] == v for r in rows)) for v in sorted(codes))
+            + (f"; {_jobs('not named', unsaid)} (planned before plans named their code)"
+               if unsaid else ""))
     total = sum(r["total_env_steps"] for r in rows)
     if total:
         done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
@@ -388,6 +399,15 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                 f"~{(total - done) / rate / 3600:.1f} h" if rate else "")
         typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
                    + pace)
+
+
+def _jobs(what: str, n: int) -> str:
+    return f"{what} ({n} job{'s' if n != 1 else ''})"
+
+
+def _commit(version: str) -> str:
+    """``0.1.0+ge9037d0`` as ``e9037d0`` (the version stays whole outside git)."""
+    return version.rpartition("+g")[2] or version
 
 
 @app.command("demo")

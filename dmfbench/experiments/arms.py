@@ -20,7 +20,11 @@ _PLACEMENT_FIELDS = ("device", "torch_threads")
 def ablation_label(record: dict) -> str:
     """The method, plus what its config changes from its profile (the fields it reads), e.g.
     ``dmf3-mgr [dmf_head=primitive]``: ablations of a method sit beside it in one report."""
-    method = str(record["method"])
+    # A record is data (perhaps from a folder someone handed you): a field of the wrong type
+    # gives a plainer label, never an exception.
+    method = record.get("method")
+    if not isinstance(method, str):
+        return "?"
     profile = PROFILES.get(str(record.get("profile")))
     config = record.get("config", {})
     if profile is None or not isinstance(config, dict):
@@ -29,7 +33,8 @@ def ablation_label(record: dict) -> str:
     parsed = find_method(method)
     if parsed is None:
         return method
-    unused = set(unread_fields(parsed, algo if algo in ALGO_SECTIONS else "ddpg"))
+    unused = set(unread_fields(parsed, algo if isinstance(algo, str) and algo in ALGO_SECTIONS
+                                else "ddpg"))
     reference = profile.to_dict()
     known = set(TrainConfig.__dataclass_fields__)
     changes = [f"{k}={_show(v)}" for k, v in sorted(config.items())
@@ -37,7 +42,7 @@ def ablation_label(record: dict) -> str:
                and k not in ("checkpoints",) and v != reference.get(k)]
     primitives = (record.get("identity") or {}).get("primitives") if isinstance(
         record.get("identity"), dict) else None
-    if primitives:
+    if isinstance(primitives, list) and primitives:
         changes.append(f"primitives={','.join(map(str, primitives))}")
     return f"{method} [{', '.join(changes)}]" if changes else method
 

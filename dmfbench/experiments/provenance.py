@@ -13,8 +13,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import torch
-
 from dmfbench import __version__
 
 
@@ -34,6 +32,8 @@ def isa_flags() -> list[str]:
 def blas_version() -> str:
     """The BLAS torch's CPU GEMMs run on, as its build names it (MKL's version line, or the
     BLAS_INFO build setting): a float result depends on it as much as on the CPU."""
+    import torch  # here, not at the top: ``status`` reads the code version without torch
+
     config = torch.__config__.show()
     for line in config.splitlines():
         if "Math Kernel Library" in line or "OpenBLAS" in line:

@@ -22,6 +22,7 @@ from typing import Any
 from dmfbench.experiments.arms import ablation_label
 from dmfbench.experiments.jobs import ERRORS, PROGRESS, Job, last_error, read_progress
 from dmfbench.experiments.locks import is_locked, lock_held
+from dmfbench.experiments.provenance import code_version
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
 
@@ -56,13 +57,15 @@ def grid_running(results: Path, token: object) -> bool:
 
 
 def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> None:
-    """Record the grid's jobs so ``dmfbench status`` can tell what is missing. The jobs of the
-    plan before that whose grid is still running (another grid on the same folder), or whose
-    folder another process trains now, stay listed after them."""
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing, and which code
+    will train each. The jobs of the plan before that whose grid is still running (another grid
+    on the same folder, perhaps of other code), or whose folder another process trains now, stay
+    listed after them."""
+    code = code_version()  # the planner's: its workers train with it (``refuse_other_code``)
     entries = [{"kind": j.kind, "folder": _plan_path(results, j.folder), "task": j.spec.task,
                 "env": j.spec.env, "method": j.spec.method, "label": j.label,
                 "seed": j.spec.seed, "total_env_steps": j.spec.config.checkpoint_steps()[-1],
-                **({"grid": grid} if grid else {})} for j in jobs]
+                "code": code, **({"grid": grid} if grid else {})} for j in jobs]
     try:
         earlier = read_plan(results) or []
     except ValueError:  # an unreadable plan is replaced, as before
@@ -172,8 +175,16 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
                      "steps_per_s": (_live_rate(folder) if state == "running"
                                      and (quiet or 0.0) < QUIET_AFTER_S else None),
                      "since_report_s": quiet,
-                     "error": last_error(folder) if state == "failed" else ""})
+                     "error": last_error(folder) if state == "failed" else "",
+                     "code_version": _code_of(entry, record)})
     return rows
+
+
+def _code_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
+    """The code version that trained a job (its record's), or that will (its plan entry's, for a
+    job not started; plans written before entries named it say nothing: '')."""
+    recorded = typed((record or {}).get("code_version"), str)
+    return recorded or typed(entry.get("code"), str) or ""
 
 
 # A running job reports every 50 env steps; its longest silence is an evaluation (seconds to a
@@ -242,7 +253,7 @@ def _read_record_or_none(folder: Path) -> dict[str, Any] | None:
 
 def _label_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
     """A plan written before grids recorded labels: the label from the run's own record."""
-    if entry.get("kind") == "run" and record is not None:
+    if entry.get("kind") == "run" and record is not None and isinstance(record.get("method"), str):
         return ablation_label(record)
     return str(entry.get("method", "?"))
 
