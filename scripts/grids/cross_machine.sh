@@ -9,16 +9,10 @@
 #   . .venv/bin/activate
 #   git worktree add ../wt-xm <commit> && ../wt-xm/scripts/grids/cross_machine.sh a
 set -euo pipefail
-CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+. "$(dirname "$0")/use_code.sh"
 OUT="${OUT:-$CODE/../xm}"
-mkdir -p "$OUT"
-OUT="$(cd "$OUT" && pwd)"  # absolute: the calls run from $CODE
+enter_code OUT
 [ -d "$OUT/primitives" ] || cp -r "$CODE/results/quick/primitives" "$OUT/"
-if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
-export PYTHONPATH="$CODE"
-# `python -m` puts the working directory on sys.path ahead of PYTHONPATH: started from
-# another checkout, the grid would plan with that checkout's code. Run from the code.
-cd "$CODE"
 g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push --envs env-1 \
         --workers 1 --order seed --resume --set learner=eager "$@"; }
 B='dmf3-mgr[dmf_critic_init=primitive]'

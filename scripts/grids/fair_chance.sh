@@ -13,17 +13,10 @@
 # transfer from the best primitive on shift-ice / shift-lemon, 5 seeds, checkpoints
 # 0/10/25/50/100, seed by seed). A later call resumes where one stopped.
 set -euo pipefail
-CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+. "$(dirname "$0")/use_code.sh"
 # The screen's records go to ../screen, fusion-vs-TL's to ../vstl (two studies, two reports).
 case "${1:-}" in vs-tl-*) OUT="${OUT:-$CODE/../vstl}" ;; *) OUT="${OUT:-$CODE/../screen}" ;; esac
-mkdir -p "$OUT"
-OUT="$(cd "$OUT" && pwd)"  # absolute: the calls run from $CODE
-# The interpreter on PATH (an activated venv with dmfbench's dependencies), or VENV's.
-if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
-export PYTHONPATH="$CODE"
-# `python -m` puts the working directory on sys.path ahead of PYTHONPATH: started from
-# another checkout, the grid would plan with that checkout's code. Run from the code.
-cd "$CODE"
+enter_code OUT
 g() { nice -n 10 python -m dmfbench grid --profile quick -o "$OUT" --tasks push --workers 1 \
         --order seed --resume "$@"; }
 # The sixth arm's warm-up ends before the first checkpoint (5k env steps); the seventh holds the

@@ -19,16 +19,10 @@
 # parts, to 1M) and ../slide-screen (the 500k screens: a report compares one budget, so the two
 # ship as results/slide-pilot and results/slide-screen); a later call resumes.
 set -euo pipefail
-CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+. "$(dirname "$0")/use_code.sh"
 OUT="${OUT:-$CODE/../slide-pilot}"
 SCREEN_OUT="${SCREEN_OUT:-$CODE/../slide-screen}"
-mkdir -p "$OUT" "$SCREEN_OUT"
-OUT="$(cd "$OUT" && pwd)" SCREEN_OUT="$(cd "$SCREEN_OUT" && pwd)"  # the calls run from $CODE
-if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
-export PYTHONPATH="$CODE"
-# `python -m` puts the working directory on sys.path ahead of PYTHONPATH: started from
-# another checkout, the grid would plan with that checkout's code. Run from the code.
-cd "$CODE"
+enter_code OUT SCREEN_OUT
 CK=$(seq -s, 50 50 2000)  # quick's epoch is 500 env steps: checkpoint 50 = 25k, 2000 = 1M
 CK_SCREEN=$(seq -s, 50 50 1000)  # to 500k
 grid() { nice -n 10 python -m dmfbench grid --profile quick --tasks slide --workers 1 \

@@ -15,16 +15,9 @@
 # README's quotes, a commit), once or every ten minutes:
 #   scripts/grids/ship_runs.sh ../slide-table slide slide --every 10
 set -euo pipefail
-CODE="$(cd "${CODE:-$(dirname "$0")/../..}" && pwd)"
+. "$(dirname "$0")/use_code.sh"
 OUT="${OUT:-$CODE/../slide-table}"
-mkdir -p "$OUT"
-OUT="$(cd "$OUT" && pwd)"  # absolute: the calls run from $CODE
-# The interpreter on PATH (an activated venv with dmfbench's dependencies), or VENV's.
-if [ -n "${VENV:-}" ]; then . "$VENV/bin/activate"; fi
-export PYTHONPATH="$CODE"
-# `python -m` puts the working directory on sys.path ahead of PYTHONPATH: started from
-# another checkout, the grid would plan with that checkout's code. Run from the code.
-cd "$CODE"
+enter_code OUT
 ARMS='ddpg-her,ddpg-her-mgr,dmf2-mgr,dmf3-mgr,dmf3-mgr[dmf_critic_init=primitive],tl-mgr'
 nice -n 10 python -m dmfbench grid --profile slide -o "$OUT" --tasks slide \
   --envs env-1,env-2,env-3 --seeds 3 --order seed --workers 1 --resume --methods "$ARMS" "$@"
