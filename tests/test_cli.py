@@ -201,7 +201,7 @@ def test_status_names_the_code_of_each_job_where_grids_of_two_versions_share_a_f
         ["missing", "aaaaaaa"], ["missing", "bbbbbbb"], ["interrupted", "ccccccc"],
         ["missing", "0/100k"]], result.output  # the last names no code
     assert ("code: 0.1.0+gaaaaaaa (1 job), 0.1.0+gbbbbbbb (1 job), 0.1.0+gccccccc (1 job); "
-            "not named (1 job)" in result.output), result.output
+            "1 planned before plans named their code" in result.output), result.output
     assert max(len(line) for line in lines if not line.startswith("code:")) <= 80
 
 

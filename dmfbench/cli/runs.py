@@ -387,8 +387,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         unsaid = sum(not r["code_version"] for r in rows)
         typer.echo("code: " + ", ".join(
             _jobs(v, sum(r["code_version"] == v for r in rows)) for v in sorted(codes))
-            + (f"; {_jobs('not named', unsaid)} (planned before plans named their code)"
-               if unsaid else ""))
+            + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
     total = sum(r["total_env_steps"] for r in rows)
     if total:
         done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
