@@ -226,6 +226,43 @@ def test_impossible_values_make_a_run_corrupt_named_by_the_report(
     assert RunFolder(good).is_complete() and good.name not in skipped
 
 
+@pytest.mark.parametrize(("field", "value", "named"), [
+    ("checkpoint_env_steps", None, "checkpoint_env_steps"),
+    ("checkpoint_env_steps", {"5": "x"}, "checkpoint_env_steps"),
+    ("wall_s", [1], "wall_s"), ("wall_s", -1, "wall_s"),
+    ("host", "x", "host"), ("host", {"cpu": 3}, "host"),
+    ("code_version", "<img src=x onerror=alert(1)>", "code_version"),
+    ("code_version", ["0.1.0"], "code_version"),
+    ("updated_at", "**now**", "updated_at"),
+])
+def test_a_record_whose_provenance_is_not_data_is_named_not_reported(
+        tmp_path: Path, field: str, value: object, named: str) -> None:
+    """What a record says of its training (env steps, wall time, CPU, code version, date; its
+    manifest recomputed to match) is counted and printed by the report: a field of the wrong
+    type or with markup makes the run skipped and named, the other runs reported, and none of
+    it reaches the report's text."""
+    import shutil
+
+    from dmfbench.analysis.report import write_report
+    from dmfbench.experiments.rundir import RunFolder
+
+    shipped = Path(__file__).resolve().parent.parent / "results" / "quick"
+    results = tmp_path / "results"
+    for seed in (0, 1):
+        name = f"push_env-1_ddpg-her_s{seed}_quick_5d069fa9"
+        shutil.copytree(shipped / name, results / name)
+    bad = results / "push_env-1_ddpg-her_s1_quick_5d069fa9"
+    record = json.loads((bad / "config.json").read_text())
+    record[field] = value
+    (bad / "config.json").write_text(json.dumps(record))
+    RunFolder(bad).write_manifest(("checkpoints.csv", "config.json", "timing.csv"))
+    report = write_report(results, tmp_path / "report", figures=False)
+    skipped = dict(report.skipped)
+    assert list(skipped) == [bad.name] and named in skipped[bad.name], skipped
+    text = "".join(p.read_text() for p in (tmp_path / "report").glob("*.md"))
+    assert "<img" not in text and "**now**" not in text
+
+
 def _precious(tmp_path: Path) -> Path:
     outside = tmp_path / "outside"
     outside.mkdir(exist_ok=True)

@@ -74,6 +74,9 @@ def _record_problem(record: dict) -> str:
                                     "letters, digits, spaces and - _ . , = : + /")
             if problem:
                 return problem
+    problem = provenance_problem(record)
+    if problem:
+        return problem
     if not isinstance(record.get("seed"), int) or isinstance(record.get("seed"), bool):
         return f"config.json: seed must be an integer, got {record.get('seed')!r}"
     checkpoints = record.get("config", {}).get("checkpoints") if isinstance(
@@ -81,6 +84,31 @@ def _record_problem(record: dict) -> str:
     if not isinstance(checkpoints, list) or not checkpoints or not all(
             isinstance(c, int) and not isinstance(c, bool) for c in checkpoints):
         return f"config.json: config.checkpoints must be a list of integers, got {checkpoints!r}"
+    return ""
+
+
+def provenance_problem(record: dict) -> str:
+    """Why what a record says of its training (code version, date, env steps, wall time, CPU)
+    cannot be reported ('' when it can, or when a field is absent: older records lack some).
+    The report counts and prints these, so each must be data of its type and its text plain."""
+    for name in ("code_version", "updated_at"):
+        value = record.get(name)
+        if value is not None and not isinstance(value, str):
+            return f"config.json: {name} must be a string, got {str(value)[:60]!r}"
+        problem = _text_problem(name, value, _VALUE_CHARS, "letters, digits and - _ . : + /")
+        if problem:
+            return problem
+    steps = record.get("checkpoint_env_steps", {})
+    if not isinstance(steps, dict) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in steps.values()):
+        return ("config.json: checkpoint_env_steps must map checkpoints to env-step counts, got "
+                f"{str(steps)[:60]!r}")
+    wall = record.get("wall_s", 0.0)
+    if isinstance(wall, bool) or not isinstance(wall, int | float) or not 0 <= wall < float("inf"):
+        return f"config.json: wall_s must be seconds (a number >= 0), got {str(wall)[:60]!r}"
+    host = record.get("host", {})
+    if not isinstance(host, dict) or not isinstance(host.get("cpu", ""), str | None):
+        return f"config.json: host must be an object whose cpu is text, got {str(host)[:60]!r}"
     return ""
 
 
@@ -237,7 +265,9 @@ def primitive_records(root: Path, profile: str) -> list[dict]:
     for meta in sorted((root / "primitives").glob("*/*/*/config.json")):
         folder = RunFolder(meta.parent)
         if folder.is_complete() and (record := folder.read_record()).get("profile") == profile:
-            records.append(record)
+            # A record is data: one whose provenance fields are not is left out of the count.
+            if not provenance_problem(record):
+                records.append(record)
     return records
 
 
