@@ -261,6 +261,10 @@ def test_a_record_whose_provenance_is_not_data_is_named_not_reported(
     assert list(skipped) == [bad.name] and named in skipped[bad.name], skipped
     text = "".join(p.read_text() for p in (tmp_path / "report").glob("*.md"))
     assert "<img" not in text and "**now**" not in text
+    # Alone, it is a one-line error that names it and why (no report lists it then).
+    shutil.rmtree(results / "push_env-1_ddpg-her_s0_quick_5d069fa9")
+    with pytest.raises(ValueError, match=f"no complete runs .*{bad.name}: config.json: {named}"):
+        write_report(results, tmp_path / "alone", figures=False)
 
 
 def _precious(tmp_path: Path) -> Path:

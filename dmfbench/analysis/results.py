@@ -177,8 +177,12 @@ def select(results: Results, profile: str | None = None) -> tuple[pd.DataFrame, 
     frame = results.frame
     if frame.empty:
         where = f" in {results.root}" if results.root is not None else ""
+        # The error is all a user sees (no report is written to list them in): name the first.
+        shown = "; ".join(f"{name}: {why}" for name, why in results.skipped[:2])
+        more = len(results.skipped) - 2
         raise ResultsError(f"no complete runs to report{where}" + (
-            f" ({len(results.skipped)} incomplete or corrupted: see above)" if results.skipped
+            f" ({len(results.skipped)} incomplete or corrupted: {shown}"
+            f"{f'; and {more} more' if more > 0 else ''})" if results.skipped
             else "; train some with `dmfbench run` or `dmfbench reproduce`"))
     profiles = sorted(frame["profile"].unique())
     if profile is None:
@@ -264,10 +268,10 @@ def primitive_records(root: Path, profile: str) -> list[dict]:
     records = []
     for meta in sorted((root / "primitives").glob("*/*/*/config.json")):
         folder = RunFolder(meta.parent)
-        if folder.is_complete() and (record := folder.read_record()).get("profile") == profile:
-            # A record is data: one whose provenance fields are not is left out of the count.
-            if not provenance_problem(record):
-                records.append(record)
+        # A record is data: one whose provenance fields are not is left out of the count.
+        if folder.is_complete() and (record := folder.read_record()).get("profile") == profile \
+                and not provenance_problem(record):
+            records.append(record)
     return records
 
 
