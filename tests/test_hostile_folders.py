@@ -279,8 +279,11 @@ _json_values = st.recursive(
 
 
 @st.composite
-def _mutations(draw: st.DrawFn) -> tuple[object, str, str, object]:
+def _mutations(draw: st.DrawFn) -> tuple[object, str, str, object, bool]:
     owner, name = draw(st.sampled_from(_FUZZ_FILES))
+    # Resealed: the manifest recomputed over the mutated files, as a folder's forger would, so
+    # that what is read past the manifest (each record field) meets the mutation too.
+    resealed = owner in (1, "p1") and name != "manifest.json" and draw(st.booleans())
     kind = draw(st.sampled_from(["bytes", "truncate", "json value", "csv cell"]))
     payload: object
     if kind == "bytes":
@@ -292,7 +295,7 @@ def _mutations(draw: st.DrawFn) -> tuple[object, str, str, object]:
     else:
         payload = (draw(st.integers(0, 40)), draw(st.sampled_from(
             ["", "nan", "inf", "-1", "1.5", "1e400", "x", "2147483648", "0", ",", '"'])))
-    return owner, name, kind, payload
+    return owner, name, kind, payload, resealed
 
 
 def _target_files(results: Path, owner: object, name: str) -> list[Path]:
@@ -371,13 +374,18 @@ def _domain_problems(out: Path) -> list[str]:
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(mutation=_mutations())
 def test_fuzzed_records_never_break_a_command(pristine: Path, tmp_path_factory: pytest.TempPathFactory,
-                                              mutation: tuple[object, str, str, object]) -> None:
-    owner, name, kind, payload = mutation
+                                              mutation: tuple[object, str, str, object, bool]
+                                              ) -> None:
+    from dmfbench.experiments.rundir import RunFolder
+
+    owner, name, kind, payload, resealed = mutation
     tmp = tmp_path_factory.mktemp("fuzz")
     results = tmp / "results"
     shutil.copytree(pristine, results, symlinks=True)
     for path in _target_files(results, owner, name):
         _mutate(path, kind, payload)
+    if resealed:
+        RunFolder(_folder(results, owner)).write_manifest()  # type: ignore[arg-type]
     sentinel = tmp / "sentinel"
     sentinel.mkdir()
     (sentinel / "precious.txt").write_text("precious")
@@ -390,7 +398,8 @@ def test_fuzzed_records_never_break_a_command(pristine: Path, tmp_path_factory: 
     with _time_bound():
         for command, args in commands.items():
             result = runner.invoke(app, args)
-            where = f"{command} after {kind} of {owner}/{name}: exit {result.exit_code}\n" \
+            where = f"{command} after {kind} of {owner}/{name}{' (resealed)' * resealed}: " \
+                    f"exit {result.exit_code}\n" \
                     f"{result.output}"
             assert result.exit_code in (0, 2, 3), where + repr(result.exception)
             assert "Traceback" not in result.output, where
