@@ -144,6 +144,24 @@ def test_user_text_is_never_rich_markup(tmp_path) -> None:
     assert "[dmf_head=" in result.output and "…" not in result.output
 
 
+def test_control_characters_from_a_folder_never_reach_the_terminal(tmp_path) -> None:
+    """Names read from a folder someone handed you (a plan's labels, a run folder's name) are
+    printed with their control characters shown as escapes: an ESC could clear the screen, set
+    the terminal's title or recolour what follows."""
+    plan = {"jobs": [{"kind": "run", "folder": "x", "task": "push\x1b[2J", "env": "env-1",
+                      "method": "ddpg-her", "label": "ddpg-her\x1b]0;owned\x07\u202e", "seed": 0,
+                      "total_env_steps": 10}]}
+    (tmp_path / "grid.json").write_text(json.dumps(plan))
+    result = runner.invoke(app, ["status", "-r", str(tmp_path)], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "push\\x1b[2J/env-1 ddpg-her\\x1b]0;owned\\x07\\u202e s0" in result.output
+    (tmp_path / "run\x1b[31m").mkdir()  # a folder with a record but no manifest: left out
+    (tmp_path / "run\x1b[31m" / "config.json").write_text("{}")
+    result = runner.invoke(app, ["export", "-r", str(tmp_path), "-o", str(tmp_path / "out")])
+    assert "left out run\\x1b[31m: " in result.output, result.output
+    assert not any(c in result.output for c in "\x1b\x07\u202e")
+
+
 def test_status_names_each_job_on_one_line_in_80_columns(tmp_path) -> None:
     """``status`` writes a job as the grid's log does (``push/env-1 <arm> s0``), whole on one line
     of an 80-column terminal."""
@@ -186,7 +204,7 @@ def test_status_names_the_code_of_each_job_where_grids_of_two_versions_share_a_f
 
     (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
         entry("a", "0.1.0+gaaaaaaa"), entry("b", "0.1.0+gbbbbbbb"), entry("c", "0.1.0+gbbbbbbb"),
-        entry("d")]}))
+        entry("d"), entry("e", "\x1b[2J[red]x")]}))
     (tmp_path / "c").mkdir()  # begun by other code than its plan names: the record decides
     (tmp_path / "c" / "config.json").write_text(json.dumps(
         {"status": "running", "code_version": "0.1.0+gccccccc"}))
@@ -199,9 +217,10 @@ def test_status_names_the_code_of_each_job_where_grids_of_two_versions_share_a_f
     assert [line.split()[::len(line.split()) - 1] for line in lines
             if line.startswith(("missing", "interr"))] == [
         ["missing", "aaaaaaa"], ["missing", "bbbbbbb"], ["interrupted", "ccccccc"],
-        ["missing", "0/100k"]], result.output  # the last names no code
-    assert ("code: 0.1.0+gaaaaaaa (1 job), 0.1.0+gbbbbbbb (1 job), 0.1.0+gccccccc (1 job); "
-            "1 planned before plans named their code" in result.output), result.output
+        ["missing", "0/100k"], ["missing", "?"]], result.output  # d names no code, e no version
+    assert ("code: 0.1.0+gaaaaaaa (1 job), 0.1.0+gbbbbbbb (1 job), 0.1.0+gccccccc (1 job), "
+            "? (1 job); 1 planned before plans named their code" in result.output), result.output
+    assert "\x1b" not in result.output
     assert max(len(line) for line in lines if not line.startswith("code:")) <= 80
 
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.markup import escape
+from rich.markup import escape as _rich_escape
 from rich.table import Table
 
 from dmfbench.cli.app import F, console, err_console
@@ -223,18 +224,30 @@ SeedsOpt = Annotated[str, typer.Option(
                                       "or a range such as 3-4")]
 
 
+# Terminal control characters (ESC starts sequences that clear the screen, set the window's
+# title or recolour what follows) and bidirectional overrides, which reorder what is shown.
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200b-\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def plain(text: str) -> str:
+    """Text for the terminal as it was written: never rich markup (``[dmf_head=primitive]``
+    stays), and a control character shown as its escape (``\\x1b``), since names, labels and
+    reasons may come from a folder someone handed you."""
+    return _rich_escape(_CONTROL.sub(lambda found: ascii(found.group())[1:-1], text))
+
+
 def _table(title: str, **options: Any) -> Table:
     """The listing commands' table: a rule under the header and no borders, so that rows fit one
     line of an 80-column terminal. ``title`` is plain text (escaped, never rich markup)."""
     from rich import box
 
-    return Table(title=escape(title), box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True,
+    return Table(title=plain(title), box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True,
                  show_edge=False, **options)
 
 
 def _add_row(table: Table, *cells: object) -> None:
     """A table row of plain text: brackets in labels, names and paths are not rich markup."""
-    table.add_row(*(escape(str(c)) for c in cells))
+    table.add_row(*(plain(str(c)) for c in cells))
 
 
 def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[str]:
@@ -269,7 +282,7 @@ def user_errors(func: F) -> F:
             code = exit_code(exc)
             if code is None:
                 raise  # not an error a user can fix: a bug, with its traceback
-            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False,
+            err_console.print(f"[bold red]error:[/] {plain(str(exc))}", highlight=False,
                               soft_wrap=True)
             raise typer.Exit(int(code)) from None
 
@@ -308,4 +321,4 @@ def _print_report(report: Report) -> None:
     for verdict in report.verdicts:
         typer.echo(f"[{verdict.status}] {verdict.task}: {verdict.claim}: {verdict.evidence}")
     for name, why in report.skipped:
-        err_console.print(escape(f"skipped {name}: {why}"), highlight=False)
+        err_console.print(plain(f"skipped {name}: {why}"), highlight=False)

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 
 from dmfbench.cli.app import console, err_console, primitives_app
 from dmfbench.cli.options import (
@@ -30,6 +29,7 @@ from dmfbench.cli.options import (
     _renamed,
     _split_list,
     _table,
+    plain,
     user_errors,
 )
 from dmfbench.cli.runs import _run_jobs_cli
@@ -125,6 +125,6 @@ def primitives_zero_shot(results: ReadOpt = Path("results"), task: TaskOpt = "pu
     if not 1 <= episodes <= 10_000:
         raise ValueError(f"--episodes {episodes}: give 1 to 10,000")
     path = measure(results, task, targets, episodes, log=lambda line: err_console.print(
-        escape(line), highlight=False))
+        plain(line), highlight=False))
     typer.echo(matrix_markdown(results) or "")
     typer.echo(f"recorded in {path}")

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 
 from dmfbench.cli.app import app, console, err_console
 from dmfbench.cli.options import (
@@ -25,6 +24,7 @@ from dmfbench.cli.options import (
     _print_report,
     _renamed,
     _table,
+    plain,
     user_errors,
 )
 from dmfbench.experiments.exits import ExitCode
@@ -55,7 +55,7 @@ def export_command(source: Annotated[Path, _path_option("--results", "-r",
         raise ValueError("export: give the folder to write with -o/--out, e.g. -o results/quick")
     written, left_out = export_results(source, target, profile, primitives=with_primitives)
     for name, why in left_out:
-        err_console.print(escape(f"left out {name}: {why}"), highlight=False)
+        err_console.print(plain(f"left out {name}: {why}"), highlight=False)
     typer.echo(f"exported {len(written)} folders from {source} to {target}"
                + (f"; {len(left_out)} left out (see above)" if left_out else ""))
     if _any_unreadable(source, [name for name, _ in left_out]):

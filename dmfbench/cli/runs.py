@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.markup import escape
 from rich.table import Table
 
 from dmfbench.cli.app import app, console, err_console
@@ -50,6 +49,7 @@ from dmfbench.cli.options import (
     _renamed,
     _split_list,
     _table,
+    plain,
     user_errors,
 )
 from dmfbench.envs.tasks import paper_tasks
@@ -86,7 +86,7 @@ def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> 
 
 
 def _print_checkpoints(title: str, rows: list[CheckpointResult]) -> None:
-    table = Table(title=escape(title))
+    table = Table(title=plain(title))
     for col in ("checkpoint", "env steps", "success", "return (sparse)", "return (MGR)",
                 "env steps/s"):
         table.add_column(col, justify="right")
@@ -280,14 +280,14 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
         finished = {"n": 0}
 
         def event(state: str, job: Job, detail: str) -> None:
-            name = escape(job.name)  # an arm's [options] are text, not rich markup
+            name = plain(job.name)  # an arm's [options] are text, not rich markup
             if state in ("done", "skipped", "failed"):
                 finished["n"] += 1
                 progress.update(bar, finished=finished["n"])
             colour = {"done": "green", "skipped": "cyan", "failed": "red", "retry": "yellow",
                       "copied": "cyan"}
             progress.console.print(f"[{colour.get(state, 'white')}]{state:>8}[/] {name}"
-                                   + (f": {escape(detail)}" if detail else ""), highlight=False)
+                                   + (f": {plain(detail)}" if detail else ""), highlight=False)
 
         log_line = _progress_log(len(jobs), lambda: finished["n"])
 
@@ -303,7 +303,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
                       f"{counts['failed']} failed")
     for o in outcomes:
         if o.state == "failed":
-            err_console.print(escape(f"  failed {o.job.folder.name}: {o.reason}"), highlight=False)
+            err_console.print(plain(f"  failed {o.job.folder.name}: {o.reason}"), highlight=False)
     return outcomes
 
 

@@ -29,6 +29,7 @@ from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_jso
 PLAN = "grid.json"
 GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry
 _TOKEN = re.compile(r"[0-9]+-[0-9a-f]{8}")
+_VERSION = re.compile(r"[0-9A-Za-z.+_-]{1,80}")  # what ``provenance.source_version`` writes
 
 
 @contextlib.contextmanager
@@ -183,8 +184,9 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
 def _code_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
     """The code version that trained a job (its record's), or that will (its plan entry's, for a
     job not started; plans written before entries named it say nothing: '')."""
-    recorded = typed((record or {}).get("code_version"), str)
-    return recorded or typed(entry.get("code"), str) or ""
+    said = typed((record or {}).get("code_version"), str) or typed(entry.get("code"), str) or ""
+    # Read from a folder that may come from anyone, and printed: a version's characters only.
+    return said if _VERSION.fullmatch(said) else ("?" if said else "")
 
 
 # A running job reports every 50 env steps; its longest silence is an evaluation (seconds to a
