@@ -305,6 +305,9 @@ def test_records_only_export_reports_and_verifies(finished: Path, tmp_path: Path
 
 @pytest.mark.parametrize(("args", "needle"), [
     (["--set", "buffer_size=1000000000000"], "buffer_size"),
+    (["--set", "net_arch=65536,65536,65536"], "the networks need at least"),
+    (["--set", "batch_size=1000000", "--set", "buffer_size=1000000",
+      "--set", "net_arch=65536"], "the networks need at least"),
     (["--set", "batch_size=100000000"], "batch_size"),
     (["--set", "mgr_mu=nan"], "mgr_mu"),
     (["--set", "noise_std=inf"], "noise_std"),

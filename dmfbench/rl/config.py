@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -331,6 +332,17 @@ MAX_EVAL_EPISODES = 100_000
 BYTES_PER_TRANSITION = 512
 
 
+def _network_bytes(config: TrainConfig) -> int:
+    """A lower bound on the memory the actor and critic need (weights, gradients, target copies
+    and Adam's two moments: five float32 copies of each; a batch's activations, forward and
+    backward): DMF's fused branches need more, but a net_arch this bound refuses could never
+    train here. The inputs and outputs (tens of units) are left out."""
+    widths = config.net_arch
+    weights = sum(a * b for a, b in itertools.pairwise(widths)) + sum(widths)
+    activations = config.batch_size * sum(widths)
+    return 2 * 4 * (5 * weights + 4 * activations)
+
+
 def _available_memory() -> int:
 
     try:
@@ -374,6 +386,11 @@ def validate(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"net_arch={config.net_arch}: at most 16 layers of 65536 units")
     if not config.net_arch or any(w <= 0 for w in config.net_arch):
         raise ValueError(f"net_arch={config.net_arch}: need positive layer widths")
+    needed = _network_bytes(config)
+    if needed > 0.8 * _available_memory():
+        raise ValueError(f"net_arch={','.join(map(str, config.net_arch))} with batch_size="
+                         f"{config.batch_size}: the networks need at least ~{needed / 2**30:.0f} "
+                         f"GiB, more than this machine's {_available_memory() / 2**30:.0f} GiB")
     if not 0.0 <= config.random_eps <= 1.0:
         raise ValueError(f"random_eps={config.random_eps}: must be in [0, 1]")
     if not 0.0 < config.gamma < 1.0 or not 0.0 < config.tau <= 1.0:
