@@ -291,8 +291,8 @@ def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> Non
     reads those recorded on this machine's CPU when there are any, else all of them."""
     import json
 
-    from dmfbench.experiments.grid import measured_rates
     from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.rates import measured_rates
 
     def timed(name: str, rate: float, cpu: str | None) -> None:
         folder = tmp_path / name
@@ -317,8 +317,9 @@ def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
     of the one it will train with here; a learner no record names costs its kind's median."""
     import json
 
-    from dmfbench.experiments.grid import _learner_of, estimate, measured_rates
+    from dmfbench.experiments.grid import _learner_of, estimate
     from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.rates import measured_rates
 
     grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
                     profile="quick")
@@ -337,6 +338,35 @@ def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
     assert rates == {"scratch": 200.0, f"scratch/{other}": 100.0, f"scratch/{here}": 300.0}
     cost = estimate([job], tmp_path, workers=1)
     assert cost.core_hours == pytest.approx(job.spec.config.checkpoint_steps()[-1] / 300 / 3600)
+
+
+def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path) -> None:
+    """``status`` gives the core-hours the jobs not done need at the rates of the folder's
+    finished runs (per kind of run), as a grid costs its plan: finished jobs cost nothing."""
+    import json
+
+    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.status import core_hours_left
+
+    def entry(folder: str, method: str) -> dict:
+        return {"kind": "run", "folder": folder, "task": "push", "env": "env-1",
+                "method": method, "seed": 0, "total_env_steps": 100_000}
+
+    for name, method, rate in (("a", "ddpg-her", 100.0), ("b", "dmf3-mgr", 50.0)):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(
+            {"status": "running", "method": method, "profile": "quick",
+             "host": {"cpu": cpu_model()}}))
+        (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
+                                           f"200,100000,1.0,{rate}\n")
+        (folder / "state.json").write_text("{}")  # interrupted: still to train
+    (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
+        entry("a", "ddpg-her"), entry("b", "dmf3-mgr"), entry("c", "ddpg-her-mgr"),
+        entry("d", "dmf2-mgr")]}))
+    hours, rates, here = core_hours_left(tmp_path, status_rows(tmp_path))
+    assert (rates, here) == ({"scratch": 100.0, "dmf": 50.0}, True)
+    assert hours == pytest.approx(2 * (1_000 + 2_000) / 3600)
 
 
 def test_arms_parse_as_reports_label_them() -> None:

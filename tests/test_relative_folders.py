@@ -54,6 +54,10 @@ def test_grid_run_status_and_report_from_a_relative_folder(tmp_path: Path) -> No
     assert all(not Path(e["folder"]).is_absolute() for e in plan_entries)
     elsewhere = _dmfbench(tmp_path.parent, "status", "-r", str(tmp_path / "results"))
     assert "3 done" in elsewhere.stdout, elsewhere.stdout
+    # Without a plan (runs made by `run`, or shipped records), each folder's own record.
+    (tmp_path / "results" / "grid.json").unlink()
+    unplanned = _dmfbench(tmp_path, "status", "-r", "results")
+    assert "3 done" in unplanned.stdout and "missing" not in unplanned.stdout, unplanned.stdout
 
 
 @pytest.mark.slow

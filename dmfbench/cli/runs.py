@@ -347,7 +347,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     """
     from dmfbench.analysis.display import steps_text
     from dmfbench.experiments.jobs import job_name
-    from dmfbench.experiments.status import QUIET_AFTER_S, status_rows
+    from dmfbench.experiments.status import QUIET_AFTER_S, core_hours_left, status_rows
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = status_rows(out)
@@ -398,6 +398,13 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                 f"~{(total - done) / rate / 3600:.1f} h" if rate else "")
         typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
                    + pace)
+        left = core_hours_left(out, rows) if done < total else None
+        if left is not None:
+            hours, rates, here = left
+            source = (("this CPU's" if here else "all CPUs'") + " runs: " + ", ".join(
+                f"{k} {v:.0f}" for k, v in sorted(rates.items()))) if rates else "the defaults"
+            typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, "
+                       f"{source}), the jobs left need ~{hours:.1f} core-hours")
 
 
 def _jobs(what: str, n: int) -> str:

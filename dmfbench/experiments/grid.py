@@ -9,8 +9,6 @@ when ``resume``; their errors stay in the folder's ``errors.log``; one failure n
 from __future__ import annotations
 
 import itertools
-import math
-import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -27,14 +25,12 @@ from dmfbench.experiments.primitives import (
     primitive_recipe,
     primitive_spec,
 )
-from dmfbench.experiments.provenance import cpu_model
-from dmfbench.experiments.rundir import CONFIG, TIMING
+from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
 from dmfbench.rl.learners import resolve_device, resolve_learner
-from dmfbench.rl.methods import find_method, parse_arm
+from dmfbench.rl.methods import parse_arm
 from dmfbench.rl.snapshot import read_pointer
-from dmfbench.safe_io import load_json_object, read_text
 
 if TYPE_CHECKING:
     from dmfbench.experiments.backends import Backend
@@ -182,12 +178,6 @@ def plan(grid: GridSpec, results: Path) -> list[Job]:
     return jobs
 
 
-# Env steps per second of one run on one core (torch at 1 thread), measured on the reference
-# machine with `benchmarks/throughput.py` at `quick` settings: scratch and TL runs ~120, DMF (3
-# branches in the actor) ~85. Used when the results folder holds no timing of its own.
-DEFAULT_STEPS_PER_S = {"scratch": 120.0, "tl": 120.0, "dmf": 85.0}
-
-
 @dataclass(frozen=True)
 class Estimate:
     """What a plan costs: env steps, core-hours and wall hours for ``workers``."""
@@ -228,41 +218,6 @@ def _learner_of(job: Job) -> str:
         return resolve_learner(config, resolve_device(config.device))
     except ValueError:  # not runnable here (a GPU asked for, say): the job itself will say so
         return config.learner
-
-
-def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]:
-    """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's timing.csv files
-    of ``profile`` (another profile's networks and batches run at another speed), and per kind
-    and learner where records name theirs (``dmf/jax``: the JAX learner is ~1.2x the compiled
-    one), and whether they come from this machine's CPU: when some runs name it, only theirs
-    count, because a results folder carried between machines holds rates several times apart."""
-    here = cpu_model()
-    samples: dict[str, list[float]] = {}
-    same_cpu: dict[str, list[float]] = {}
-    for timing in results.glob(f"*/{TIMING}"):
-        try:
-            record = load_json_object(timing.parent / CONFIG)
-            if record.get("profile") != profile:
-                continue
-            method = find_method(record.get("method"))
-            if method is None:
-                continue
-            init = method.init
-            lines = read_text(timing).splitlines()
-            rate = float(lines[-1].split(",")[3])
-        except (OSError, ValueError, KeyError, IndexError):
-            continue
-        if not math.isfinite(rate):
-            continue
-        if rate > 0:
-            kinds = [init, *([f"{init}/{record['learner']}"]
-                             if isinstance(record.get("learner"), str) else [])]
-            for kind in kinds:
-                samples.setdefault(kind, []).append(rate)
-                if here and (record.get("host") or {}).get("cpu") == here:
-                    same_cpu.setdefault(kind, []).append(rate)
-    chosen = same_cpu or samples
-    return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
 
 
 def _resumable_steps(job: Job) -> int:

@@ -23,7 +23,9 @@ from dmfbench.experiments.arms import ablation_label
 from dmfbench.experiments.jobs import ERRORS, PROGRESS, Job, last_error, read_progress
 from dmfbench.experiments.locks import is_locked, lock_held
 from dmfbench.experiments.provenance import code_version
+from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
+from dmfbench.rl.methods import find_method
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
 
 PLAN = "grid.json"
@@ -158,7 +160,7 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
         raise ValueError(f"--results {results}: is a file, not a results folder")
     planned = read_plan(results)
     if planned is None:  # no grid ran here: every run folder, described by its own record
-        planned = [_entry_from_record(p) for p in sorted(results.iterdir())
+        planned = [_entry_from_record(results, p) for p in sorted(results.iterdir())
                    if (p / CONFIG).exists()] if results.is_dir() else []
     else:
         planned += _running_unplanned(results, planned)
@@ -177,8 +179,32 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
                                      and (quiet or 0.0) < QUIET_AFTER_S else None),
                      "since_report_s": quiet,
                      "error": last_error(folder) if state == "failed" else "",
-                     "code_version": _code_of(entry, record)})
+                     "code_version": _code_of(entry, record),
+                     "profile": typed((record or {}).get("profile"), str),
+                     "learner": typed((record or {}).get("learner"), str)})
     return rows
+
+
+def core_hours_left(results: Path, rows: list[dict[str, Any]]
+                    ) -> tuple[float, dict[str, float], bool] | None:
+    """Core-hours the jobs not done need at the rates this folder's runs trained at
+    (their kind's, and learner's where a job's record names it: ``rates.measured_rates``, as a
+    grid costs its plan), with those rates and whether they are this CPU's. Steadier than the
+    running jobs' rate, which a job beside them slows. None where the records name no profile
+    or several (another profile's runs train at another speed)."""
+    profiles = {r["profile"] for r in rows if r["profile"]}
+    if len(profiles) != 1:
+        return None
+    measured, same_cpu = measured_rates(results, profiles.pop())
+    rates = {**DEFAULT_STEPS_PER_S, **measured}
+    seconds = 0.0
+    for row in rows:
+        method = find_method(row["method"])
+        if row["state"] == "done" or method is None:
+            continue
+        rate = rates.get(f"{method.init}/{row['learner']}", rates[method.init])
+        seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate
+    return seconds / 3600, {k: v for k, v in measured.items() if "/" not in k}, same_cpu
 
 
 def _code_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:
@@ -214,7 +240,7 @@ def _running_unplanned(results: Path, planned: list[dict[str, Any]]) -> list[dic
     for folder in sorted(candidates):
         if folder.resolve() in known or not is_locked(folder):
             continue
-        entry = _entry_from_record(folder)
+        entry = _entry_from_record(results, folder)
         if folder.is_relative_to(library):
             entry["kind"] = "primitive"
         out.append(entry)
@@ -228,13 +254,15 @@ def _live_rate(folder: Path) -> float | None:
     return rate if rate > 0 else None
 
 
-def _entry_from_record(folder: Path) -> dict[str, Any]:
+def _entry_from_record(results: Path, folder: Path) -> dict[str, Any]:
+    """A plan entry for a folder no plan lists, from its own record; its folder named as a
+    plan names one (relative to ``results``, which ``status_rows`` joins it to again)."""
     record = _read_record_or_none(folder) or {}
     def field(name: str, kind: type) -> Any:
         value = typed(record.get(name), kind)
         return "?" if value is None else value
 
-    return {"kind": "run", "folder": str(folder), "task": field("task", str),
+    return {"kind": "run", "folder": _plan_path(results, folder), "task": field("task", str),
             "env": field("env", str), "method": field("method", str),
             "seed": field("seed", int), "total_env_steps": _largest(record.get("planned_env_steps"))}
 
@@ -269,5 +297,5 @@ def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
     return _largest((record or {}).get("checkpoint_env_steps"))
 
 
-__all__ = ["GRIDS", "PLAN", "folder_state", "grid_running", "read_plan", "running_grid",
-           "status_rows", "write_plan"]
+__all__ = ["GRIDS", "PLAN", "core_hours_left", "folder_state", "grid_running", "read_plan",
+           "running_grid", "status_rows", "write_plan"]
