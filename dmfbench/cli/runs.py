@@ -398,9 +398,9 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                 f"~{(total - done) / rate / 3600:.1f} h" if rate else "")
         typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
                    + pace)
-        left = core_hours_left(out, rows) if done < total else None
-        if left is not None:
-            hours, rates, here = left
+        cost = core_hours_left(out, rows) if done < total else None
+        if cost is not None:
+            hours, rates, here = cost
             source = (("this CPU's" if here else "all CPUs'") + " runs: " + ", ".join(
                 f"{k} {v:.0f}" for k, v in sorted(rates.items()))) if rates else "the defaults"
             typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, "
