@@ -236,6 +236,12 @@ def plain(text: str) -> str:
     return _rich_escape(_CONTROL.sub(lambda found: ascii(found.group())[1:-1], text))
 
 
+def log_line(line: str) -> None:
+    """A training or measuring command's log line on stderr, as plain text (``plain``): it may
+    name a folder's files or repeat what they held."""
+    err_console.print(plain(line), highlight=False)
+
+
 def _table(title: str, **options: Any) -> Table:
     """The listing commands' table: a rule under the header and no borders, so that rows fit one
     line of an 80-column terminal. ``title`` is plain text (escaped, never rich markup)."""

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from dmfbench.cli.app import console, err_console, primitives_app
+from dmfbench.cli.app import console, primitives_app
 from dmfbench.cli.options import (
     GridEnvs,
     JsonOpt,
@@ -29,7 +29,7 @@ from dmfbench.cli.options import (
     _renamed,
     _split_list,
     _table,
-    plain,
+    log_line,
     user_errors,
 )
 from dmfbench.cli.runs import _run_jobs_cli
@@ -124,7 +124,6 @@ def primitives_zero_shot(results: ReadOpt = Path("results"), task: TaskOpt = "pu
     targets = _split_list(envs, ["env-1", "env-2", "env-3"], "--envs")
     if not 1 <= episodes <= 10_000:
         raise ValueError(f"--episodes {episodes}: give 1 to 10,000")
-    path = measure(results, task, targets, episodes, log=lambda line: err_console.print(
-        plain(line), highlight=False))
+    path = measure(results, task, targets, episodes, log=log_line)
     typer.echo(matrix_markdown(results) or "")
     typer.echo(f"recorded in {path}")

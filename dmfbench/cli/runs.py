@@ -49,6 +49,7 @@ from dmfbench.cli.options import (
     _renamed,
     _split_list,
     _table,
+    log_line,
     plain,
     user_errors,
 )
@@ -137,7 +138,7 @@ def run_command(
     jobs = plan_run(spec, out, found)
     if _show_plan(jobs, out, 1, dry_run, found, always=False, resume=resume):
         return
-    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=err_console.print,
+    folder, rows = _progress_runner(lambda hook: execute(spec, out, hook, log=log_line,
                                                          resume=resume, jobs=jobs))
     _print_checkpoints(f"{method} on {task}/{env}, seed {seed}, profile {profile}", rows)
     typer.echo(f"results in {folder}")
