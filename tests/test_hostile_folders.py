@@ -114,7 +114,7 @@ TARGETS = {
         "seed 1e30": _edit(seed=1e30), "config list": _edit(config=[1, 2]),
         "no config": lambda p: _edit()(p) or p.write_text(json.dumps(
             {k: v for k, v in json.loads(p.read_text()).items() if k != "config"})),
-        "planned null": _edit(planned_env_steps=None)}),
+        "planned null": _edit(planned_env_steps=None), "host text": _edit(host="x")}),
     "finished manifest.json": (1, "manifest.json", {
         "outside name": _edit(**{"files": {"../../x": {"size": 1, "sha256": "0" * 64}}})}),
     "finished checkpoints.csv": (1, "checkpoints.csv", {}),

@@ -46,9 +46,11 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
         if rate > 0:
             kinds = [init, *([f"{init}/{record['learner']}"]
                              if isinstance(record.get("learner"), str) else [])]
+            host = record.get("host")  # a record is data: `"host": "x"` names no CPU
+            cpu = host.get("cpu") if isinstance(host, dict) else None
             for kind in kinds:
                 samples.setdefault(kind, []).append(rate)
-                if here and (record.get("host") or {}).get("cpu") == here:
+                if here and cpu == here:
                     same_cpu.setdefault(kind, []).append(rate)
     chosen = same_cpu or samples
     return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
