@@ -25,7 +25,7 @@ from dmfbench.experiments.primitives import (
     primitive_recipe,
     primitive_spec,
 )
-from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates
+from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates, rate_of
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
 from dmfbench.rl.learners import resolve_device, resolve_learner
@@ -238,8 +238,7 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int, resume: bool = Tr
     held = {j.key: _resumable_steps(j) if resume else 0 for j in todo}
     left = {j.key: j.spec.config.checkpoint_steps()[-1] - held[j.key] for j in todo}
     # The job's own learner's rate where the folder has one, else its kind's over all learners.
-    seconds = {j.key: left[j.key] / rates.get(f"{_init_of(j)}/{_learner_of(j)}",
-                                              rates[_init_of(j)]) for j in todo}
+    seconds = {j.key: left[j.key] / rate_of(rates, _init_of(j), _learner_of(j)) for j in todo}
     core = sum(seconds.values())
     # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
     chain = max((seconds[j.key] + max((seconds.get(str(d), 0.0) for d in j.depends_on),

@@ -54,3 +54,9 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
                     same_cpu.setdefault(kind, []).append(rate)
     chosen = same_cpu or samples
     return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
+
+
+def rate_of(rates: dict[str, float], init: str, learner: str | None) -> float:
+    """The env steps/s a run of kind ``init`` on ``learner`` is costed at: its learner's rate
+    where ``rates`` has one (``dmf/jax``), else its kind's over all learners, else the default."""
+    return rates.get(f"{init}/{learner}", rates.get(init, DEFAULT_STEPS_PER_S[init]))

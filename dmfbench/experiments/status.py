@@ -23,7 +23,7 @@ from dmfbench.experiments.arms import ablation_label
 from dmfbench.experiments.jobs import ERRORS, PROGRESS, Job, last_error, read_progress
 from dmfbench.experiments.locks import is_locked, lock_held
 from dmfbench.experiments.provenance import code_version
-from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates
+from dmfbench.experiments.rates import measured_rates, rate_of
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
 from dmfbench.rl.methods import find_method
 from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
@@ -196,14 +196,13 @@ def core_hours_left(results: Path, rows: list[dict[str, Any]]
     if len(profiles) != 1:
         return None
     measured, same_cpu = measured_rates(results, profiles.pop())
-    rates = {**DEFAULT_STEPS_PER_S, **measured}
     seconds = 0.0
     for row in rows:
         method = find_method(row["method"])
         if row["state"] == "done" or method is None:
             continue
-        rate = rates.get(f"{method.init}/{row['learner']}", rates[method.init])
-        seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate
+        seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate_of(
+            measured, method.init, row["learner"])
     return seconds / 3600, {k: v for k, v in measured.items() if "/" not in k}, same_cpu
 
 
