@@ -261,6 +261,13 @@ def test_a_record_whose_provenance_is_not_data_is_named_not_reported(
     assert list(skipped) == [bad.name] and named in skipped[bad.name], skipped
     text = "".join(p.read_text() for p in (tmp_path / "report").glob("*.md"))
     assert "<img" not in text and "**now**" not in text
+    # Export ships what the report would publish: the run is left out, named with why.
+    from dmfbench.analysis.results import export_results
+
+    written, left_out = export_results(results, tmp_path / "ship", primitives=False)
+    assert [p.name for p in written] == ["push_env-1_ddpg-her_s0_quick_5d069fa9"]
+    assert [name for name, _ in left_out] == [bad.name] and named in left_out[0][1]
+    assert not (tmp_path / "ship" / bad.name).exists()
     # Alone, it is a one-line error that names it and why (no report lists it then).
     shutil.rmtree(results / "push_env-1_ddpg-her_s0_quick_5d069fa9")
     with pytest.raises(ValueError, match=f"no complete runs .*{bad.name}: config.json: {named}"):

@@ -283,7 +283,7 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     DMF and TL runs need them; ``primitives=False`` leaves them out, e.g. when another shipped
     folder holds them). Only ``profile``'s runs when given (a profile no run has is an error
     naming those present). Returns the folders written and those left out, each with why (not
-    finished, or corrupt)."""
+    finished, corrupt, or a record the report would refuse)."""
 
     if not source.is_dir():
         raise ResultsError(f"results folder {source} does not exist")
@@ -317,7 +317,13 @@ def export_results(source: Path, target: Path, profile: str | None = None,
         if problem:
             left_out.append((str(run.path.relative_to(source)), problem))
             continue
-        if profile is not None and run.read_record().get("profile") != profile:
+        record = run.read_record()
+        if profile is not None and record.get("profile") != profile:
+            continue
+        # What the report would refuse is not shipped: the same rule, told at the export.
+        problem = provenance_problem(record) if is_primitive else _record_problem(record)
+        if problem:
+            left_out.append((str(run.path.relative_to(source)), problem))
             continue
         refuse_links(target / run.path.relative_to(source), target)
         written.append(copy_primitive(run.path, target / run.path.relative_to(source))
