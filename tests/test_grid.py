@@ -568,3 +568,22 @@ def test_status_says_how_long_a_quiet_running_job_has_been_silent(tmp_path: Path
         assert shown.exit_code == 0, shown.output
         assert "no report for 20 min" in shown.output and "50/s, 0 min" in shown.output
         assert "at the running jobs' 50 env steps/s together" in shown.output, shown.output
+
+
+def test_a_runs_rate_is_what_it_held_for_half_its_training_not_its_slowed_whole() -> None:
+    """A run slowed for one stretch (a CI run beside it) is costed at its median stretch between
+    trained checkpoints, not at its rate over the whole run; one trained checkpoint: its rate."""
+    from dmfbench.experiments.rates import run_rate
+
+    def timing(*rows: tuple[int, float]) -> str:  # (env steps, training seconds so far)
+        lines = [f"{i},{steps},{s + 9.0},{steps / s if s else 0.0}"
+                 for i, (steps, s) in enumerate(rows)]
+        return "label,env_steps,wall_s,steps_per_s\n" + "\n".join(lines) + "\n"
+
+    # 100 env steps/s, then one stretch at 20 (shared), then 100 again.
+    slowed = timing((0, 0.0), (1000, 10.0), (2000, 20.0), (3000, 70.0), (4000, 80.0),
+                    (5000, 90.0))
+    assert run_rate(slowed) == pytest.approx(100.0)
+    assert 5000 / 90.0 < 60  # what the last row's rate, over the whole run, would say
+    assert run_rate(timing((0, 0.0), (1000, 20.0))) == pytest.approx(50.0)
+    assert run_rate(timing((0, 0.0))) == 0.0

@@ -404,8 +404,9 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
             hours, rates, here = cost
             source = (("this CPU's" if here else "all CPUs'") + " runs: " + ", ".join(
                 f"{k} {v:.0f}" for k, v in sorted(rates.items()))) if rates else "the defaults"
-            typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, "
-                       f"{source}), the jobs left need ~{hours:.1f} core-hours")
+            typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
+                       f"run's median between checkpoints, {source}), the jobs left need "
+                       f"~{hours:.1f} core-hours")
 
 
 def _jobs(what: str, n: int) -> str:

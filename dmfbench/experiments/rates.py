@@ -4,6 +4,7 @@ them, and ``dmfbench status`` the jobs left; neither loads torch to read them.""
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 from pathlib import Path
@@ -20,11 +21,12 @@ DEFAULT_STEPS_PER_S = {"scratch": 120.0, "tl": 120.0, "dmf": 85.0}
 
 
 def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]:
-    """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's timing.csv files
-    of ``profile`` (another profile's networks and batches run at another speed), and per kind
-    and learner where records name theirs (``dmf/jax``: the JAX learner is ~1.2x the compiled
-    one), and whether they come from this machine's CPU: when some runs name it, only theirs
-    count, because a results folder carried between machines holds rates several times apart."""
+    """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's runs of
+    ``profile`` (another profile's networks and batches run at another speed), each run at
+    its ``run_rate``, and per kind and learner where records name theirs (``dmf/jax``: the JAX
+    learner is ~1.2x the compiled one), and whether they come from this machine's CPU: when
+    some runs name it, only theirs count, because a results folder carried between machines
+    holds rates several times apart."""
     here = cpu_model()
     samples: dict[str, list[float]] = {}
     same_cpu: dict[str, list[float]] = {}
@@ -37,11 +39,8 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
             if method is None:
                 continue
             init = method.init
-            lines = read_text(timing).splitlines()
-            rate = float(lines[-1].split(",")[3])
+            rate = run_rate(read_text(timing))
         except (OSError, ValueError, KeyError, IndexError):
-            continue
-        if not math.isfinite(rate):
             continue
         if rate > 0:
             kinds = [init, *([f"{init}/{record['learner']}"]
@@ -54,6 +53,27 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
                     same_cpu.setdefault(kind, []).append(rate)
     chosen = same_cpu or samples
     return {k: statistics.median(v) for k, v in chosen.items()}, bool(same_cpu)
+
+
+def run_rate(timing: str) -> float:
+    """A run's env steps/s on its core, read so that a while of sharing it does not count: the
+    median of its stretches between trained checkpoints (a ``timing.csv`` row's rate is over
+    all its training so far, so a stretch's is the difference of two rows). A run that shares
+    its core for a while (tests, a CI run beside a grid) trains slower meanwhile; its rate over
+    the whole run would charge that to the job, and its fastest stretch may be one where it had
+    the machine to itself. The median is what it held for at least half its training. One
+    trained checkpoint: its rate; 0.0 when no row has one."""
+    points = []  # (env steps, training seconds) at each trained checkpoint
+    for line in timing.splitlines()[1:]:
+        steps, rate = int(line.split(",")[1]), float(line.split(",")[3])
+        if steps > 0 and rate > 0 and math.isfinite(rate):
+            points.append((steps, steps / rate))
+    stretches = [(b_steps - a_steps) / (b_s - a_s)
+                 for (a_steps, a_s), (b_steps, b_s) in itertools.pairwise(points)
+                 if b_steps > a_steps and b_s > a_s]
+    if stretches:
+        return statistics.median(stretches)
+    return points[-1][0] / points[-1][1] if points else 0.0
 
 
 def rate_of(rates: dict[str, float], init: str, learner: str | None) -> float:
