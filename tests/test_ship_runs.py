@@ -89,9 +89,13 @@ def test_ship_runs_commits_the_finished_run_its_report_and_quotes_and_nothing_el
     assert "| Push | env-1" in table and f"-->\n{table}<!-- end" in readme  # filled in
     assert readme == _git(repo, "show", "HEAD:README.md")
 
+    # A report written into the shipped folder by hand is no record: named, never committed.
+    (repo / "results" / "demo" / "x").mkdir()
+    (repo / "results" / "demo" / "x" / "report.md").write_text("by hand\n")
     again = ship()  # nothing new finished: nothing to commit
     assert again.returncode == 0, again.stderr[-2000:]
     assert _git(repo, "rev-list", "--count", f"{start}..HEAD").strip() == "1"
+    assert "results/demo/x is no record (no manifest.json): left out" in again.stderr
 
     # A transfer matrix measured in the grid's folder, no new run: the commit says what changed.
     shutil.copytree(ROOT / "results" / "quick" / "transfer", grid / "transfer")
@@ -100,8 +104,10 @@ def test_ship_runs_commits_the_finished_run_its_report_and_quotes_and_nothing_el
     assert _git(repo, "rev-list", "--count", f"{start}..HEAD").strip() == "2"
     assert _git(repo, "log", "-1", "--format=%s").startswith(
         "results/demo: transfer updated (smoke profile")
-    assert "results/demo/transfer/zero_shot.csv" in _git(repo, "show", "--name-only", "--format=",
-                                                         "HEAD").split()
+    matrix_commit = _git(repo, "show", "--name-only", "--format=", "HEAD").split()
+    assert "results/demo/transfer/zero_shot.csv" in matrix_commit
+    assert not any(name.startswith("results/demo/x/") for name in matrix_commit)
+    assert _git(repo, "status", "--porcelain", "results/demo/x").startswith("??")
 
 
 def test_ship_runs_refuses_a_name_outside_results_in_one_line(tmp_path: Path) -> None:

@@ -38,14 +38,27 @@ ship_once() {
   local changes added flag=()
   [ -n "${NO_PRIMITIVES:-}" ] && flag=(--no-primitives)
   python -m dmfbench export -r "$SOURCE" -o "results/$NAME" --profile "$PROFILE" "${flag[@]}"
-  if [ -z "$(git status --porcelain -- "results/$NAME")" ]; then
+  # Only what export writes is shipped: run folders (each with its manifest), the primitives
+  # and the transfer matrix. Anything else there (a report written into it by hand, say) is
+  # named and left out of the commit.
+  local records=() entry
+  for entry in "results/$NAME"/*; do
+    [ -e "$entry" ] || continue
+    if [ "${entry##*/}" = primitives ] || [ "${entry##*/}" = transfer ] \
+        || [ -f "$entry/manifest.json" ]; then
+      records+=("$entry")
+    else
+      echo "ship_runs.sh: $entry is no record (no manifest.json): left out of the commit" >&2
+    fi
+  done
+  if [ ${#records[@]} -eq 0 ] || [ -z "$(git status --porcelain -- "${records[@]}")" ]; then
     return 0
   fi
   # Each record new to git (its manifest), named by its folder: runs and primitives alike.
-  changes=$(git status --porcelain --untracked-files=all -- "results/$NAME")
+  changes=$(git status --porcelain --untracked-files=all -- "${records[@]}")
   added=$(echo "$changes" | sed -n "s|^?? results/$NAME/\(.*\)/manifest.json$|\1|p" \
     | sed 's|^primitives/||')
-  local shipped=("results/$NAME") quoting=() sums
+  local shipped=("${records[@]}") quoting=() sums
   # A report needs runs: finished primitives alone (a table's first jobs) ship without one, as
   # the shipped-results test expects (records and report go together).
   if find "results/$NAME" -mindepth 1 -maxdepth 1 -type d ! -name primitives ! -name transfer \
