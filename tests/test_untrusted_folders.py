@@ -472,7 +472,11 @@ def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
             (["envs", "render", "env-1", "--width", "-5", "-o", str(tmp_path / "x.png")],
              "--width -5"),
             (["run", "-m", "ddpg-her", "--profile", "smoke", "-o", str(results), "--set",
-              "primitive_max_steps=10"], "primitive_max_steps=10")):
+              "primitive_max_steps=10"], "primitive_max_steps=10"),
+            # A mistyped folder read as a grid with no runs, or an empty library.
+            (["status", "-r", str(tmp_path / "resluts")], "resluts does not exist"),
+            (["primitives", "list", "-r", str(tmp_path / "resluts")], "resluts does not exist"),
+            (["primitives", "list", "-r", str(folder / "config.json")], "is a file")):
         result = _invoke(*args)
         lines = [ln for ln in result.output.splitlines() if ln.strip()]
         assert result.exit_code == 2 and len(lines) == 1 and needle in lines[0], (args,

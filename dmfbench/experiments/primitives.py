@@ -156,7 +156,10 @@ def list_library(results: Path) -> list[dict[str, Any]]:
     """Every primitive stored under ``results`` with its task, variant, seed, profile, state. A
     library can come from anyone: a record that cannot be read, or whose fields have the wrong
     types, lists its primitive as corrupt (or its fields as unknown), never aborts the list."""
-
+    if not results.is_dir():  # a mistyped folder would otherwise read as an empty library
+        what = "is a file, not a folder" if results.exists() else "does not exist"
+        raise ValueError(f"results folder {results} {what} (give the -o of a run, grid or "
+                         "primitives train)")
     rows = []
     for meta in sorted((results / "primitives").glob("*/*/*/config.json")):
         if ".corrupt-" in meta.parent.name:

@@ -158,10 +158,13 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     """The state of every job of the last grid under ``results`` (or of every run folder)."""
     if results.exists() and not results.is_dir():
         raise ValueError(f"--results {results}: is a file, not a results folder")
+    if not results.exists():  # a mistyped folder would otherwise read as a grid with no runs
+        raise ValueError(f"results folder {results} does not exist (give the -o of a run "
+                         "or grid)")
     planned = read_plan(results)
     if planned is None:  # no grid ran here: every run folder, described by its own record
         planned = [_entry_from_record(results, p) for p in sorted(results.iterdir())
-                   if (p / CONFIG).exists()] if results.is_dir() else []
+                   if (p / CONFIG).exists()]
     else:
         planned += _running_unplanned(results, planned)
     rows = []
