@@ -294,6 +294,17 @@ def copy_file(source: Path, destination: Path, limit: int = MAX_COPY_BYTES) -> N
         os.close(fd)
 
 
+def os_error_reason(exc: OSError) -> str:
+    """What an OS error says is wrong, in words a user acts on."""
+    if isinstance(exc, FileExistsError):
+        return "a file is there, where a folder is needed"
+    if isinstance(exc, NotADirectoryError):
+        return "a part of this path is a file, not a folder"
+    if isinstance(exc, PermissionError):
+        return "permission denied"
+    return exc.strerror or str(exc)
+
+
 def ensure_writable(folder: Path) -> Path:
     """Create ``folder`` if needed and prove a file can be written there; a one-line error if not."""
     try:
@@ -301,7 +312,8 @@ def ensure_writable(folder: Path) -> Path:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test."):
             pass
     except OSError as exc:
-        raise ValueError(f"results folder {folder} is not writable: {exc.strerror or exc}") from None
+        raise ValueError(f"results folder {folder} is not writable: {os_error_reason(exc)}") \
+            from None
     return folder
 
 

@@ -464,6 +464,7 @@ def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
     results = tmp_path / "results"
     folder, _ = execute(make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY), results,
                         log=lambda _: None)
+    (tmp_path / "a-file").write_text("in the way")
     for args, needle in (
             (["export", "-r", str(results), "-o", str(tmp_path / "x"), "--profile", "quick"],
              "no complete run"),
@@ -476,7 +477,10 @@ def test_nonsense_options_are_one_line_errors(tmp_path: Path) -> None:
             # A mistyped folder read as a grid with no runs, or an empty library.
             (["status", "-r", str(tmp_path / "resluts")], "resluts does not exist"),
             (["primitives", "list", "-r", str(tmp_path / "resluts")], "resluts does not exist"),
-            (["primitives", "list", "-r", str(folder / "config.json")], "is a file")):
+            (["primitives", "list", "-r", str(folder / "config.json")], "is a file"),
+            # An OS error in words, not "[Errno 17] File exists: '...'".
+            (["report", "-r", str(results), "-o", str(tmp_path / "a-file")],
+             "a-file: a file is there, where a folder is needed")):
         result = _invoke(*args)
         lines = [ln for ln in result.output.splitlines() if ln.strip()]
         assert result.exit_code == 2 and len(lines) == 1 and needle in lines[0], (args,

@@ -20,6 +20,7 @@ from dmfbench.envs import TASK_SPECS
 from dmfbench.envs.tasks import paper_tasks
 from dmfbench.experiments.exits import exit_code
 from dmfbench.rl.config import ALGOS, PROFILES, load_profile_file
+from dmfbench.safe_io import os_error_reason
 
 if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
     from dmfbench.analysis.report import Report
@@ -263,6 +264,16 @@ def _overrides(config_file: Path | None, overrides: list[str] | None) -> list[st
     return [f"{k}={v}" for k, v in items.items()] + list(overrides or [])
 
 
+def error_text(exc: BaseException) -> str:
+    """An error as its one line: an OS error names its path and what is wrong with it in words
+    (``[Errno 17] File exists: 'x'`` says neither that a file is where a folder must go)."""
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.filename}: {os_error_reason(exc)}"
+    if isinstance(exc, OSError) and exc.strerror:  # OSError(errno, text): the text, no [Errno]
+        return exc.strerror
+    return str(exc)
+
+
 def user_errors(func: F) -> F:
     """Turn errors a user can fix into a one-line error and the exit status ``exits`` gives
     them (2 for bad input); any other exception keeps its traceback."""
@@ -288,7 +299,7 @@ def user_errors(func: F) -> F:
             code = exit_code(exc)
             if code is None:
                 raise  # not an error a user can fix: a bug, with its traceback
-            err_console.print(f"[bold red]error:[/] {plain(str(exc))}", highlight=False,
+            err_console.print(f"[bold red]error:[/] {plain(error_text(exc))}", highlight=False,
                               soft_wrap=True)
             raise typer.Exit(int(code)) from None
 
