@@ -294,6 +294,15 @@ def copy_file(source: Path, destination: Path, limit: int = MAX_COPY_BYTES) -> N
         os.close(fd)
 
 
+def results_folder(path: Path, error: type[ValueError] = ValueError) -> Path:
+    """``path`` when it is a folder, else a one-line ``error``: a mistyped ``-r`` would
+    otherwise read as a folder with no runs and no primitives."""
+    if not path.is_dir():
+        what = "is a file, not a folder" if path.exists() else "does not exist"
+        raise error(f"results folder {path} {what}")
+    return path
+
+
 def os_error_reason(exc: OSError) -> str:
     """What an OS error says is wrong, in words a user acts on."""
     if isinstance(exc, FileExistsError):

@@ -20,7 +20,7 @@ from dmfbench.experiments.arms import ablation_label
 from dmfbench.experiments.primitives import copy_primitive
 from dmfbench.experiments.rundir import CHECKPOINTS, CONFIG, MANIFEST, RunFolder, refuse_inside_run
 from dmfbench.experiments.transfer import FOLDER, META, TABLE
-from dmfbench.safe_io import copy_file, make_dir, read_text, refuse_links
+from dmfbench.safe_io import copy_file, make_dir, read_text, refuse_links, results_folder
 
 RUN_COLUMNS = ("run_id", "task", "env", "method", "seed", "profile", "config_digest")
 VALUE_COLUMNS = ("label", "env_steps", "success_rate", "sparse_return", "mgr_return")
@@ -151,8 +151,7 @@ def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
 
 def load_results(root: Path) -> Results:
     """Every run folder directly under ``root`` (the primitive library is not a result)."""
-    if not root.is_dir():
-        raise ResultsError(f"results folder {root} does not exist")
+    results_folder(root, ResultsError)
     frames, skipped, records = [], [], {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "primitives"):
         if ".corrupt-" in folder.name or not any(
@@ -285,8 +284,7 @@ def export_results(source: Path, target: Path, profile: str | None = None,
     naming those present). Returns the folders written and those left out, each with why (not
     finished, corrupt, or a record the report would refuse)."""
 
-    if not source.is_dir():
-        raise ResultsError(f"results folder {source} does not exist")
+    results_folder(source, ResultsError)
     if target.resolve() == source.resolve():
         raise ResultsError(f"-o {target} is the results folder itself (--results {source}); "
                            "export into another folder")

@@ -21,7 +21,7 @@ from dmfbench.experiments.jobs import read_progress
 from dmfbench.experiments.rundir import MANIFEST, MODEL_FILES, RECORD_FILES, RunFolder
 from dmfbench.experiments.spec import RunSpec
 from dmfbench.rl.config import TrainConfig, apply_overrides, fields_in, get_profile
-from dmfbench.safe_io import copy_file, typed
+from dmfbench.safe_io import copy_file, results_folder, typed
 
 # Options that only matter for the run that *uses* primitives, not for training one: the run's
 # budget, TL's and DMF's options, the primitives' own budget and recipe (applied by
@@ -156,10 +156,7 @@ def list_library(results: Path) -> list[dict[str, Any]]:
     """Every primitive stored under ``results`` with its task, variant, seed, profile, state. A
     library can come from anyone: a record that cannot be read, or whose fields have the wrong
     types, lists its primitive as corrupt (or its fields as unknown), never aborts the list."""
-    if not results.is_dir():  # a mistyped folder would otherwise read as an empty library
-        what = "is a file, not a folder" if results.exists() else "does not exist"
-        raise ValueError(f"results folder {results} {what} (give the -o of a run, grid or "
-                         "primitives train)")
+    results_folder(results)
     rows = []
     for meta in sorted((results / "primitives").glob("*/*/*/config.json")):
         if ".corrupt-" in meta.parent.name:

@@ -26,7 +26,14 @@ from dmfbench.experiments.provenance import code_version
 from dmfbench.experiments.rates import measured_rates, rate_of
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
 from dmfbench.rl.methods import find_method
-from dmfbench.safe_io import RecordError, atomic_write_text, load_json, load_json_object, typed
+from dmfbench.safe_io import (
+    RecordError,
+    atomic_write_text,
+    load_json,
+    load_json_object,
+    results_folder,
+    typed,
+)
 
 PLAN = "grid.json"
 GRIDS = ".grids"  # one lock file a running grid, named by the token its plan entries carry
@@ -156,11 +163,7 @@ def read_plan(results: Path) -> list[dict[str, Any]] | None:
 
 def status_rows(results: Path) -> list[dict[str, Any]]:
     """The state of every job of the last grid under ``results`` (or of every run folder)."""
-    if results.exists() and not results.is_dir():
-        raise ValueError(f"--results {results}: is a file, not a results folder")
-    if not results.exists():  # a mistyped folder would otherwise read as a grid with no runs
-        raise ValueError(f"results folder {results} does not exist (give the -o of a run "
-                         "or grid)")
+    results_folder(results)
     planned = read_plan(results)
     if planned is None:  # no grid ran here: every run folder, described by its own record
         planned = [_entry_from_record(results, p) for p in sorted(results.iterdir())
