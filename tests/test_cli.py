@@ -282,9 +282,15 @@ def test_status_without_a_plan_reads_each_record(tmp_path) -> None:
         args += ["--set", item]
     assert CliRunner().invoke(app, args).exit_code == 0
     result = CliRunner().invoke(app, ["status", "--results", str(tmp_path), "--json"])
-    (row,) = json.loads(result.output)
+    status = json.loads(result.output)
+    (row,) = status["jobs"]
     assert (row["task"], row["env"], row["seed"], row["state"]) == ("push", "env-3", 0, "done")
     assert row["env_steps"] == row["total_env_steps"] > 0
+    # The lines under the table, as data: counts, progress and (nothing left) no cost.
+    summary = status["summary"]
+    assert summary["states"] == {"done": 1}
+    assert summary["env_steps_done"] == summary["env_steps_total"] == row["total_env_steps"]
+    assert summary["core_hours_left"] is None and summary["hours_at_running_rate"] is None
 
 
 def test_a_closed_pipe_ends_quietly() -> None:

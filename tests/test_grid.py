@@ -367,6 +367,16 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
     hours, rates, here = core_hours_left(tmp_path, status_rows(tmp_path))
     assert (rates, here) == ({"scratch": 100.0, "dmf": 50.0}, True)
     assert hours == pytest.approx(2 * (1_000 + 2_000) / 3600)
+    # The command says it in its last line, and --json gives the same as data.
+    text = CliRunner().invoke(app, ["status", "-r", str(tmp_path)])
+    assert text.exit_code == 0
+    assert text.output.strip().endswith(f"~{hours:.1f} core-hours")
+    assert "this CPU's runs: dmf 50, scratch 100" in text.output
+    summary = json.loads(CliRunner().invoke(app, ["status", "-r", str(tmp_path),
+                                                  "--json"]).output)["summary"]
+    assert summary["core_hours_left"] == pytest.approx(hours)
+    assert (summary["rates"], summary["rates_from_this_cpu"]) == (rates, True)
+    assert summary["states"] == {"interrupted": 2, "missing": 2}
 
 
 def test_arms_parse_as_reports_label_them() -> None:

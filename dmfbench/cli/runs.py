@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -348,27 +349,25 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     """
     from dmfbench.analysis.display import steps_text
     from dmfbench.experiments.jobs import job_name
-    from dmfbench.experiments.status import QUIET_AFTER_S, core_hours_left, status_rows
+    from dmfbench.experiments.status import QUIET_AFTER_S, status_rows, summarize
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = status_rows(out)
+    summary = summarize(out, rows)
     if as_json:
-        typer.echo(json.dumps(rows, indent=2))
+        typer.echo(json.dumps({"jobs": rows, "summary": asdict(summary)}, indent=2))
         return
-    counts: dict[str, int] = {}
     table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") or r.get("since_report_s") for r in rows)
     # Grids of two code versions may share a folder (a compared set finished with the code that
     # began it, the next seeds with newer code): then each job names the commit that trains it.
-    codes = {r["code_version"] for r in rows if r["code_version"]}
-    mixed = len(codes) > 1
+    mixed = len(summary.code_versions) > 1
     # Four narrow columns and the job's one-line name, as the grid's log writes it: fits 80.
     for col in ("state", "job", "env steps", *(("rate, left",) if live else ()),
                 *(("code",) if mixed else ()), *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
-        counts[r["state"]] = counts.get(r["state"], 0) + 1
         steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
         rate, quiet = r.get("steps_per_s"), r.get("since_report_s")
         if rate:
@@ -383,30 +382,26 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                  *((_commit(r["code_version"]),) if mixed else ()),
                  *((r["error"],) if errors else ()))
     console.print(table)
-    typer.echo(", ".join(f"{n} {state}" for state, n in sorted(counts.items())) or "no runs")
-    if codes:
-        unsaid = sum(not r["code_version"] for r in rows)
-        typer.echo("code: " + ", ".join(
-            _jobs(v, sum(r["code_version"] == v for r in rows)) for v in sorted(codes))
-            + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
-    total = sum(r["total_env_steps"] for r in rows)
+    typer.echo(", ".join(f"{n} {state}" for state, n in summary.states.items()) or "no runs")
+    if summary.code_versions:
+        unsaid = summary.jobs_without_code
+        typer.echo("code: " + ", ".join(_jobs(v, n) for v, n in summary.code_versions.items())
+                   + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
+    done, total = summary.env_steps_done, summary.env_steps_total
     if total:
-        done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
-        rate = sum(r.get("steps_per_s") or 0.0 for r in rows)
-        # The rate of the jobs running now: a grid whose next jobs are slower (DMF after DDPG)
-        # or that stop early (a primitive at its competence rule) takes longer or shorter.
-        pace = (f"; at the running jobs' {rate:,.0f} env steps/s together, the rest takes "
-                f"~{(total - done) / rate / 3600:.1f} h" if rate else "")
+        pace = (f"; at the running jobs' {summary.running_steps_per_s:,.0f} env steps/s "
+                f"together, the rest takes ~{summary.hours_at_running_rate:.1f} h"
+                if summary.hours_at_running_rate is not None else "")
         typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
                    + pace)
-        cost = core_hours_left(out, rows) if done < total else None
-        if cost is not None:
-            hours, rates, here = cost
-            source = (("this CPU's" if here else "all CPUs'") + " runs: " + ", ".join(
-                f"{k} {v:.0f}" for k, v in sorted(rates.items()))) if rates else "the defaults"
-            typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
-                       f"run's median between checkpoints, {source}), the jobs left need "
-                       f"~{hours:.1f} core-hours")
+    if summary.core_hours_left is not None:
+        rates = summary.rates
+        source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
+                  + ", ".join(f"{k} {v:.0f}" for k, v in sorted(rates.items()))
+                  ) if rates else "the defaults"
+        typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
+                   f"run's median between checkpoints, {source}), the jobs left need "
+                   f"~{summary.core_hours_left:.1f} core-hours")
 
 
 def _jobs(what: str, n: int) -> str:

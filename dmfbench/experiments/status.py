@@ -16,6 +16,7 @@ import re
 import time
 import uuid
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -191,6 +192,47 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     return rows
 
 
+@dataclass(frozen=True)
+class StatusSummary:
+    """What ``dmfbench status`` says under its table, as data (``--json`` gives it whole)."""
+
+    states: dict[str, int]  # jobs in each state
+    code_versions: dict[str, int]  # jobs each code version trained or will train
+    jobs_without_code: int  # planned before plans named their code
+    env_steps_done: int
+    env_steps_total: int
+    # The running jobs' live rates together, and the hours the rest takes at it: a grid whose
+    # next jobs are slower (DMF after DDPG) or stop early (a primitive once competent) differs.
+    running_steps_per_s: float
+    hours_at_running_rate: float | None
+    # The jobs not done at the folder's measured rates (``core_hours_left``); None where the
+    # records name no profile or several, or nothing is left.
+    core_hours_left: float | None
+    rates: dict[str, float]  # env steps/s a core by kind of run, as measured
+    rates_from_this_cpu: bool
+
+
+def summarize(results: Path, rows: list[dict[str, Any]]) -> StatusSummary:
+    """The counts, progress and cost of the jobs ``status_rows`` lists."""
+    states: dict[str, int] = {}
+    codes: dict[str, int] = {}
+    for row in rows:
+        states[row["state"]] = states.get(row["state"], 0) + 1
+        if row["code_version"]:
+            codes[row["code_version"]] = codes.get(row["code_version"], 0) + 1
+    total = sum(r["total_env_steps"] for r in rows)
+    done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
+    pace = sum(r.get("steps_per_s") or 0.0 for r in rows)
+    cost = core_hours_left(results, rows) if done < total else None
+    hours, rates, here = cost if cost is not None else (None, {}, False)
+    return StatusSummary(
+        states=dict(sorted(states.items())), code_versions=dict(sorted(codes.items())),
+        jobs_without_code=sum(not r["code_version"] for r in rows) if codes else 0,
+        env_steps_done=done, env_steps_total=total, running_steps_per_s=pace,
+        hours_at_running_rate=(total - done) / pace / 3600 if pace else None,
+        core_hours_left=hours, rates=rates, rates_from_this_cpu=here)
+
+
 def core_hours_left(results: Path, rows: list[dict[str, Any]]
                     ) -> tuple[float, dict[str, float], bool] | None:
     """Core-hours the jobs not done need at the rates this folder's runs trained at
@@ -302,5 +344,5 @@ def _env_steps(folder: Path, record: dict[str, Any] | None) -> int:
     return _largest((record or {}).get("checkpoint_env_steps"))
 
 
-__all__ = ["GRIDS", "PLAN", "core_hours_left", "folder_state", "grid_running", "read_plan",
-           "running_grid", "status_rows", "write_plan"]
+__all__ = ["GRIDS", "PLAN", "StatusSummary", "core_hours_left", "folder_state", "grid_running",
+           "read_plan", "running_grid", "status_rows", "summarize", "write_plan"]
