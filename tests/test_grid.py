@@ -317,14 +317,14 @@ def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
     of the one it will train with here; a learner no record names costs its kind's median."""
     import json
 
-    from dmfbench.experiments.grid import _learner_of, estimate
+    from dmfbench.experiments.grid import estimate, planned_learner
     from dmfbench.experiments.provenance import cpu_model
     from dmfbench.experiments.rates import measured_rates
 
     grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
                     profile="quick")
     job = plan(grid, tmp_path / "plan")[0]
-    here = _learner_of(job)  # what `auto` means on this machine for a quick run
+    here = planned_learner(job)  # what `auto` means on this machine for a quick run
     other = "eager" if here != "eager" else "compiled"
     for name, rate, learner in (("a", 100.0, other), ("b", 300.0, here)):
         folder = tmp_path / name
@@ -364,8 +364,8 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
     (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
         entry("a", "ddpg-her"), entry("b", "dmf3-mgr"), entry("c", "ddpg-her-mgr"),
         entry("d", "dmf2-mgr")]}))
-    hours, rates, here = core_hours_left(tmp_path, status_rows(tmp_path))
-    assert (rates, here) == ({"scratch": 100.0, "dmf": 50.0}, True)
+    hours, rates, here, scaled = core_hours_left(tmp_path, status_rows(tmp_path))
+    assert (rates, here, scaled) == ({"scratch": 100.0, "dmf": 50.0}, True, [])
     assert hours == pytest.approx(2 * (1_000 + 2_000) / 3600)
     # The command says it in its last line, and --json gives the same as data.
     text = CliRunner().invoke(app, ["status", "-r", str(tmp_path)])
@@ -377,6 +377,56 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
     assert summary["core_hours_left"] == pytest.approx(hours)
     assert (summary["rates"], summary["rates_from_this_cpu"]) == (rates, True)
     assert summary["states"] == {"interrupted": 2, "missing": 2}
+
+
+def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ratio(
+        tmp_path: Path) -> None:
+    """Seeds moved to a faster learner: scratch runs have trained on both learners, DMF only on
+    the old one. A DMF job planned on the new learner is costed at DMF's old rate times the
+    learners' ratio on scratch, not at DMF's old rate, and status says so; the plan names the
+    learner each job will train with."""
+    from dmfbench.experiments.grid import planned_learner
+    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.rates import costed_rate
+    from dmfbench.experiments.status import read_plan, summarize
+
+    rates = {"scratch": 110.0, "scratch/compiled": 100.0, "scratch/jax": 120.0, "dmf": 50.0,
+             "dmf/compiled": 50.0}
+    assert costed_rate(rates, "dmf", "jax") == (pytest.approx(60.0),
+                                                "dmf on jax as on compiled x1.20")
+    assert costed_rate(rates, "dmf", "compiled") == (50.0, "")
+    assert costed_rate(rates, "tl", "jax") == (120.0, "")  # no TL run anywhere: the default
+    assert costed_rate(rates, "dmf", None) == (50.0, "")  # a job that names no learner
+
+    for name, method, learner, rate in (("a", "ddpg-her", "compiled", 100.0),
+                                        ("b", "ddpg-her", "jax", 120.0),
+                                        ("c", "dmf3-mgr", "compiled", 50.0)):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps(
+            {"status": "running", "method": method, "profile": "quick", "learner": learner,
+             "host": {"cpu": cpu_model()}}))
+        (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
+                                           f"200,100000,1.0,{rate}\n")
+        (folder / "state.json").write_text("{}")  # interrupted: still to train
+    (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
+        {"kind": "run", "folder": name, "task": "push", "env": "env-1", "method": method,
+         "seed": 0, "total_env_steps": 100_000, **({"learner": "jax"} if name == "d" else {})}
+        for name, method in (("a", "ddpg-her"), ("b", "ddpg-her"), ("c", "dmf3-mgr"),
+                             ("d", "dmf3-mgr"))]}))
+    summary = summarize(tmp_path, status_rows(tmp_path))
+    assert summary.core_hours_left == pytest.approx(
+        (100_000 / 100 + 100_000 / 120 + 100_000 / 50 + 100_000 / 60) / 3600)
+    assert summary.rates_scaled == ["dmf on jax as on compiled x1.20"]
+    text = CliRunner().invoke(app, ["status", "-r", str(tmp_path)]).output
+    assert "tl " not in text and "dmf on jax as on compiled x1.20)" in text
+
+    grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
+                    profile="quick")
+    jobs = plan(grid, tmp_path / "planned")
+    write_plan(jobs, tmp_path / "planned", learner_of=planned_learner)
+    (entry,) = read_plan(tmp_path / "planned") or []
+    assert entry["learner"] == planned_learner(jobs[0]) in ("eager", "compiled", "jax")
 
 
 def test_arms_parse_as_reports_label_them() -> None:

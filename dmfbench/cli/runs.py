@@ -261,7 +261,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
     )
 
     from dmfbench.experiments.backends import make_backend
-    from dmfbench.experiments.grid import run_grid
+    from dmfbench.experiments.grid import planned_learner, run_grid
     from dmfbench.experiments.rundir import refuse_inside_run
     from dmfbench.experiments.status import running_grid
     from dmfbench.safe_io import ensure_writable
@@ -276,7 +276,7 @@ def _run_jobs_cli(jobs: list[Job], out: Path, workers: int | None, backend: str,
                   TextColumn("env steps {task.completed:.0f}/{task.total:.0f}"),
                   TextColumn("elapsed"), TimeElapsedColumn(),
                   TextColumn("ETA"), TimeRemainingColumn(), console=err_console) as progress, \
-            running_grid(jobs, out):
+            running_grid(jobs, out, learner_of=planned_learner):
         bar = progress.add_task("grid", total=sum(j.spec.config.checkpoint_steps()[-1]
                                                   for j in jobs), finished=0, jobs=len(jobs))
         finished = {"n": 0}
@@ -397,8 +397,8 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     if summary.core_hours_left is not None:
         rates = summary.rates
         source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
-                  + ", ".join(f"{k} {v:.0f}" for k, v in sorted(rates.items()))
-                  ) if rates else "the defaults"
+                  + ", ".join([*(f"{k} {v:.0f}" for k, v in sorted(rates.items())),
+                               *summary.rates_scaled])) if rates else "the defaults"
         typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
                    f"run's median between checkpoints, {source}), the jobs left need "
                    f"~{summary.core_hours_left:.1f} core-hours")

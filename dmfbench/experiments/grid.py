@@ -25,7 +25,7 @@ from dmfbench.experiments.primitives import (
     primitive_recipe,
     primitive_spec,
 )
-from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, measured_rates, rate_of
+from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, costed_rate, measured_rates
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
 from dmfbench.rl.learners import resolve_device, resolve_learner
@@ -193,12 +193,14 @@ class Estimate:
     stoppable: int = 0  # jobs whose stopping rule may end them early: the steps are at most
     same_cpu: bool = False  # the measured rates are those of runs on this machine's CPU
     resumed: int = 0  # env steps the jobs' snapshots hold: resumed, not trained again
+    scaled: tuple[str, ...] = ()  # how jobs on a learner their kind has not run on were costed
 
     def __str__(self) -> str:
         source = ("the reference machine" if not self.measured else
                   "this results folder's runs on this CPU" if self.same_cpu else
                   "this results folder's timing.csv")
-        rates = ", ".join(f"{k} {v:.0f}" for k, v in sorted(self.rates.items()))
+        rates = ", ".join([*(f"{k} {v:.0f}" for k, v in sorted(self.rates.items())),
+                           *self.scaled])
         most = f" (at most: {self.stoppable} stop once competent)" if self.stoppable else ""
         held = f" to train, {self.resumed:,} more resumed from snapshots" if self.resumed else ""
         return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env "
@@ -211,7 +213,7 @@ def _init_of(job: Job) -> str:
     return job.spec.parsed_method.init
 
 
-def _learner_of(job: Job) -> str:
+def planned_learner(job: Job) -> str:
     """The learner ``job`` will train with here (what its record will name)."""
     config = job.spec.config
     try:
@@ -237,8 +239,9 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int, resume: bool = Tr
     todo = [j for j in jobs if not j.is_complete() and j.copy_from is None]
     held = {j.key: _resumable_steps(j) if resume else 0 for j in todo}
     left = {j.key: j.spec.config.checkpoint_steps()[-1] - held[j.key] for j in todo}
-    # The job's own learner's rate where the folder has one, else its kind's over all learners.
-    seconds = {j.key: left[j.key] / rate_of(rates, _init_of(j), _learner_of(j)) for j in todo}
+    # The job's own learner's rate where the folder has one, else as ``costed_rate`` says.
+    costed = {j.key: costed_rate(rates, _init_of(j), planned_learner(j)) for j in todo}
+    seconds = {j.key: left[j.key] / costed[j.key][0] for j in todo}
     core = sum(seconds.values())
     # A run waits for its primitives: the longest primitive-then-run chain bounds the wall time.
     chain = max((seconds[j.key] + max((seconds.get(str(d), 0.0) for d in j.depends_on),
@@ -247,7 +250,7 @@ def estimate(jobs: Sequence[Job], results: Path, workers: int, resume: bool = Tr
     return Estimate(len(todo), sum(j.kind == "primitive" for j in todo), sum(left.values()),
                     core / 3600, wall / 3600, workers, rates, bool(measured),
                     sum(j.spec.config.stop_success > 0 for j in todo), same_cpu,
-                    sum(held.values()))
+                    sum(held.values()), tuple(dict.fromkeys(h for _, h in costed.values() if h)))
 
 
 class _Schedule:
@@ -376,6 +379,7 @@ __all__ = [
     "plan",
     "plan_primitives",
     "plan_run",
+    "planned_learner",
     "rekeyed_primitives",
     "run_grid",
 ]

@@ -77,6 +77,27 @@ def run_rate(timing: str) -> float:
 
 
 def rate_of(rates: dict[str, float], init: str, learner: str | None) -> float:
-    """The env steps/s a run of kind ``init`` on ``learner`` is costed at: its learner's rate
-    where ``rates`` has one (``dmf/jax``), else its kind's over all learners, else the default."""
-    return rates.get(f"{init}/{learner}", rates.get(init, DEFAULT_STEPS_PER_S[init]))
+    """The env steps/s a run of kind ``init`` on ``learner`` is costed at (``costed_rate``)."""
+    return costed_rate(rates, init, learner)[0]
+
+
+def costed_rate(rates: dict[str, float], init: str, learner: str | None) -> tuple[float, str]:
+    """The env steps/s a run of kind ``init`` on ``learner`` is costed at, and how, where it is
+    not measured: its learner's rate where ``rates`` has one (``dmf/jax``); else its kind's on
+    another learner times the two learners' ratio on the kinds that ran on both (a grid that
+    moves to a faster learner has run its quick kinds on it long before its first DMF run
+    ends); else its kind's over all learners; else the default."""
+    own = rates.get(f"{init}/{learner}")
+    if own is not None:
+        return own, ""
+    ratios: dict[str, list[float]] = {}  # another learner -> this one's speed over it, by kind
+    for key, rate in rates.items():
+        kind, _, other = key.partition("/")
+        if other and other != learner and f"{init}/{other}" in rates \
+                and f"{kind}/{learner}" in rates:
+            ratios.setdefault(other, []).append(rates[f"{kind}/{learner}"] / rate)
+    if ratios:  # the learner the most kinds ran on both, the first by name among equals
+        other = max(sorted(ratios), key=lambda name: len(ratios[name]))
+        ratio = statistics.median(ratios[other])
+        return rates[f"{init}/{other}"] * ratio, f"{init} on {learner} as on {other} x{ratio:.2f}"
+    return rates.get(init, DEFAULT_STEPS_PER_S[init]), ""

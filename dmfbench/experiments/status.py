@@ -15,7 +15,7 @@ import os
 import re
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,8 +24,9 @@ from dmfbench.experiments.arms import ablation_label
 from dmfbench.experiments.jobs import ERRORS, PROGRESS, Job, last_error, read_progress
 from dmfbench.experiments.locks import is_locked, lock_held
 from dmfbench.experiments.provenance import code_version
-from dmfbench.experiments.rates import measured_rates, rate_of
+from dmfbench.experiments.rates import costed_rate, measured_rates
 from dmfbench.experiments.rundir import CONFIG, FAILED_MARK, RunFolder
+from dmfbench.rl.config import LEARNERS
 from dmfbench.rl.methods import find_method
 from dmfbench.safe_io import (
     RecordError,
@@ -43,16 +44,18 @@ _VERSION = re.compile(r"[0-9A-Za-z.+_-]{1,80}")  # what ``provenance.source_vers
 
 
 @contextlib.contextmanager
-def running_grid(jobs: Sequence[Job], results: Path) -> Iterator[None]:
-    """Write the grid's plan and hold its lock for the block (the grid's run), so that a grid
-    started meanwhile on the same folder keeps this one's jobs in the plan it writes."""
+def running_grid(jobs: Sequence[Job], results: Path,
+                 learner_of: Callable[[Job], str] | None = None) -> Iterator[None]:
+    """Write the grid's plan (``write_plan``) and hold its lock for the block (the grid's run),
+    so that a grid started meanwhile on the same folder keeps this one's jobs in the plan it
+    writes."""
     token = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
     lock = results / GRIDS / f"{token}.lock"
     lock.parent.mkdir(parents=True, exist_ok=True)
     with open(lock, "w") as handle:
         fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
         try:
-            write_plan(jobs, results, grid=token)
+            write_plan(jobs, results, grid=token, learner_of=learner_of)
             yield
         finally:
             lock.unlink(missing_ok=True)
@@ -67,16 +70,19 @@ def grid_running(results: Path, token: object) -> bool:
             and lock_held(results / GRIDS / f"{token}.lock"))
 
 
-def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None) -> None:
-    """Record the grid's jobs so ``dmfbench status`` can tell what is missing, and which code
-    will train each. The jobs of the plan before that whose grid is still running (another grid
-    on the same folder, perhaps of other code), or whose folder another process trains now, stay
-    listed after them."""
+def write_plan(jobs: Sequence[Job], results: Path, grid: str | None = None,
+               learner_of: Callable[[Job], str] | None = None) -> None:
+    """Record the grid's jobs so ``dmfbench status`` can tell what is missing, which code will
+    train each and, given ``learner_of`` (``grid.planned_learner``), with which learner, so a
+    job not started is costed at its learner's rate. The jobs of the plan before that whose grid
+    is still running (another grid on the same folder, perhaps of other code), or whose folder
+    another process trains now, stay listed after them."""
     code = code_version()  # the planner's: its workers train with it (``refuse_other_code``)
     entries = [{"kind": j.kind, "folder": _plan_path(results, j.folder), "task": j.spec.task,
                 "env": j.spec.env, "method": j.spec.method, "label": j.label,
                 "seed": j.spec.seed, "total_env_steps": j.spec.config.checkpoint_steps()[-1],
-                "code": code, **({"grid": grid} if grid else {})} for j in jobs]
+                "code": code, **({"learner": learner_of(j)} if learner_of else {}),
+                **({"grid": grid} if grid else {})} for j in jobs]
     try:
         earlier = read_plan(results) or []
     except ValueError:  # an unreadable plan is replaced, as before
@@ -188,7 +194,7 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
                      "error": last_error(folder) if state == "failed" else "",
                      "code_version": _code_of(entry, record),
                      "profile": typed((record or {}).get("profile"), str),
-                     "learner": typed((record or {}).get("learner"), str)})
+                     "learner": _learner(entry, record)})
     return rows
 
 
@@ -210,6 +216,7 @@ class StatusSummary:
     core_hours_left: float | None
     rates: dict[str, float]  # env steps/s a core by kind of run, as measured
     rates_from_this_cpu: bool
+    rates_scaled: list[str]  # how jobs on a learner their kind has not run on were costed
 
 
 def summarize(results: Path, rows: list[dict[str, Any]]) -> StatusSummary:
@@ -224,34 +231,46 @@ def summarize(results: Path, rows: list[dict[str, Any]]) -> StatusSummary:
     done = sum(min(r["env_steps"], r["total_env_steps"]) for r in rows)
     pace = sum(r.get("steps_per_s") or 0.0 for r in rows)
     cost = core_hours_left(results, rows) if done < total else None
-    hours, rates, here = cost if cost is not None else (None, {}, False)
+    hours, rates, here, scaled = cost if cost is not None else (None, {}, False, [])
     return StatusSummary(
         states=dict(sorted(states.items())), code_versions=dict(sorted(codes.items())),
         jobs_without_code=sum(not r["code_version"] for r in rows) if codes else 0,
         env_steps_done=done, env_steps_total=total, running_steps_per_s=pace,
         hours_at_running_rate=(total - done) / pace / 3600 if pace else None,
-        core_hours_left=hours, rates=rates, rates_from_this_cpu=here)
+        core_hours_left=hours, rates=rates, rates_from_this_cpu=here, rates_scaled=scaled)
 
 
 def core_hours_left(results: Path, rows: list[dict[str, Any]]
-                    ) -> tuple[float, dict[str, float], bool] | None:
+                    ) -> tuple[float, dict[str, float], bool, list[str]] | None:
     """Core-hours the jobs not done need at the rates this folder's runs trained at
-    (their kind's, and learner's where a job's record names it: ``rates.measured_rates``, as a
-    grid costs its plan), with those rates and whether they are this CPU's. Steadier than the
-    running jobs' rate, which a job beside them slows. None where the records name no profile
-    or several (another profile's runs train at another speed)."""
+    (their kind's, and learner's where a job's record or plan entry names it:
+    ``rates.costed_rate``, as a grid costs its plan), with those rates, whether they are this
+    CPU's and how the jobs on a learner their kind has not run on were costed. Steadier than
+    the running jobs' rate, which a job beside them slows. None where the records name no
+    profile or several (another profile's runs train at another speed)."""
     profiles = {r["profile"] for r in rows if r["profile"]}
     if len(profiles) != 1:
         return None
     measured, same_cpu = measured_rates(results, profiles.pop())
     seconds = 0.0
+    scaled: dict[str, None] = {}  # each way of scaling once, in the order the jobs need them
     for row in rows:
         method = find_method(row["method"])
         if row["state"] == "done" or method is None:
             continue
-        seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate_of(
-            measured, method.init, row["learner"])
-    return seconds / 3600, {k: v for k, v in measured.items() if "/" not in k}, same_cpu
+        rate, how = costed_rate(measured, method.init, row["learner"])
+        seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate
+        if how:
+            scaled[how] = None
+    return (seconds / 3600, {k: v for k, v in measured.items() if "/" not in k}, same_cpu,
+            list(scaled))
+
+
+def _learner(entry: dict[str, Any], record: dict[str, Any] | None) -> str | None:
+    """The learner that trained a job (its record's), or that will (its plan entry's); None
+    where neither names one that exists (older plans, a hand-edited file)."""
+    said = typed((record or {}).get("learner"), str) or typed(entry.get("learner"), str)
+    return said if said in LEARNERS else None
 
 
 def _code_of(entry: dict[str, Any], record: dict[str, Any] | None) -> str:

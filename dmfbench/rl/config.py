@@ -305,6 +305,10 @@ def _convert(name: str, raw: str, annotation: Any) -> Any:
         raise ValueError(f"--set {name}={raw}: expected {annotation.__name__}") from None
 
 
+# What ``learner`` may say: ``auto`` is resolved per run (``rl.learners.resolve_learner``) into
+# one of the others, which a run's record names.
+LEARNERS = ("auto", "eager", "compiled", "jax")
+
 _CHOICES = {
     "algo": ALGOS,
     "target_update": TARGET_UPDATES,
@@ -316,7 +320,7 @@ _CHOICES = {
     "tl_transfer": ("all", "actor", "critic"),
     "primitive_reward": ("sparse", "mgr"),
     "device": ("auto", "cpu", "cuda"),
-    "learner": ("auto", "eager", "compiled", "jax"),
+    "learner": LEARNERS,
     "acting": ("torch", "numpy"),
 }
 _FIELD_NAMES = {f.name for f in dataclasses.fields(TrainConfig)}
