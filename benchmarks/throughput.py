@@ -303,7 +303,7 @@ def pin_to_one_core() -> int | None:
     return core
 
 
-def _child(queue: Any, name: str, args: tuple) -> None:
+def _child(queue: Any, name: str, args: tuple[Any, ...]) -> None:
     pin_to_one_core()
     functions: dict[str, Callable[..., dict[str, Any]]] = {
         "limit": measure_limit, "plain-sb3": measure_plain_sb3, "sbx": measure_sbx,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -302,12 +303,12 @@ def _seed_scores(frame: pd.DataFrame, method: str, label: int | None = None,
     return {(t, e): g[value].to_numpy() for (t, e), g in scores.groupby(["task", "env"])}
 
 
-def compute_table(runs: list[dict], primitives: list[dict]) -> pd.DataFrame:
+def compute_table(runs: list[dict[str, Any]], primitives: list[dict[str, Any]]) -> pd.DataFrame:
     """What the results cost: per arm (and for the primitives), runs, env steps, hours of
     training (each run's recorded wall time, summed: one process and one torch thread per run,
     so about core-hours; time spent waiting for a shared core is included) and the median
     env steps per second of a run, with the CPUs the records name."""
-    groups: dict[str, list[dict]] = {}
+    groups: dict[str, list[dict[str, Any]]] = {}
     for record in runs:
         groups.setdefault(ablation_label(record), []).append(record)
     order = method_order(sorted(groups))

@@ -13,6 +13,7 @@ import contextlib
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -37,7 +38,7 @@ class Results:
 
     frame: pd.DataFrame  # the trained checkpoints: what Table I, the curves and verdicts read
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    records: dict[str, dict] = field(default_factory=dict)
+    records: dict[str, dict[str, Any]] = field(default_factory=dict[str, Any])
     root: Path | None = None  # the folder read, for messages
     # Checkpoint 0 of the runs that recorded it: the initial policy before any update (a
     # transferred policy's zero-shot skill); the same columns as ``frame``.
@@ -57,7 +58,7 @@ def _text_problem(where: str, value: object, allowed: frozenset[str], shown: str
     return ""
 
 
-def _record_problem(record: dict) -> str:
+def _record_problem(record: dict[str, Any]) -> str:
     """Why a run record's fields cannot be trusted ('' when they can)."""
     for name, kind in (("task", str), ("env", str), ("method", str), ("profile", str),
                        ("config_digest", str), ("run_id", str)):
@@ -87,7 +88,7 @@ def _record_problem(record: dict) -> str:
     return ""
 
 
-def provenance_problem(record: dict) -> str:
+def provenance_problem(record: dict[str, Any]) -> str:
     """Why what a record says of its training (code version, date, env steps, wall time, CPU)
     cannot be reported ('' when it can, or when a field is absent: older records lack some).
     The report counts and prints these, so each must be data of its type and its text plain."""
@@ -112,7 +113,7 @@ def provenance_problem(record: dict) -> str:
     return ""
 
 
-def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict | None, str]:
+def _read_run(folder: Path) -> tuple[pd.DataFrame | None, dict[str, Any] | None, str]:
     run = RunFolder(folder)
     problem = run.problems()
     record = None
@@ -261,7 +262,7 @@ def check_budgets(frame: pd.DataFrame) -> None:
                                "from its own results folder")
 
 
-def primitive_records(root: Path, profile: str) -> list[dict]:
+def primitive_records(root: Path, profile: str) -> list[dict[str, Any]]:
     """The records (``config.json``) of the complete primitives of ``profile`` in ``root``'s
     library: what a report counts as the compute behind its DMF and TL runs."""
     records = []

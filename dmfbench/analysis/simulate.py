@@ -10,7 +10,7 @@ states), so seed-paired tests see the correlation real runs have.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -62,7 +62,11 @@ def simulated_frame(rng: np.random.Generator, levels: Mapping[str, float],
     return pd.concat(parts, ignore_index=True)
 
 
-def coverage(rng: np.random.Generator, interval, mean: float, spread: float, seeds: int,
+# An interval over seeds: (per-seed success, episodes a seed) -> (mean, low, high).
+Interval = Callable[[np.ndarray, int], tuple[float, float, float]]
+
+
+def coverage(rng: np.random.Generator, interval: Interval, mean: float, spread: float, seeds: int,
              episodes: int, trials: int) -> float:
     """Share of trials in which ``interval(values, episodes)`` covers the true mean success over
     seeds (the mean of the seed distribution)."""
@@ -75,7 +79,7 @@ def coverage(rng: np.random.Generator, interval, mean: float, spread: float, see
     return hits / trials
 
 
-def bimodal_coverage(rng: np.random.Generator, interval, low_p: float, high_p: float,
+def bimodal_coverage(rng: np.random.Generator, interval: Interval, low_p: float, high_p: float,
                      seeds: int, episodes: int, trials: int) -> float:
     """Coverage when each seed either takes off (``high_p``) or stays on the floor (``low_p``)
     with equal chance, as sparse DDPG-HER does on push."""

@@ -19,6 +19,7 @@ different task of that variant than of the others.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -165,7 +166,7 @@ def scripted_push(variant: VariantSpec, episodes: int = 20, seed: int = 0) -> To
     try:
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed + episode)
-            info: dict = {}
+            info: dict[str, Any] = {}
             for _ in range(base.task.max_episode_steps):
                 obs, _, _, _, info = env.step(pusher_action(env, obs))
             success = bool(info.get("is_success", False))

@@ -3,6 +3,8 @@ them (``dmf3-mgr [dmf_critic_init=primitive]``)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from dmfbench.rl.config import (
     ALGO_SECTIONS,
     PROFILES,
@@ -17,7 +19,7 @@ from dmfbench.rl.methods import LISTED, find_method, parse_arm
 _PLACEMENT_FIELDS = ("device", "torch_threads")
 
 
-def ablation_label(record: dict) -> str:
+def ablation_label(record: dict[str, Any]) -> str:
     """The method, plus what its config changes from its profile (the fields it reads), e.g.
     ``dmf3-mgr [dmf_head=primitive]``: ablations of a method sit beside it in one report."""
     # A record is data (perhaps from a folder someone handed you): a field of the wrong type

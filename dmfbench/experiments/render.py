@@ -69,7 +69,7 @@ def release(env: Any) -> None:
     gc.collect()
 
 
-def camera(task: str) -> dict:
+def camera(task: str) -> dict[str, Any]:
     """The close camera on a task's workspace."""
 
     spec = get_task(task)

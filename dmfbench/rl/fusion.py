@@ -340,7 +340,7 @@ class _DMFMixin:
     _dmf_freeze: bool
     _dmf_branch_norm: str
     _fused_mlp: str
-    observation_space: spaces.Space
+    observation_space: spaces.Space[Any]
 
     _dmf_terms: tuple[str, ...]
     _dmf_fuse_critic: bool

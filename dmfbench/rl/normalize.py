@@ -6,6 +6,8 @@ apply the same statistics, and a DMF branch can carry the statistics of its own 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -78,7 +80,7 @@ class RunningNormalizer(nn.Module):
             cached = self.__dict__["_views"] = (buffers, tuple(b.numpy() for b in buffers))
         return cached[1]
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         # A copy (deepcopy, pickle) gets new buffers: views of the old ones must not go with it.
         state = self.__dict__.copy()
         state.pop("_views", None)

@@ -50,11 +50,11 @@ def _find(env: Any, attribute: str) -> Any:
     return None
 
 
-def _rng_state(generator: np.random.Generator) -> dict:
+def _rng_state(generator: np.random.Generator) -> dict[str, Any]:
     return dict(generator.bit_generator.state)
 
 
-def _set_rng(generator: np.random.Generator, state: dict) -> None:
+def _set_rng(generator: np.random.Generator, state: dict[str, Any]) -> None:
     generator.bit_generator.state = state
 
 
@@ -75,11 +75,11 @@ class Part:
 def _rng_part(name: str, owner: Callable[[OffPolicy], np.random.Generator | None]) -> Part:
     """A numpy Generator's state; an owner that has none (no MGR, no random actions) gives
     None, which is restored as nothing."""
-    def get(model: OffPolicy) -> dict | None:
+    def get(model: OffPolicy) -> dict[str, Any] | None:
         generator = owner(model)
         return _rng_state(generator) if generator is not None else None
 
-    def set_(model: OffPolicy, state: dict | None) -> None:
+    def set_(model: OffPolicy, state: dict[str, Any] | None) -> None:
         generator = owner(model)
         if generator is not None and state is not None:
             _set_rng(generator, state)
@@ -95,42 +95,42 @@ def _attribute_part(name: str, attribute: str, kind: Callable[[Any], Any] = int)
     return Part(name, lambda model: kind(getattr(model, attribute, 0)), set_)
 
 
-def _get_numpy_global(_: OffPolicy) -> list:
+def _get_numpy_global(_: OffPolicy) -> list[Any]:
     kind, keys, *rest = tuple(np.random.get_state(legacy=True))
     return [kind, np.asarray(keys).tolist(), *rest]
 
 
-def _set_numpy_global(_: OffPolicy, state: list) -> None:
+def _set_numpy_global(_: OffPolicy, state: list[Any]) -> None:
     kind, keys, pos, has_gauss, cached_gaussian = state
     np.random.set_state((str(kind), np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss),
                          float(cached_gaussian)))
 
 
-def _get_python_random(_: OffPolicy) -> list:
+def _get_python_random(_: OffPolicy) -> list[Any]:
     version, internal, gauss = random.getstate()
     return [version, list(internal), gauss]
 
 
-def _set_python_random(_: OffPolicy, state: list) -> None:
+def _set_python_random(_: OffPolicy, state: list[Any]) -> None:
     version, internal, gauss = state
     random.setstate((version, tuple(internal), gauss))
 
 
-def _get_physics(model: OffPolicy) -> list:
+def _get_physics(model: OffPolicy) -> list[Any]:
     base = _unwrap_env(model).unwrapped
     physics = np.zeros(mujoco.mj_stateSize(base.model, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(base.model, base.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
     return physics.tolist()
 
 
-def _set_physics(model: OffPolicy, physics: list) -> None:
+def _set_physics(model: OffPolicy, physics: list[Any]) -> None:
     base = _unwrap_env(model).unwrapped
     mujoco.mj_setState(base.model, base.data, np.asarray(physics, dtype=np.float64),
                        mujoco.mjtState.mjSTATE_INTEGRATION)
     mujoco.mj_forward(base.model, base.data)
 
 
-def _set_goal(model: OffPolicy, goal: list) -> None:
+def _set_goal(model: OffPolicy, goal: list[Any]) -> None:
     _unwrap_env(model).unwrapped.goal = np.asarray(goal)
 
 
@@ -266,7 +266,7 @@ _SNAPSHOT_NAME = re.compile(r"state-[0-9]{1,9}")
 _SNAPSHOT_FILE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 
-def read_pointer(run_folder: Path) -> dict | None:
+def read_pointer(run_folder: Path) -> dict[str, Any] | None:
     """The current snapshot's pointer record, or None when there is no readable, valid one. A
     results folder can come from anyone: a pointer is valid only when it names this run's own
     ``state-<label>`` folder (a real folder inside it, not a link) and plain file names, so
