@@ -76,11 +76,6 @@ def run_rate(timing: str) -> float:
     return points[-1][0] / points[-1][1] if points else 0.0
 
 
-def rate_of(rates: dict[str, float], init: str, learner: str | None) -> float:
-    """The env steps/s a run of kind ``init`` on ``learner`` is costed at (``costed_rate``)."""
-    return costed_rate(rates, init, learner)[0]
-
-
 def costed_rate(rates: dict[str, float], init: str, learner: str | None) -> tuple[float, str]:
     """The env steps/s a run of kind ``init`` on ``learner`` is costed at, and how, where it is
     not measured: its learner's rate where ``rates`` has one (``dmf/jax``); else its kind's on
