@@ -288,26 +288,31 @@ def test_seed_order_trains_the_whole_grid_at_one_seed_before_the_next(tmp_path: 
 
 def test_cost_estimate_prefers_rates_measured_on_this_cpu(tmp_path: Path) -> None:
     """A results folder carried to another machine holds rates several times apart: the plan
-    reads those recorded on this machine's CPU when there are any, else all of them."""
+    reads those recorded on this machine's CPU when there are any, else all of them. The CPU is
+    its model name and its core: a VM's "AMD EPYC" was a Zen 2 on one machine, a Zen 3 on the
+    next, and a record of the same name on another core is not this CPU's."""
     import json
 
-    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.provenance import cpu_model, host_cpu
     from dmfbench.experiments.rates import measured_rates
 
-    def timed(name: str, rate: float, cpu: str | None) -> None:
+    def timed(name: str, rate: float, host: dict | None) -> None:
         folder = tmp_path / name
         folder.mkdir()
         (folder / "config.json").write_text(json.dumps(
-            {"method": "ddpg-her-mgr", "profile": "quick", **({"host": {"cpu": cpu}} if cpu
-                                                               else {})}))
+            {"method": "ddpg-her-mgr", "profile": "quick", **({"host": host} if host else {})}))
         (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
                                            f"200,100000,1.0,{rate}\n")
 
     timed("old-1", 50.0, None)
-    timed("old-2", 60.0, "another CPU")
+    timed("old-2", 60.0, {"cpu": "another CPU"})
     assert measured_rates(tmp_path, "quick") == ({"scratch": 55.0}, False)
     assert measured_rates(tmp_path, "paper") == ({}, False)
-    timed("here", 200.0, cpu_model())
+    other_core = "GenuineIntel family 6 model 1" if "AMD" in host_cpu()["cpu_id"] else \
+        "AuthenticAMD family 23 model 1"
+    timed("same-name", 70.0, {"cpu": cpu_model(), "cpu_id": other_core})
+    assert measured_rates(tmp_path, "quick") == ({"scratch": 60.0}, False)
+    timed("here", 200.0, host_cpu())
     assert measured_rates(tmp_path, "quick") == ({"scratch": 200.0}, True)
 
 
@@ -318,7 +323,7 @@ def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
     import json
 
     from dmfbench.experiments.grid import estimate, planned_learner
-    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.provenance import host_cpu
     from dmfbench.experiments.rates import measured_rates
 
     grid = GridSpec(methods=["ddpg-her"], tasks=["push"], envs=["env-1"], seeds=[0],
@@ -330,7 +335,7 @@ def test_cost_estimate_takes_the_rate_of_the_learner_a_job_will_train_with(
         folder = tmp_path / name
         folder.mkdir()
         (folder / "config.json").write_text(json.dumps(
-            {"method": "ddpg-her", "profile": "quick", "host": {"cpu": cpu_model()},
+            {"method": "ddpg-her", "profile": "quick", "host": host_cpu(),
              "learner": learner}))
         (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
                                            f"200,100000,1.0,{rate}\n")
@@ -345,7 +350,7 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
     finished runs (per kind of run), as a grid costs its plan: finished jobs cost nothing."""
     import json
 
-    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.provenance import host_cpu
     from dmfbench.experiments.status import core_hours_left
 
     def entry(folder: str, method: str) -> dict:
@@ -357,7 +362,7 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
         folder.mkdir()
         (folder / "config.json").write_text(json.dumps(
             {"status": "running", "method": method, "profile": "quick",
-             "host": {"cpu": cpu_model()}}))
+             "host": host_cpu()}))
         (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
                                            f"200,100000,1.0,{rate}\n")
         (folder / "state.json").write_text("{}")  # interrupted: still to train
@@ -386,7 +391,7 @@ def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ra
     learners' ratio on scratch, not at DMF's old rate, and status says so; the plan names the
     learner each job will train with."""
     from dmfbench.experiments.grid import planned_learner
-    from dmfbench.experiments.provenance import cpu_model
+    from dmfbench.experiments.provenance import host_cpu
     from dmfbench.experiments.rates import costed_rate
     from dmfbench.experiments.status import read_plan, summarize
 
@@ -405,7 +410,7 @@ def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ra
         folder.mkdir()
         (folder / "config.json").write_text(json.dumps(
             {"status": "running", "method": method, "profile": "quick", "learner": learner,
-             "host": {"cpu": cpu_model()}}))
+             "host": host_cpu()}))
         (folder / "timing.csv").write_text(f"label,env_steps,wall_s,steps_per_s\n"
                                            f"200,100000,1.0,{rate}\n")
         (folder / "state.json").write_text("{}")  # interrupted: still to train

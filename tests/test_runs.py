@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from dmfbench.cli import app
 from dmfbench.experiments.primitives import list_library
-from dmfbench.experiments.provenance import code_digest
+from dmfbench.experiments.provenance import code_digest, cpu_identity
 from dmfbench.experiments.runs import execute
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.methods import LISTED, parse_method
@@ -42,6 +42,7 @@ def test_every_method_runs_end_to_end(method: str, library: Path) -> None:
     assert record["code_digest"] == code_digest()  # the files that trained it, exactly
     assert record["wall_s"] > 0 and record["versions"]["mujoco"]
     assert record["host"]["cpu"]  # the machine behind the wall time (/proc/cpuinfo names it)
+    assert record["host"]["cpu_id"] == cpu_identity()  # and its core: vendor, family, model
     assert record["versions"]["blas"] and record["host"]["torch_threads"] == 1
     n_prims = parse_method(method).n_primitives
     assert len(record["primitives"]) == n_prims

@@ -58,6 +58,7 @@ from dmfbench.analysis.verdicts import (
 )
 from dmfbench.envs import TASK_SPECS, list_variants, task_title
 from dmfbench.experiments.arms import ablation_label
+from dmfbench.experiments.provenance import cpu_label
 from dmfbench.experiments.rundir import CONFIG, refuse_inside_run
 from dmfbench.experiments.transfer import matrix_markdown
 from dmfbench.rl.methods import TABLE_METHODS, method_title
@@ -320,8 +321,7 @@ def compute_table(runs: list[dict[str, Any]], primitives: list[dict[str, Any]]) 
                  for r in groups[name]]
         walls = [float(r.get("wall_s", 0.0)) for r in groups[name]]
         rates = [n / w for n, w in zip(steps, walls) if w > 0]
-        cpus = sorted({str((r.get("host") or {}).get("cpu") or "not recorded")
-                       for r in groups[name]})
+        cpus = sorted({cpu_label(r.get("host")) or "not recorded" for r in groups[name]})
         rows.append({"arm": name, "runs": len(steps), "env_steps": sum(steps),
                      "hours": sum(walls) / 3600,
                      "steps_per_s": float(np.median(rates)) if rates else float("nan"),
@@ -334,7 +334,7 @@ def compute_markdown(table: pd.DataFrame) -> str:
              "|---|---|---|---|---|---|"]
     for row in table.itertuples(index=False):
         lines.append(f"| {row.arm} | {row.runs} | {row.env_steps:,} | {row.hours:.2f} | "
-                     f"{fmt(row.steps_per_s, 0)} | {row.cpus} |")
+                     f"{fmt(row.steps_per_s, 0)} | {md_text(row.cpus)} |")
     total = table.hours.sum()
     lines += ["", f"In all {table.runs.sum()} trainings, {table.env_steps.sum():,} env steps, "
               f"{total:.1f} hours of training (about core-hours: each run is one process with "
@@ -547,8 +547,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     dated = max((str(r.get("updated_at", "")) for r in records), default="")
     machines: dict[str, int] = {}
     for record in records:
-        host = record.get("host")
-        cpu = str(host.get("cpu") or "") if isinstance(host, dict) else ""
+        cpu = cpu_label(record.get("host"))
         machines[cpu or "not recorded"] = machines.get(cpu or "not recorded", 0) + 1
     distinct = sorted({str(b) for b in budgets.values()})
     header = [

@@ -108,8 +108,10 @@ def provenance_problem(record: dict[str, Any]) -> str:
     if isinstance(wall, bool) or not isinstance(wall, int | float) or not 0 <= wall < float("inf"):
         return f"config.json: wall_s must be seconds (a number >= 0), got {str(wall)[:60]!r}"
     host = record.get("host", {})
-    if not isinstance(host, dict) or not isinstance(host.get("cpu", ""), str | None):
-        return f"config.json: host must be an object whose cpu is text, got {str(host)[:60]!r}"
+    if not isinstance(host, dict) or not all(isinstance(host.get(k, ""), str | None)
+                                             for k in ("cpu", "cpu_id")):
+        return ("config.json: host must be an object whose cpu and cpu_id are text, got "
+                f"{str(host)[:60]!r}")
     return ""
 
 

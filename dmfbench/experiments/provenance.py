@@ -12,6 +12,7 @@ import platform
 import re
 import subprocess
 from pathlib import Path
+from typing import Any
 
 from dmfbench import __version__
 
@@ -74,6 +75,69 @@ def cpu_model() -> str:
             if line.startswith("model name"):
                 return " ".join(line.split(":", 1)[1].split())
     return platform.processor()
+
+
+# The cores of the CPUs these results were measured on, and their neighbours, by vendor, family
+# and model as /proc/cpuinfo numbers them: a VM's model name alone may not tell them apart
+# ("AMD EPYC" was a Zen 2 on one machine and a Zen 3 on the next), and speed and float results
+# follow the core. For reading only: a record stores the numbers, so a core named here later
+# names older records too; one not listed shows its numbers alone.
+CORES = {
+    ("AuthenticAMD", 23, 1): "Zen", ("AuthenticAMD", 23, 8): "Zen+",
+    ("AuthenticAMD", 23, 49): "Zen 2", ("AuthenticAMD", 23, 113): "Zen 2",
+    ("AuthenticAMD", 25, 1): "Zen 3", ("AuthenticAMD", 25, 33): "Zen 3",
+    ("AuthenticAMD", 25, 17): "Zen 4", ("AuthenticAMD", 25, 160): "Zen 4c",
+    ("GenuineIntel", 6, 85): "Skylake-SP or Cascade Lake", ("GenuineIntel", 6, 106): "Ice Lake-SP",
+    ("GenuineIntel", 6, 143): "Sapphire Rapids", ("GenuineIntel", 6, 207): "Emerald Rapids",
+    ("GenuineIntel", 6, 173): "Granite Rapids",
+}
+_CPU_ID = re.compile(r"([A-Za-z]{1,16}) family ([0-9]{1,3}) model ([0-9]{1,3})")
+
+
+def cpu_identity_of(cpuinfo: str) -> str:
+    """``AuthenticAMD family 23 model 49``: the vendor, family and model of the first processor
+    that ``/proc/cpuinfo``'s text lists; '' where it does not say them (another architecture)."""
+    fields: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip() and fields:
+            break  # the end of the first processor's block
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    vendor, family, model = (fields.get(k, "") for k in ("vendor_id", "cpu family", "model"))
+    text = f"{vendor} family {family} model {model}"
+    return text if _CPU_ID.fullmatch(text) else ""
+
+
+@functools.cache
+def cpu_identity() -> str:
+    """This machine's :func:`cpu_identity_of`."""
+    with contextlib.suppress(OSError):
+        return cpu_identity_of(Path("/proc/cpuinfo").read_text())
+    return ""
+
+
+def host_cpu() -> dict[str, Any]:
+    """The CPU fields of a record's ``host``: the model name, the core's numbers, the ISA."""
+    return {"cpu": cpu_model(), "cpu_id": cpu_identity(), "isa": isa_flags()}
+
+
+def cpu_label(host: object) -> str:
+    """How the CPU a record's ``host`` names is shown and compared: ``AMD EPYC (family 23 model
+    49: Zen 2)``, the model name alone for records made before they carried the core's numbers,
+    '' where it names none. A record is data: a field that is not what dmfbench writes is left
+    out."""
+    if not isinstance(host, dict):
+        return ""
+    said_name = host.get("cpu")
+    name = said_name if isinstance(said_name, str) else ""
+    said = host.get("cpu_id")
+    found = _CPU_ID.fullmatch(said) if isinstance(said, str) else None
+    if found is None:
+        return name
+    vendor, family, model = found.group(1), int(found.group(2)), int(found.group(3))
+    core = CORES.get((vendor, family, model))
+    numbers = f"family {family} model {model}" + (f": {core}" if core else "")
+    return f"{name} ({numbers})" if name else f"{vendor} {numbers}"
 
 
 def source_version(package_dir: Path) -> str:

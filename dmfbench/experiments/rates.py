@@ -9,7 +9,7 @@ import math
 import statistics
 from pathlib import Path
 
-from dmfbench.experiments.provenance import cpu_model
+from dmfbench.experiments.provenance import cpu_label, host_cpu
 from dmfbench.experiments.rundir import CONFIG, TIMING
 from dmfbench.rl.methods import find_method
 from dmfbench.safe_io import load_json_object, read_text
@@ -24,10 +24,10 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
     """Median env steps/s per kind of run (scratch, tl, dmf) over the folder's runs of
     ``profile`` (another profile's networks and batches run at another speed), each run at
     its ``run_rate``, and per kind and learner where records name theirs (``dmf/jax``: the JAX
-    learner is ~1.2x the compiled one), and whether they come from this machine's CPU: when
-    some runs name it, only theirs count, because a results folder carried between machines
-    holds rates several times apart."""
-    here = cpu_model()
+    learner is ~1.2x the compiled one), and whether they come from this machine's CPU (its
+    model name and core, ``provenance.cpu_label``): when some runs name it, only theirs count,
+    because a results folder carried between machines holds rates several times apart."""
+    here = cpu_label(host_cpu())  # the core's numbers too: one model name may be two cores
     samples: dict[str, list[float]] = {}
     same_cpu: dict[str, list[float]] = {}
     for timing in results.glob(f"*/{TIMING}"):
@@ -45,8 +45,7 @@ def measured_rates(results: Path, profile: str) -> tuple[dict[str, float], bool]
         if rate > 0:
             kinds = [init, *([f"{init}/{record['learner']}"]
                              if isinstance(record.get("learner"), str) else [])]
-            host = record.get("host")  # a record is data: `"host": "x"` names no CPU
-            cpu = host.get("cpu") if isinstance(host, dict) else None
+            cpu = cpu_label(record.get("host"))  # a record is data: `"host": "x"` names none
             for kind in kinds:
                 samples.setdefault(kind, []).append(rate)
                 if here and cpu == here:

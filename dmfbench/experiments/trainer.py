@@ -31,8 +31,7 @@ from dmfbench.experiments.provenance import (
     blas_version,
     code_digest,
     code_version,
-    cpu_model,
-    isa_flags,
+    host_cpu,
 )
 from dmfbench.experiments.rundir import (
     CHECKPOINTS,
@@ -99,7 +98,7 @@ def run_record(run: RunSpec, method: Method, primitive_dirs: Sequence[Path], dev
                      "stable_baselines3": stable_baselines3.__version__,
                      "mujoco": mujoco.__version__, "blas": blas_version()},
         "host": {"machine": platform.machine(), "processor": platform.processor(),
-                 "cpu": cpu_model(), "isa": isa_flags(), "node": platform.node(),
+                 **host_cpu(), "node": platform.node(),
                  "torch_threads": torch.get_num_threads()},
         "learner": learner,
     }

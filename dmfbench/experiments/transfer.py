@@ -26,6 +26,7 @@ import pandas as pd
 
 from dmfbench.envs import suite_order, task_title
 from dmfbench.experiments.primitives import shipped_library
+from dmfbench.experiments.provenance import cpu_label
 from dmfbench.safe_io import load_json_object, read_text
 
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
@@ -170,7 +171,7 @@ def matrix_markdown(results: Path) -> str | None:
             (f"{', '.join(_text(e) for e in m['envs'])} " if len(measurements) > 1 and
              isinstance(m.get("envs"), list) else "") +
             f"measured {_text(m.get('measured_at'))} at {_text(m.get('code_version'))} on "
-            f"{_text((m.get('host') or {}).get('cpu'))}" for m in measurements)
+            f"{_text(cpu_label(m.get('host')))}" for m in measurements)
         lines += [f"*{task_title(str(task))}*: "
                   f"{int(rows.episodes.iloc[0])} episodes a cell (seeds "
                   f"{_text(how.get('episode_seeds'))}), {when}.", "",

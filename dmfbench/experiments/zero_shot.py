@@ -16,7 +16,7 @@ from typing import Any
 import pandas as pd
 
 from dmfbench.experiments.evaluate import evaluate_run
-from dmfbench.experiments.provenance import code_version, cpu_model, isa_flags
+from dmfbench.experiments.provenance import code_version, host_cpu
 from dmfbench.experiments.rundir import RunFolder
 from dmfbench.experiments.transfer import COLUMNS, FOLDER, META, TABLE, _meta, read
 from dmfbench.rl.training import EVAL_SEED_BASE
@@ -59,7 +59,7 @@ def measure(results: Path, task: str, envs: Sequence[str], episodes: int = 100,
         "what": "each primitive's success on each target variant before any training there",
         "episodes": episodes, "episode_seeds": f"{EVAL_SEED_BASE}..{EVAL_SEED_BASE + episodes - 1}",
         "deterministic": True, "code_version": version,
-        "host": {"cpu": cpu_model(), "isa": isa_flags(), "machine": platform.machine()},
+        "host": {**host_cpu(), "machine": platform.machine()},
         "measured_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     # How each target still in the table was measured: earlier measurements keep the targets
     # this one did not measure again (a record without "envs" measured all the task's rows).
