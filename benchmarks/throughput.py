@@ -362,16 +362,10 @@ def versions() -> dict[str, str]:
     import stable_baselines3
     import torch
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    from dmfbench.experiments.provenance import isa_flags
+    from dmfbench.experiments.provenance import cpu_label, host_cpu, isa_flags
 
+    # The model name and the core (a VM's "AMD EPYC" may be a Zen 2 or a Zen 3).
+    cpu = cpu_label(host_cpu()) or platform.processor() or platform.machine()
     return {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__,
             "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu,
             "isa": ", ".join(isa_flags()) or "not reported"}

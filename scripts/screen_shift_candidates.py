@@ -21,7 +21,7 @@ from pathlib import Path
 
 from dmfbench.envs import load_variants_file
 from dmfbench.experiments.evaluate import evaluate_run
-from dmfbench.experiments.provenance import code_version, cpu_model
+from dmfbench.experiments.provenance import code_version, cpu_label, host_cpu
 from dmfbench.experiments.transfer import read_used
 from dmfbench.rl.training import EVAL_SEED_BASE
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     candidates = [v.name for v in load_variants_file(args.variants) if v.task == args.task]
     if not candidates:
         parser.error(f"{args.variants} defines no {args.task} variant")
-    version, cpu = code_version(), cpu_model()
+    version, cpu = code_version(), cpu_label(host_cpu())
     new = not args.out.exists()
     with args.out.open("a", newline="") as handle:
         writer = csv.writer(handle)
