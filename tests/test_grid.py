@@ -392,7 +392,7 @@ def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ra
     learner each job will train with."""
     from dmfbench.experiments.grid import planned_learner
     from dmfbench.experiments.provenance import host_cpu
-    from dmfbench.experiments.rates import costed_rate
+    from dmfbench.experiments.rates import costed_rate, rates_text
     from dmfbench.experiments.status import read_plan, summarize
 
     rates = {"scratch": 110.0, "scratch/compiled": 100.0, "scratch/jax": 120.0, "dmf": 50.0,
@@ -402,6 +402,9 @@ def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ra
     assert costed_rate(rates, "dmf", "compiled") == (50.0, "")
     assert costed_rate(rates, "tl", "jax") == (120.0, "")  # no TL run anywhere: the default
     assert costed_rate(rates, "dmf", None) == (50.0, "")  # a job that names no learner
+    # How the plan and status print them: each kind's, then each learner's, then the scaling.
+    assert rates_text(rates, ["dmf on jax as on compiled x1.20"]) == (
+        "dmf 50 (compiled), scratch 110 (compiled 100, jax 120), dmf on jax as on compiled x1.20")
 
     for name, method, learner, rate in (("a", "ddpg-her", "compiled", 100.0),
                                         ("b", "ddpg-her", "jax", 120.0),

@@ -349,6 +349,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     """
     from dmfbench.analysis.display import steps_text
     from dmfbench.experiments.jobs import job_name
+    from dmfbench.experiments.rates import rates_text
     from dmfbench.experiments.status import QUIET_AFTER_S, status_rows, summarize
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
@@ -395,10 +396,9 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
                    + pace)
     if summary.core_hours_left is not None:
-        rates = summary.rates
         source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
-                  + ", ".join([*(f"{k} {v:.0f}" for k, v in sorted(rates.items())),
-                               *summary.rates_scaled])) if rates else "the defaults"
+                  + rates_text(summary.rates, summary.rates_scaled)
+                  ) if summary.rates else "the defaults"
         typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
                    f"run's median between checkpoints, {source}), the jobs left need "
                    f"~{summary.core_hours_left:.1f} core-hours")

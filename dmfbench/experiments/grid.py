@@ -25,7 +25,12 @@ from dmfbench.experiments.primitives import (
     primitive_recipe,
     primitive_spec,
 )
-from dmfbench.experiments.rates import DEFAULT_STEPS_PER_S, costed_rate, measured_rates
+from dmfbench.experiments.rates import (
+    DEFAULT_STEPS_PER_S,
+    costed_rate,
+    measured_rates,
+    rates_text,
+)
 from dmfbench.experiments.spec import make_spec, needed_primitives
 from dmfbench.rl.config import get_profile
 from dmfbench.rl.learners import resolve_device, resolve_learner
@@ -199,8 +204,7 @@ class Estimate:
         source = ("the reference machine" if not self.measured else
                   "this results folder's runs on this CPU" if self.same_cpu else
                   "this results folder's timing.csv")
-        rates = ", ".join([*(f"{k} {v:.0f}" for k, v in sorted(self.rates.items())),
-                           *self.scaled])
+        rates = rates_text(self.rates, self.scaled)
         most = f" (at most: {self.stoppable} stop once competent)" if self.stoppable else ""
         held = f" to train, {self.resumed:,} more resumed from snapshots" if self.resumed else ""
         return (f"{self.jobs} jobs ({self.primitives} primitives), {self.env_steps:,} env "

@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
+from collections.abc import Sequence
 from pathlib import Path
 
 from dmfbench.experiments.provenance import cpu_label, host_cpu
@@ -95,3 +96,25 @@ def costed_rate(rates: dict[str, float], init: str, learner: str | None) -> tupl
         ratio = statistics.median(ratios[other])
         return rates[f"{init}/{other}"] * ratio, f"{init} on {learner} as on {other} x{ratio:.2f}"
     return rates.get(init, DEFAULT_STEPS_PER_S[init]), ""
+
+
+def rates_text(rates: dict[str, float], scaled: Sequence[str] = ()) -> str:
+    """The rates a cost was reckoned at, as the grid's plan and ``status`` print them: each
+    kind's over all learners, with each learner's where the records name them (``dmf 82
+    (compiled 67, jax 82)``), then how the jobs on a learner their kind has not run on were
+    costed (``costed_rate``)."""
+    parts = []
+    for kind in sorted({key.partition("/")[0] for key in rates}):
+        learners = sorted(key.partition("/")[2] for key in rates
+                          if key.startswith(f"{kind}/"))
+        plain = rates.get(kind)
+        if len(learners) == 1:
+            only = f"{kind}/{learners[0]}"
+            parts.append(f"{kind} {rates.get(kind, rates[only]):.0f} ({learners[0]})")
+        elif learners:
+            each = ", ".join(f"{name} {rates[f'{kind}/{name}']:.0f}" for name in learners)
+            parts.append(f"{kind} {plain:.0f} ({each})" if plain is not None else
+                         f"{kind}: {each}")
+        elif plain is not None:
+            parts.append(f"{kind} {plain:.0f}")
+    return ", ".join([*parts, *scaled])

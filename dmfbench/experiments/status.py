@@ -214,7 +214,8 @@ class StatusSummary:
     # The jobs not done at the folder's measured rates (``core_hours_left``); None where the
     # records name no profile or several, or nothing is left.
     core_hours_left: float | None
-    rates: dict[str, float]  # env steps/s a core by kind of run, as measured
+    rates: dict[str, float]  # env steps/s a core by kind of run (``dmf``) and learner
+    # (``dmf/jax``), as measured
     rates_from_this_cpu: bool
     rates_scaled: list[str]  # how jobs on a learner their kind has not run on were costed
 
@@ -262,8 +263,7 @@ def core_hours_left(results: Path, rows: list[dict[str, Any]]
         seconds += max(row["total_env_steps"] - row["env_steps"], 0) / rate
         if how:
             scaled[how] = None
-    return (seconds / 3600, {k: v for k, v in measured.items() if "/" not in k}, same_cpu,
-            list(scaled))
+    return seconds / 3600, measured, same_cpu, list(scaled)
 
 
 def _learner(entry: dict[str, Any], record: dict[str, Any] | None) -> str | None:
