@@ -17,15 +17,22 @@ from typing import Any
 from dmfbench import __version__
 
 
+@functools.cache
+def _cpuinfo() -> str:
+    """``/proc/cpuinfo``'s text, read once a process: '' where the system has none."""
+    with contextlib.suppress(OSError):
+        return Path("/proc/cpuinfo").read_text()
+    return ""
+
+
 def isa_flags() -> list[str]:
     """The vector instruction sets of this CPU that change float results and speed (AVX2,
     AVX-512, AMX), as /proc/cpuinfo names them; empty where the system does not say."""
     wanted = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16")
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-                return [f for f in wanted if f in flags]
+    for line in _cpuinfo().splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            return [f for f in wanted if f in flags]
     return []
 
 
@@ -70,10 +77,9 @@ def code_digest() -> str:
 def cpu_model() -> str:
     """The CPU's model name (``platform.processor()`` is empty on Linux), so a run's wall time
     can be read against the machine that spent it; '' when the system does not say."""
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return " ".join(line.split(":", 1)[1].split())
+    for line in _cpuinfo().splitlines():
+        if line.startswith("model name"):
+            return " ".join(line.split(":", 1)[1].split())
     return platform.processor()
 
 
@@ -108,12 +114,9 @@ def cpu_identity_of(cpuinfo: str) -> str:
     return text if _CPU_ID.fullmatch(text) else ""
 
 
-@functools.cache
 def cpu_identity() -> str:
     """This machine's :func:`cpu_identity_of`."""
-    with contextlib.suppress(OSError):
-        return cpu_identity_of(Path("/proc/cpuinfo").read_text())
-    return ""
+    return cpu_identity_of(_cpuinfo())
 
 
 def host_cpu() -> dict[str, Any]:
