@@ -16,7 +16,8 @@ app = typer.Typer(help="Reproduce and extend Deep Model Fusion RL (Wang et al., 
                   no_args_is_help=True, add_completion=False, rich_markup_mode=None)
 
 
-envs_app = typer.Typer(help="The environment suite: FetchPush and FetchSlide variants.",
+envs_app = typer.Typer(help="The environment suite: FetchPush, FetchSlide and FetchPickAndPlace"
+                       " variants.",
                        no_args_is_help=True, rich_markup_mode=None)
 
 

@@ -1,4 +1,5 @@
-"""The environment suite: FetchPush and FetchSlide variants as registered gymnasium environments."""
+"""The environment suite: FetchPush, FetchSlide and FetchPickAndPlace variants as registered
+gymnasium environments."""
 
 from dmfbench.envs.registry import (
     get_variant,
