@@ -651,7 +651,36 @@ def test_a_runs_rate_is_what_it_held_for_half_its_training_not_its_slowed_whole(
     # 100 env steps/s, then one stretch at 20 (shared), then 100 again.
     slowed = timing((0, 0.0), (1000, 10.0), (2000, 20.0), (3000, 70.0), (4000, 80.0),
                     (5000, 90.0))
-    assert run_rate(slowed) == pytest.approx(100.0)
+    assert run_rate(slowed) == (pytest.approx(100.0), 5000)
     assert 5000 / 90.0 < 60  # what the last row's rate, over the whole run, would say
-    assert run_rate(timing((0, 0.0), (1000, 20.0))) == pytest.approx(50.0)
-    assert run_rate(timing((0, 0.0))) == 0.0
+    assert run_rate(timing((0, 0.0), (1000, 20.0))) == (pytest.approx(50.0), 1000)
+    assert run_rate(timing((0, 0.0))) == (0.0, 0)
+
+
+def test_a_young_run_moves_its_kinds_rate_by_the_share_of_training_behind_it(
+        tmp_path: Path) -> None:
+    """A kind's rate is the median of its runs weighted by the env steps each has trained: a
+    running run two checkpoints in (50k env steps at 200/s) beside a finished run (600k at 100)
+    leaves the kind at 100, where the plain median of the two would say 150; runs of one
+    budget weigh alike, as the plain median does."""
+    import json
+
+    from dmfbench.experiments.rates import measured_rates, weighted_median
+
+    def timed(name: str, rate: float, *steps: int) -> None:
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"method": "dmf3-mgr",
+                                                        "profile": "quick"}))
+        rows = [f"{i},{n},{n / rate},{rate}" for i, n in enumerate(steps, 1)]
+        (folder / "timing.csv").write_text("label,env_steps,wall_s,steps_per_s\n"
+                                           + "\n".join(rows) + "\n")
+
+    timed("finished", 100.0, *range(50_000, 600_001, 50_000))
+    timed("running", 200.0, 25_000, 50_000)
+    assert measured_rates(tmp_path, "quick") == ({"dmf": 100.0}, False)
+    timed("finished-2", 300.0, *range(50_000, 600_001, 50_000))
+    assert measured_rates(tmp_path, "quick") == ({"dmf": 200.0}, False)
+    assert weighted_median([(1.0, 1), (4.0, 1)]) == 2.5
+    assert weighted_median([(4.0, 1), (1.0, 1), (9.0, 1)]) == 4.0
+    assert weighted_median([(1.0, 3), (4.0, 1)]) == 1.0

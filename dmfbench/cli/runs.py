@@ -400,7 +400,8 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
                   + rates_text(summary.rates, summary.rates_scaled)
                   ) if summary.rates else "the defaults"
         typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
-                   f"run's median between checkpoints, {source}), the jobs left need "
+                   f"run's median between checkpoints, weighted by its env steps, {source}), "
+                   f"the jobs left need "
                    f"~{summary.core_hours_left:.1f} core-hours")
 
 
