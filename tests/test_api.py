@@ -52,3 +52,13 @@ def test_dmf_and_mgr_on_a_stock_gymnasium_robotics_task() -> None:
     dmf.learn(200, callback=NormalizerCallback())
     action, _ = dmf.predict(obs, deterministic=True)
     assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1.0)
+
+
+def test_a_policy_without_dmfbenchs_normaliser_is_refused_by_name() -> None:
+    """`PrimitiveWeights.from_policy` takes what `model.policy` is to a type checker (SB3's
+    BasePolicy); a plain SB3 policy, which has no input normaliser to carry, is refused with a
+    message that says which policy to train with."""
+    model = DDPG("MultiInputPolicy", gym.make("FetchPush-v4"), buffer_size=100, verbose=0,
+                 policy_kwargs={"net_arch": [8]})
+    with pytest.raises(TypeError, match=r"GoalTD3Policy .* not MultiInputPolicy, which has no"):
+        PrimitiveWeights.from_policy(model.policy, "plain")

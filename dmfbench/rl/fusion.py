@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
@@ -156,9 +157,16 @@ class PrimitiveWeights:
                    obs_std=state["obs_normalizer.std"], obs_clip=obs_clip, critic=tuple(critic))
 
     @classmethod
-    def from_policy(cls, policy: GoalTD3Policy | GoalSACPolicy, name: str) -> PrimitiveWeights:
+    def from_policy(cls, policy: BasePolicy, name: str) -> PrimitiveWeights:
         """From a trained policy, e.g. one a user trained with plain SB3 on their own task
-        (``DDPG(GoalTD3Policy, env, ...)`` learning with ``normalize.NormalizerCallback``)."""
+        (``DDPG(GoalTD3Policy, env, ...)`` learning with ``normalize.NormalizerCallback``).
+        Typed as SB3's ``BasePolicy`` because that is what ``model.policy`` is to a type
+        checker; only a ``GoalTD3Policy`` or ``GoalSACPolicy`` has the normaliser and the
+        first layer DMF takes, and another policy is refused by name."""
+        if not isinstance(policy, _GoalPolicy):
+            raise TypeError(f"PrimitiveWeights.from_policy({name!r}): a GoalTD3Policy or "
+                            f"GoalSACPolicy is needed (DDPG(GoalTD3Policy, env, ...)), not "
+                            f"{type(policy).__name__}, which has no input normaliser")
         state = {k: v.detach().clone() for k, v in policy.state_dict().items()}
         return cls.from_state_dict(state, name, policy.first_layer, policy.obs_normalizer.clip)
 
@@ -218,6 +226,7 @@ class _GoalPolicy:
     and critic are already in that mode)."""
 
     training: bool
+    first_layer: str  # the state-dict name of the actor's first Linear, which DMF fuses
     actor: Any  # SB3's Actor (TD3) or Actor (SAC): each policy class declares its own
     critic: Any
     obs_normalizer: RunningNormalizer

@@ -21,6 +21,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dmfbench.rl.buffers import HerBuffer
 
@@ -41,14 +42,14 @@ class MGRParams:
     noise_std: float = 0.0
 
 
-def goal_term(d_og: np.ndarray, *, alpha: Sequence[float] = DEFAULT_ALPHA,
+def goal_term(d_og: ArrayLike, *, alpha: Sequence[float] = DEFAULT_ALPHA,
               eta: float = DEFAULT_ETA) -> np.ndarray:
     """The goal-dependent part of Eq. 4: ``a1 * -[d_og > eta] + a3 * -d_og``."""
     d_og = np.asarray(d_og, dtype=np.float64)
     return -alpha[0] * (d_og > eta) - alpha[2] * d_og
 
 
-def goal_free_term(d_oe: np.ndarray, d_es: np.ndarray | None, *,
+def goal_free_term(d_oe: ArrayLike, d_es: ArrayLike | None, *,
                    alpha: Sequence[float] = DEFAULT_ALPHA, mu: float = DEFAULT_MU) -> np.ndarray:
     """The goal-free part of Eq. 4: ``a2 * -d_oe + [d_es < mu] * (log d_es - log mu)``."""
     d_oe = np.asarray(d_oe, dtype=np.float64)
@@ -59,10 +60,11 @@ def goal_free_term(d_oe: np.ndarray, d_es: np.ndarray | None, *,
     return reward
 
 
-def mgr_reward(d_og: np.ndarray, d_oe: np.ndarray, d_es: np.ndarray | None, *,
+def mgr_reward(d_og: ArrayLike, d_oe: ArrayLike, d_es: ArrayLike | None, *,
                alpha: Sequence[float] = DEFAULT_ALPHA, eta: float = DEFAULT_ETA,
                mu: float = DEFAULT_MU) -> np.ndarray:
-    """Eq. 4, vectorised and noise-free. ``d_es=None`` means the variant has no obstacle."""
+    """Eq. 4, vectorised and noise-free, on floats or arrays of distances (metres).
+    ``d_es=None`` means the variant has no obstacle."""
     return goal_term(d_og, alpha=alpha, eta=eta) + goal_free_term(d_oe, d_es, alpha=alpha, mu=mu)
 
 
