@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from stable_baselines3 import SAC, TD3
-from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from dmfbench.rl.config import ALGO_SECTIONS, TrainConfig
 from dmfbench.rl.ddpg import HerDDPG
@@ -25,7 +25,7 @@ class Algorithm:
     """One learner: its SB3 class, its policies, and its own constructor options."""
 
     name: str
-    model: type[BaseAlgorithm]
+    model: type[OffPolicyAlgorithm]  # HER needs a replay buffer: off-policy learners only
     policy: type[GoalTD3Policy] | type[GoalSACPolicy]
     dmf_policy: type[DMFPolicy] | type[DMFSACPolicy]
     # Options only this algorithm's constructor takes, from the config.

@@ -20,6 +20,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from dmfbench.envs import get_variant
 from dmfbench.rl.algorithms import ALGORITHMS, get_algorithm
@@ -61,7 +62,7 @@ def primitive_weights(folder: Path) -> PrimitiveWeights:
 
 def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
                 primitive_dirs: Sequence[Path] = (), device: str = "cpu",
-                fused: Sequence[PrimitiveWeights] | None = None) -> BaseAlgorithm:
+                fused: Sequence[PrimitiveWeights] | None = None) -> OffPolicyAlgorithm:
     """The SB3 model of a method: its policy, HER buffer, and initial weights (TL or DMF).
 
     ``fused`` builds a DMF architecture from these branch weights instead of primitive folders,
@@ -100,7 +101,7 @@ def build_model(method: Method, config: TrainConfig, env: gym.Env, seed: int,
     if algorithm.action_noise:
         common["action_noise"] = NormalActionNoise(np.zeros(n_actions),
                                                    config.noise_std * np.ones(n_actions))
-    model: BaseAlgorithm = algorithm.model(policy_class, training_vec_env(env), **common)
+    model = algorithm.model(policy_class, training_vec_env(env), **common)
     # A logger that writes nowhere until a run gives the model its own (its TensorBoard
     # folder): SB3's default makes an empty folder in the system's temp dir at every learn().
     model.set_logger(Logger(folder=None, output_formats=[]))
