@@ -3,6 +3,8 @@ README's Python API example, run for real on gymnasium-robotics' stock FetchPush
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import gymnasium_robotics
 import numpy as np
@@ -16,7 +18,7 @@ from dmfbench.rl.normalize import NormalizerCallback
 
 gym.register_envs(gymnasium_robotics)
 
-SMALL = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000,
+SMALL: dict[str, Any] = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000,
          "replay_buffer_class": MGRReplayBuffer, "verbose": 0}
 
 
@@ -39,15 +41,16 @@ def test_dmf_and_mgr_on_a_stock_gymnasium_robotics_task() -> None:
 
     dmf = DDPG(DMFPolicy, env, seed=2, **SMALL,
                policy_kwargs={"net_arch": [32, 32], "primitives": primitives})
-    fused = dmf.policy.actor.mu[0]  # NormalizedFusion: each branch with its own statistics
+    fused: Any = dmf.policy.actor.mu[0]  # NormalizedFusion: each branch with its own statistics
     # Before training, each branch is its primitive's first layer with its own statistics.
     for layer, norm, primitive in zip(fused.fusion.branches, fused.normalizers, primitives):
         torch.testing.assert_close(layer.weight, primitive.weight)
         torch.testing.assert_close(norm.std, primitive.obs_std)
     # The variant that transfers: the critic (and its input statistics) from the first primitive.
     critic_from_primitive(dmf.policy, models[0].policy.state_dict())
-    source = models[0].policy
-    torch.testing.assert_close(dmf.policy.critic.qf0[0].weight, source.critic.qf0[0].weight)
+    source: Any = models[0].policy  # SB3 types submodules by attribute name as Tensor | Module
+    critic: Any = dmf.policy.critic
+    torch.testing.assert_close(critic.qf0[0].weight, source.critic.qf0[0].weight)
     torch.testing.assert_close(dmf.policy.obs_normalizer.mean, source.obs_normalizer.mean)
     dmf.learn(200, callback=NormalizerCallback())
     action, _ = dmf.predict(obs, deterministic=True)

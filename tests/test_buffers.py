@@ -4,6 +4,7 @@ shapes, plain and MGR), before and after the buffer wraps, one at a time or a cy
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,8 +25,15 @@ def _pairs(x, y) -> list:
     return pairs
 
 
+def _global_key() -> np.ndarray:
+    """A copy of numpy's global Mersenne Twister key: where the global generator stands."""
+    state = np.random.get_state()
+    assert isinstance(state, tuple)
+    return state[1].copy()
+
+
 def _same_samples(fast: HerBuffer) -> None:
-    plain = copy.copy(fast)
+    plain: Any = copy.copy(fast)
     plain.__class__ = HerReplayBuffer  # SB3's own sample() on the very same arrays
     plain.env = fast.env  # copy() drops it, as SB3 does when pickling
     for seed in range(3):
@@ -69,19 +77,20 @@ def test_a_cycles_batches_at_once_equal_one_at_a_time(method: str) -> None:
     model.learn(300)
     buffer = model.replay_buffer
     assert isinstance(buffer, HerBuffer)
-    wrapper = buffer.env.envs[0]
+    vec_env: Any = buffer.env  # a DummyVecEnv, whose envs hold the wrappers
+    wrapper = vec_env.envs[0]
     while not hasattr(wrapper, "noise_rng") and hasattr(wrapper, "env"):
         wrapper = wrapper.env
     noise_state = copy.deepcopy(getattr(wrapper, "noise_rng", None))
     assert (noise_state is not None) == parsed.uses_mgr  # MGR's noise generator is exercised
     np.random.seed(5)
     one_by_one = [buffer.sample(64) for _ in range(4)]
-    after = np.random.get_state()[1].copy()
+    after = _global_key()
     if noise_state is not None:  # MGR: rewind its noise generator too
         wrapper.noise_rng = noise_state
     np.random.seed(5)
     stacked = buffer.sample_batches(64, 4)
-    assert np.array_equal(np.random.get_state()[1], after)  # the generator ends where it did
+    assert np.array_equal(_global_key(), after)  # the generator ends where it did
     assert stacked.actions.shape[0] == 256
     for x, y in zip(split_batches(stacked, 4), one_by_one):
         for ours, theirs in _pairs(x, y):
@@ -104,6 +113,7 @@ def test_float32_observations_train_the_very_same_weights(method: str, tmp_path,
         monkeypatch.setattr(HerBuffer, "observation_dtype", dtype)
         model = build_model(parsed, config, make_env("push", "p1", config, mgr=parsed.uses_mgr,
                                                      noise_std=0.0), 0, folders)
+        assert model.replay_buffer is not None
         store = model.replay_buffer.observations
         assert store["observation"].dtype == (dtype or np.float64)
         assert store["desired_goal"].dtype == np.float64

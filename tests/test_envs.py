@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -16,15 +18,21 @@ from dmfbench.envs.tasks import get_task
 VARIANTS = [(v.task, v.name) for v in list_variants()]
 
 
-def _unwrapped(task: str, name: str):
-    return gym.make(get_variant(task, name).gym_id).unwrapped
+def _unwrapped(task: str, name: str) -> Any:
+    return _raw(gym.make(get_variant(task, name).gym_id))
+
+
+def _raw(env: gym.Env) -> Any:
+    """The Fetch env under the wrappers: its MuJoCo model and data, utils and variant are no
+    attributes of gymnasium's Env to a type checker."""
+    return env.unwrapped
 
 
 @pytest.mark.parametrize(("task", "name"), VARIANTS)
 def test_variant_builds_checks_and_steps(task: str, name: str) -> None:
     spec = get_variant(task, name)
     env = gym.make(spec.gym_id)
-    assert env.spec.max_episode_steps == 50
+    assert env.spec is not None and env.spec.max_episode_steps == 50
     check_env(env.unwrapped, skip_render_check=True)
     obs_a, info = env.reset(seed=123)
     obs_b, _ = env.reset(seed=123)
@@ -41,7 +49,7 @@ def test_variant_builds_checks_and_steps(task: str, name: str) -> None:
         np.testing.assert_allclose(info["gripper_pos"], obs["observation"][:3])
         assert info["obstacle_pos"].shape == (len(spec.obstacles), 3)
     assert truncated  # the 50-step time limit
-    assert env.unwrapped.distance_threshold == 0.05
+    assert _raw(env).distance_threshold == 0.05
 
 
 @pytest.mark.parametrize("task", ["push", "slide"])
@@ -98,15 +106,15 @@ def test_obstacles_exist_where_declared(task: str) -> None:
 def test_gripper_collides_with_obstacle() -> None:
     env = gym.make("dmfbench/Push-env-2-v0")
     _, info = env.reset(seed=0)
-    env = env.unwrapped
-    model, data = env.model, env.data
+    raw = _raw(env)
+    model, data = raw.model, raw.data
     obstacle = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
     target = info["obstacle_pos"][0]
     touched = False
     for _ in range(60):
-        direction = target - env._utils.get_site_xpos(model, data, "robot0:grip")
+        direction = target - raw._utils.get_site_xpos(model, data, "robot0:grip")
         direction[2] = 0.0
-        env.step(np.array([*np.clip(direction * 20, -1, 1)[:2], -0.3, 0.0]))
+        raw.step(np.array([*np.clip(direction * 20, -1, 1)[:2], -0.3, 0.0]))
         for c in data.contact[: data.ncon]:
             pair = {int(c.geom1), int(c.geom2)}
             if obstacle in pair and any(model.geom_bodyid[g] > 0 and mujoco.mj_id2name(
@@ -114,7 +122,7 @@ def test_gripper_collides_with_obstacle() -> None:
                     for g in pair):
                 touched = True
     assert touched, "the gripper should hit the obstacle, not pass through it"
-    grip = env._utils.get_site_xpos(model, data, "robot0:grip")
+    grip = raw._utils.get_site_xpos(model, data, "robot0:grip")
     assert np.linalg.norm(grip[:2] - target[:2]) > 0.02
 
 
@@ -122,7 +130,7 @@ def test_gripper_collides_with_obstacle() -> None:
                                             if v.obstacles])
 def test_sampling_never_lands_in_an_obstacle(task: str, name: str) -> None:
     env = gym.make(get_variant(task, name).gym_id)
-    spec = env.unwrapped.variant
+    spec = _raw(env).variant
     for seed in range(100):
         obs, _ = env.reset(seed=seed)
         for xy in (obs["achieved_goal"][:2], obs["desired_goal"][:2]):
@@ -175,7 +183,7 @@ def test_fast_observations_equal_the_stock_code(task: str, name: str) -> None:
     env = gym.make(get_variant(task, name).gym_id)
     env.reset(seed=7)
     env.action_space.seed(7)
-    base = env.unwrapped
+    base = _raw(env)
     for _ in range(60):
         env.step(env.action_space.sample())
         ours = base.generate_mujoco_observations()
@@ -217,7 +225,7 @@ def test_fast_actions_equal_the_stock_code(task: str, name: str) -> None:
     env = gym.make(get_variant(task, name).gym_id)
     env.reset(seed=3)
     env.action_space.seed(3)
-    base = env.unwrapped
+    base = _raw(env)
     for _ in range(60):
         action = env.action_space.sample()
         before = (base.data.mocap_pos.copy(), base.data.mocap_quat.copy(), base.data.ctrl.copy())
@@ -240,7 +248,7 @@ def test_fast_step_gives_the_stock_codes_trajectory(task: str, name: str) -> Non
 
     def trajectory(stock: bool) -> tuple[np.ndarray, np.ndarray]:
         env = gym.make(get_variant(task, name).gym_id)
-        base = env.unwrapped
+        base = _raw(env)
         if stock:
             for method in ("_step_callback", "_set_action", "generate_mujoco_observations"):
                 setattr(base, method, getattr(MujocoFetchEnv, method).__get__(base))

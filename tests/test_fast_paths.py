@@ -6,7 +6,9 @@ vector env and the normaliser likewise."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.policies import BasePolicy
@@ -28,7 +30,8 @@ def test_predict_equals_sb3s(method: str, tmp_path: Path) -> None:
                                                  noise_std=0.0, seed=0), 0, folders)
     model.learn(200, callback=NormalizerCallback())  # a normaliser that is not the identity
     policy = model.policy
-    batch = model.env.reset()  # (1, dim) per key, as SB3's VecEnv gives
+    vec_env: Any = model.env  # SB3's VecEnv on a dict observation space
+    batch = vec_env.reset()  # (1, dim) per key, as SB3's VecEnv gives
     single = {k: v[0] for k, v in batch.items()}
     for obs in (batch, single, {k: np.repeat(v, 3, axis=0) for k, v in batch.items()}):
         for deterministic in (True, False):
@@ -48,7 +51,7 @@ def test_storing_a_transition_keeps_sb3s_values() -> None:
     config = apply_overrides(get_profile("smoke"), TINY)
 
     def trained(sb3s: bool):
-        model = build_model(parse_method("ddpg-her-mgr"), config, make_env(
+        model: Any = build_model(parse_method("ddpg-her-mgr"), config, make_env(
             "push", "env-1", config, mgr=True, noise_std=0.0, seed=0), 0, [])
         if sb3s:
             model._store_transition = OffPolicyAlgorithm._store_transition.__get__(model)
@@ -81,7 +84,7 @@ def test_exploring_gives_sb3s_actions(method: str, tmp_path: Path) -> None:
     folders = untrained_primitives(config, tmp_path, parsed.n_primitives)
 
     def trained(sb3s: bool):
-        model = build_model(parsed, config, make_env("push", "env-1", config, mgr=True,
+        model: Any = build_model(parsed, config, make_env("push", "env-1", config, mgr=True,
                                                      noise_std=0.0, seed=0), 0, folders)
         if sb3s:
             model._explore = lambda noise: None
@@ -106,7 +109,7 @@ def test_exploring_gives_sb3s_actions(method: str, tmp_path: Path) -> None:
                 assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
 
 
-def _same(a: object, b: object) -> bool:
+def _same(a: Any, b: Any) -> bool:
     """Equal values, arrays bit for bit, nested dicts and lists alike."""
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
@@ -128,7 +131,7 @@ def test_the_lean_vec_env_returns_what_sb3s_returns() -> None:
 
     config = apply_overrides(get_profile("smoke"), TINY)
 
-    def env() -> object:
+    def env() -> gym.Env:
         return make_env("slide", "env-2", config, mgr=True, noise_std=0.1, seed=4)
 
     sb3s_env = Monitor(env())  # as SB3 wraps an env it is given
@@ -146,11 +149,13 @@ def test_the_lean_vec_env_returns_what_sb3s_returns() -> None:
         assert _same(a, b)
         finished += "terminal_observation" in b[3][0] and "episode" in b[3][0]
         obs, _, _, infos = a
+        assert isinstance(obs, dict)
         obs["observation"][:] = np.nan  # a caller may write into what it got
         infos[0]["written"] = True
     assert finished == 2
-    final = ours.step(actions)
-    assert not np.isnan(final[0]["observation"]).any() and "written" not in final[3][0]
+    final, _, _, final_infos = ours.step(actions)
+    assert isinstance(final, dict)
+    assert not np.isnan(final["observation"]).any() and "written" not in final_infos[0]
 
 
 def test_the_normalisers_cached_views_follow_its_buffers() -> None:

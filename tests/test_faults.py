@@ -41,7 +41,12 @@ def _job(library: Path, method: str, folder: Path, seed: int = 0,
     return Job("run", spec, folder, dirs)
 
 
-def _run_job(job: Job, tmp: Path, *extra: str) -> subprocess.Popen:
+def _stderr(proc: subprocess.Popen[str]) -> str:
+    assert proc.stderr is not None
+    return proc.stderr.read()
+
+
+def _run_job(job: Job, tmp: Path, *extra: str) -> subprocess.Popen[str]:
     path = tmp / f"job-{time.monotonic_ns()}.json"
     path.write_text(job.to_json())
     return subprocess.Popen([sys.executable, "-m", "dmfbench.experiments.worker", str(path), *extra],
@@ -76,7 +81,7 @@ def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[st
                                                   library: Path, tmp_path: Path) -> None:
     reference = _job(library, method, tmp_path / "reference", options=options)
     proc = _run_job(reference, tmp_path)
-    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    assert proc.wait(timeout=300) == 0, _stderr(proc)
 
     victim = _job(library, method, tmp_path / "victim", options=options)
     proc = _run_job(victim, tmp_path)
@@ -93,7 +98,7 @@ def test_sigkill_then_resume_equals_uninterrupted(method: str, options: tuple[st
     assert record["status"] == "running"
 
     resumed = _run_job(victim, tmp_path, "--resume")
-    assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
+    assert resumed.wait(timeout=300) == 0, _stderr(resumed)
     assert (victim.folder / "checkpoints.csv").read_text() == \
         (reference.folder / "checkpoints.csv").read_text()
     assert json.loads((victim.folder / "config.json").read_text())["status"] == "done"
@@ -124,7 +129,7 @@ def test_second_process_on_a_folder_is_refused(tmp_path: Path, library: Path) ->
     with folder_lock(job.folder):
         proc = _run_job(job, tmp_path)
         assert proc.wait(timeout=120) == 75
-        assert "another process" in proc.stderr.read()
+        assert "another process" in _stderr(proc)
         with pytest.raises(FolderLocked), folder_lock(job.folder):
             pass
     assert not (job.folder / "checkpoints.csv").exists()
@@ -160,13 +165,12 @@ def test_unwritable_results_folder(tmp_path: Path) -> None:
 def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, library: Path,
                                                              monkeypatch) -> None:
     import errno
-
-    import dmfbench.rl.models as models
+    import tempfile  # the module the model files are written through
 
     done = make_spec("ddpg-her", "push", "env-1", 0, "smoke", TINY)
     folder, _ = execute(done, tmp_path, log=lambda _: None)
     before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
-    original = models.tempfile.mkstemp
+    original = tempfile.mkstemp
     calls = {"n": 0}
 
     def full_disk(*args, **kwargs):
@@ -175,7 +179,7 @@ def test_full_disk_fails_cleanly_and_spares_existing_results(tmp_path: Path, lib
             raise OSError(errno.ENOSPC, "No space left on device")
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(models.tempfile, "mkstemp", full_disk)
+    monkeypatch.setattr(tempfile, "mkstemp", full_disk)
     other = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
     with pytest.raises(OSError, match="No space left") as error:
         execute(other, tmp_path, log=lambda _: None)
@@ -192,12 +196,12 @@ def test_a_full_disk_while_snapshotting_names_the_folder(tmp_path: Path, monkeyp
     """numpy and safetensors report a full disk without a path: the error names the run."""
     import errno
 
-    import dmfbench.rl.snapshot as snapshot
+    import numpy as np  # what the snapshot writes its replay buffer with
 
     def full_disk(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(snapshot.np, "savez", full_disk)
+    monkeypatch.setattr(np, "savez", full_disk)
     spec = make_spec("ddpg-her", "push", "env-1", 0, "smoke", LONGER)
     with pytest.raises(OSError, match="No space left") as error:
         execute(spec, tmp_path, log=lambda _: None)
@@ -295,10 +299,12 @@ def test_one_table_maps_exceptions_to_exit_codes() -> None:
     from dmfbench.experiments.render import RenderUnavailable
     from dmfbench.rl.errors import TrainingDiverged
 
-    assert exit_code(FolderLocked("x")) == ExitCode.LOCKED == 75
-    assert exit_code(AlreadyComplete("x")) == ExitCode.COMPLETE == 76
-    assert exit_code(TrainingDiverged("nan")) == ExitCode.FAILED == 1
-    assert exit_code(VariantError("bad")) == exit_code(ValueError()) == ExitCode.USAGE == 2
+    # The numbers are the interface (scripts read them): compared as ints, not as members.
+    assert exit_code(FolderLocked("x")) == ExitCode.LOCKED and int(ExitCode.LOCKED) == 75
+    assert exit_code(AlreadyComplete("x")) == ExitCode.COMPLETE and int(ExitCode.COMPLETE) == 76
+    assert exit_code(TrainingDiverged("nan")) == ExitCode.FAILED and int(ExitCode.FAILED) == 1
+    assert exit_code(VariantError("bad")) == exit_code(ValueError()) == ExitCode.USAGE
+    assert int(ExitCode.USAGE) == 2
     assert exit_code(RenderUnavailable("no GL")) == exit_code(OSError("full")) == 2
     assert exit_code(RuntimeError("mat1 and mat2 shapes cannot be multiplied")) is None
     assert exit_code(KeyError("x")) is None
@@ -332,13 +338,14 @@ def test_a_lock_is_never_held_on_a_folder_its_last_holder_removed(tmp_path: Path
     lock just after. That lock is on a file no longer at the path (another process would lock
     a new one and train beside it): the waiter must notice and lock afresh, a folder that
     exists. Here the removal is made to fall between the waiter's open and its lock."""
+    from dmfbench import safe_io
     from dmfbench.experiments import locks
 
     folder = tmp_path / "run"
     folder.mkdir()
     (folder / locks.LOCK).write_text("")
-    real_open = locks.open_no_follow
-    removed = []
+    real_open = safe_io.open_no_follow
+    removed: list[bool] = []
 
     def open_then_lose_the_race(path: Path, flags: int) -> int:
         fd = real_open(path, flags)

@@ -4,6 +4,7 @@ DDPG, TD3 and SAC."""
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import gymnasium as gym
 import pytest
@@ -78,9 +79,10 @@ def test_branch_weights_start_as_the_primitives_first_layers() -> None:
 def test_freeze_option_controls_gradients(freeze: bool) -> None:
     prims = _primitives(2)
     model = _model(DDPG, DMFPolicy, prims, freeze_branches=freeze)
-    before = [b.weight.detach().clone() for b in fusion_of(model.policy).branches]
+    branches: Any = fusion_of(model.policy).branches  # nn.Linear layers, to a reader
+    before = [b.weight.detach().clone() for b in branches]
     model.learn(400)
-    fusion = fusion_of(model.policy)
+    fusion: Any = fusion_of(model.policy)
     for branch, old in zip(fusion.branches, before):
         assert branch.weight.requires_grad is not freeze
         changed = not torch.equal(branch.weight.detach(), old)
@@ -176,10 +178,11 @@ def test_dmf_head_exact_starts_as_the_first_primitive_of_different_ones(library)
     assert not np.allclose(mean.predict(batch, deterministic=True)[0], a_tl, atol=1e-3)
     fusion = fusion_of(dmf.policy)
     obs = dmf.policy.obs_to_tensor(batch)[0]
-    dmf.policy.actor(obs).sum().backward()
+    actor: Any = dmf.policy.actor
+    actor(obs).sum().backward()
     d = fusion.branch_features
     assert fusion.fc.weight.grad is not None and fusion.fc.weight.grad[:, d:].abs().sum() > 0
-    second = next(m for m in dmf.policy.actor.mu if isinstance(m, nn.Linear))
+    second = next(m for m in actor.mu if isinstance(m, nn.Linear))
     assert second.weight.grad is not None and second.weight.grad[:, :d].abs().sum() > 0
     with pytest.raises(ValueError, match="keep fc"):
         make_spec("dmf3", "push", "env-1", 0, "smoke", [*TINY, "dmf_head=exact",
@@ -235,7 +238,8 @@ def test_fused_critic_starts_from_the_primitives_critics_and_trains(algo, policy
     fused = critic.q_networks[0][0]
     h = [torch.relu(b(torch.cat([n(obs), action], 1)))
          for b, n in zip(fused.fusion.branches, fused.normalizers)]
-    expected = torch.cat([sum(h), h[0] * h[1] * h[2], fused.fusion.fc(torch.cat(h, 1))], 1)
+    expected = torch.cat([h[0] + h[1] + h[2], h[0] * h[1] * h[2],
+                          fused.fusion.fc(torch.cat(h, 1))], 1)
     torch.testing.assert_close(fused(torch.cat([obs, action], 1)), expected)
     optimised = {id(p) for group in critic.optimizer.param_groups for p in group["params"]}
     assert all(id(p) in optimised for p in critic.parameters())

@@ -98,7 +98,7 @@ def test_killed_worker_is_retried_and_failure_spares_others(tmp_path: Path) -> N
     broken.primitive_dirs = [tmp_path / "nowhere", tmp_path / "nowhere2"]
     broken.depends_on = []
     events: list[tuple[str, str]] = []
-    killed = {}
+    killed: dict[str, str] = {}
 
     class KillingBackend(LocalBackend):
         def start(self, job, resume):
@@ -249,8 +249,8 @@ def test_seeds_take_a_count_a_list_or_a_range(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, [*base, "3-4"])
     assert result.exit_code == 0, result.output
     assert " s3: " in result.output and " s4: " in result.output and " s2: " not in result.output
-    bad = CliRunner().invoke(app, [*base, "4-3"])
-    assert bad.exit_code == 2 and "range '4-3' runs backwards" in bad.output
+    backwards = CliRunner().invoke(app, [*base, "4-3"])
+    assert backwards.exit_code == 2 and "range '4-3' runs backwards" in backwards.output
     assert not any(tmp_path.iterdir())
 
 
@@ -369,7 +369,9 @@ def test_status_costs_the_jobs_left_at_the_folders_measured_rates(tmp_path: Path
     (tmp_path / "grid.json").write_text(json.dumps({"jobs": [
         entry("a", "ddpg-her"), entry("b", "dmf3-mgr"), entry("c", "ddpg-her-mgr"),
         entry("d", "dmf2-mgr")]}))
-    hours, rates, here, scaled = core_hours_left(tmp_path, status_rows(tmp_path))
+    left = core_hours_left(tmp_path, status_rows(tmp_path))
+    assert left is not None
+    hours, rates, here, scaled = left
     assert (rates, here, scaled) == ({"scratch": 100.0, "dmf": 50.0}, True, [])
     assert hours == pytest.approx(2 * (1_000 + 2_000) / 3600)
     # The command says it in its last line, and --json gives the same as data.
@@ -397,8 +399,8 @@ def test_a_job_on_a_learner_its_kind_has_not_run_on_is_costed_at_the_learners_ra
 
     rates = {"scratch": 110.0, "scratch/compiled": 100.0, "scratch/jax": 120.0, "dmf": 50.0,
              "dmf/compiled": 50.0}
-    assert costed_rate(rates, "dmf", "jax") == (pytest.approx(60.0),
-                                                "dmf on jax as on compiled x1.20")
+    rate, how = costed_rate(rates, "dmf", "jax")
+    assert rate == pytest.approx(60.0) and how == "dmf on jax as on compiled x1.20"
     assert costed_rate(rates, "dmf", "compiled") == (50.0, "")
     assert costed_rate(rates, "tl", "jax") == (120.0, "")  # no TL run anywhere: the default
     assert costed_rate(rates, "dmf", None) == (50.0, "")  # a job that names no learner
@@ -651,9 +653,10 @@ def test_a_runs_rate_is_what_it_held_for_half_its_training_not_its_slowed_whole(
     # 100 env steps/s, then one stretch at 20 (shared), then 100 again.
     slowed = timing((0, 0.0), (1000, 10.0), (2000, 20.0), (3000, 70.0), (4000, 80.0),
                     (5000, 90.0))
-    assert run_rate(slowed) == (pytest.approx(100.0), 5000)
+    assert run_rate(slowed).steps_per_s == pytest.approx(100.0)
+    assert run_rate(slowed).env_steps == 5000
     assert 5000 / 90.0 < 60  # what the last row's rate, over the whole run, would say
-    assert run_rate(timing((0, 0.0), (1000, 20.0))) == (pytest.approx(50.0), 1000)
+    assert run_rate(timing((0, 0.0), (1000, 20.0))).steps_per_s == pytest.approx(50.0)
     assert run_rate(timing((0, 0.0))) == (0.0, 0)
 
 

@@ -15,6 +15,7 @@ import shutil
 import signal
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -108,7 +109,7 @@ def _edit(**changes: object) -> Callable[[Path], None]:
 SPECIAL = {"fifo": _fifo, "device": _device, "folder": _folder_instead, "deep": _deep,
            "huge": _huge}
 # (which file, of which run) -> mutations beyond the special files
-TARGETS = {
+TARGETS: dict[str, tuple[int | str | None, str, dict[str, Callable[[Path], object]]]] = {
     "finished config.json": (1, "config.json", {
         "checkpoint_env_steps x": _edit(checkpoint_env_steps={"50": "x"}),
         "seed 1e30": _edit(seed=1e30), "config list": _edit(config=[1, 2]),
@@ -309,14 +310,14 @@ def _target_files(results: Path, owner: object, name: str) -> list[Path]:
     return [base / name] if (base / name).is_file() else []
 
 
-def _mutate(path: Path, kind: str, payload: object) -> None:
+def _mutate(path: Path, kind: str, payload: Any) -> None:  # payload: what `kind` takes
     data = path.read_bytes()
     if kind == "bytes":
-        path.write_bytes(payload)  # type: ignore[arg-type]
+        path.write_bytes(payload)
     elif kind == "truncate":
-        path.write_bytes(data[: int(len(data) * payload)])  # type: ignore[operator]
+        path.write_bytes(data[: int(len(data) * payload)])
     elif kind == "json value":
-        index, value = payload  # type: ignore[misc]
+        index, value = payload
         try:
             record = json.loads(data)
         except ValueError:
@@ -330,7 +331,7 @@ def _mutate(path: Path, kind: str, payload: object) -> None:
         else:
             path.write_text(json.dumps(value))
     else:
-        index, cell = payload  # type: ignore[misc]
+        index, cell = payload
         lines = data.decode("utf-8", "replace").splitlines()
         if len(lines) > 1:
             row = 1 + index % (len(lines) - 1)

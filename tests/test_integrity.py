@@ -41,7 +41,8 @@ INJECTIONS = [
 
 
 def _variant_dict(**changes: object) -> dict:
-    base = {"name": "probe", "task": "push", "role": "target", "description": "a probe",
+    base: dict[str, object] = {
+            "name": "probe", "task": "push", "role": "target", "description": "a probe",
             "object": {"shape": "box", "size": [0.02, 0.02, 0.02], "mass": 1.0},
             "surface": {"name": "cork", "friction": 0.8}, "obstacles": []}
     base.update(changes)

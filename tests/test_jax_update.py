@@ -6,6 +6,7 @@ train the same weights; it refuses what it does not implement, before a run star
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -148,7 +149,7 @@ def test_auto_takes_the_next_learner_where_jax_cannot_run_a_module(learner: str)
                                                     f"learner={learner}"])
     assert resolve_learner(config, "cpu") == "jax"
     env = make_env("push", "p1", config, mgr=True, noise_std=0.0, seed=0)
-    model = build_model(parse_method("ddpg-her-mgr"), config, env, 0, [])
+    model: Any = build_model(parse_method("ddpg-her-mgr"), config, env, 0, [])
     model.actor.mu[1] = torch.nn.LeakyReLU()
     said: list[str] = []
     if learner == "jax":  # asked for by name: the run fails with the reason

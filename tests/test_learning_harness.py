@@ -18,6 +18,7 @@ HARNESS = Path(__file__).parent.parent / "benchmarks" / "learning.py"
 def load_harness() -> ModuleType:
     """Import the script as a module (benchmarks/ is not a package)."""
     spec = importlib.util.spec_from_file_location("learning_harness", HARNESS)
+    assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # so --workers > 1 can pickle run_seed
     spec.loader.exec_module(module)

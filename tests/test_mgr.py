@@ -63,6 +63,7 @@ def _relabelled_batch(buffer_class: type, **buffer_kwargs) -> tuple:
                  learning_starts=10_000, buffer_size=2_000, seed=0,
                  policy_kwargs={"net_arch": [16]})
     model.learn(300)  # random actions only: fills the buffer with 6 episodes
+    assert model.replay_buffer is not None
     samples = model.replay_buffer.sample(1024)
     return env, samples
 

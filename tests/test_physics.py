@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -48,7 +49,8 @@ def test_object_table_contact_uses_the_surface_friction(task: str, name: str) ->
             break
     assert measured is not None, "no object-table contact found"
     assert measured == pytest.approx(spec.surface.friction)
-    assert table_contact_friction(env.unwrapped.model) == pytest.approx(spec.surface.friction)
+    raw: Any = env.unwrapped  # MuJoCo's model is no Env's
+    assert table_contact_friction(raw.model) == pytest.approx(spec.surface.friction)
     assert spec.table_contact_friction == spec.surface.friction
     env.close()
     shown = json.loads(CliRunner().invoke(app, ["envs", "show", name, "--task", task,

@@ -3,10 +3,14 @@ update schedule."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
+from dmfbench.rl.buffers import HerBuffer
 from dmfbench.rl.config import apply_overrides, get_profile
 from dmfbench.rl.ddpg import HerDDPG
 from dmfbench.rl.methods import parse_method
@@ -41,10 +45,16 @@ def _model(*overrides: str) -> HerDDPG:
     return model
 
 
+def _buffer(model: HerDDPG) -> HerBuffer:
+    assert isinstance(model.replay_buffer, HerBuffer)  # every method's buffer
+    return model.replay_buffer
+
+
 @pytest.mark.parametrize("eps", [0.0, 0.3, 1.0])
 def test_random_action_share(eps: float) -> None:
     model = _model(f"random_eps={eps}", "noise_std=0.0")
     model.learn(1)  # sets up the model's last observation
+    assert model._last_obs is not None
     policy_action = model.policy.scale_action(model.predict(model._last_obs, deterministic=True)[0])
     draws = 2000
     differs = 0
@@ -58,7 +68,7 @@ def test_random_action_share(eps: float) -> None:
 def test_return_clipping_bounds(clip: bool) -> None:
     model = _model(f"clip_return={clip}", "gamma=0.9")
     model.learn(200)
-    batch = model.replay_buffer.sample(64)
+    batch = _buffer(model).sample(64)
     for sign in (1.0, -1.0):
         # A target critic that predicts huge values of either sign.
         with torch.no_grad():
@@ -75,26 +85,38 @@ def test_return_clipping_bounds(clip: bool) -> None:
 def test_updates_per_cycle_and_target_schedule() -> None:
     # 400 env steps in cycles of 2 episodes (100 steps), 8 updates each, no warm-up.
     model = _model("updates_per_cycle=8", "episodes_per_cycle=2", "target_update=cycle")
-    calls = []
+    calls: list[int] = []
     original = model._update_targets
-    model._update_targets = lambda: (calls.append(model._n_updates), original())[1]
+
+    def counted() -> None:
+        calls.append(model._n_updates)
+        original()
+
+    monkeypatched: Any = model  # a method replaced on the instance, as a test may
+    monkeypatched._update_targets = counted
     model.learn(400)
     assert model._n_updates == 4 * 8
     assert calls == [8, 16, 24, 32], "targets move once per cycle, after its updates"
     per_step = _model("updates_per_cycle=8", "target_update=step")
     calls.clear()
     original_step = per_step._update_targets
-    per_step._update_targets = lambda: (calls.append(1), original_step())[1]
+
+    def counted_step() -> None:
+        calls.append(1)
+        original_step()
+
+    monkeypatched = per_step
+    monkeypatched._update_targets = counted_step
     per_step.learn(200)
     assert len(calls) == per_step._n_updates == 16
 
 
 def test_her_relabelling_fraction() -> None:
     model = _model("n_sampled_goal=4")
-    assert model.replay_buffer.her_ratio == pytest.approx(0.8)
+    assert _buffer(model).her_ratio == pytest.approx(0.8)
 
 
-def _reference_step(model: HerDDPG, batch: object) -> None:
+def _reference_step(model: HerDDPG, batch: DictReplayBufferSamples) -> None:
     """SB3's TD3/DDPG update through the modules' forward (features recomputed at each call), with
     the critic's weights frozen during the actor's backward as HerDDPG does (which changes float
     rounding of the actor's gradient, not its value)."""
@@ -106,12 +128,14 @@ def _reference_step(model: HerDDPG, batch: object) -> None:
         target = target.clamp(-1.0 / (1.0 - model.gamma), 0.0)
     current = model.critic(batch.observations, batch.actions)
     loss = sum(torch.nn.functional.mse_loss(q, target) for q in current)
+    assert isinstance(loss, torch.Tensor)
     model.critic.optimizer.zero_grad()
     loss.backward()
     model.critic.optimizer.step()
     model.critic.requires_grad_(False)
     pi = model.actor(batch.observations)
-    actor_loss = -model.critic.q1_forward(batch.observations, pi).mean() + \
+    observations: Any = batch.observations  # a dict, which SB3 types as one Tensor
+    actor_loss = -model.critic.q1_forward(observations, pi).mean() + \
         model.action_l2 * pi.pow(2).mean()
     model.actor.optimizer.zero_grad()
     actor_loss.backward()
@@ -122,14 +146,14 @@ def _reference_step(model: HerDDPG, batch: object) -> None:
 @pytest.mark.parametrize("penalty", ["action_l2=1", "action_l2=0"])
 def test_gradient_step_equals_sb3_update(penalty: str) -> None:
     """The lighter update (features computed once per batch) gives bit-identical weights, with
-    OpenAI's action penalty and without it (the default since the sixth session)."""
+    OpenAI's action penalty and without it (the recipe's default)."""
     # Each model seeds the global RNGs HER sampling uses: build and fill them one after the other.
     fast = _model(penalty)
     fast.learn(300)
     reference = _model(penalty)
     reference.learn(300)
     for _ in range(5):
-        batch = fast.replay_buffer.sample(16)
+        batch = _buffer(fast).sample(16)
         fast._n_updates += 1
         fast.gradient_step(batch)
         _reference_step(reference, batch)

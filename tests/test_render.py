@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -47,7 +48,7 @@ def test_rollout_gif_of_a_trained_run(tmp_path: Path, library: Path) -> None:
     assert result.returncode == 0, result.stderr
     from PIL import Image
 
-    gif = Image.open(out)
+    gif: Any = Image.open(out)  # a GIF's frame count is no ImageFile's
     assert gif.n_frames == 50  # one 50-step episode
     assert gif.info["duration"] == 40  # milliseconds: 25 frames a second, not 0
 
@@ -74,10 +75,9 @@ def test_missing_osmesa_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     from typer.testing import CliRunner
 
     from dmfbench.cli import app
-    from dmfbench.experiments import render
 
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
-    monkeypatch.setattr(render.ctypes.util, "find_library", lambda name: None)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     result = CliRunner().invoke(app, ["envs", "render", "env-1", "-o", str(tmp_path / "x.png")])
     assert result.exit_code == 2
     lines = [ln for ln in result.output.splitlines() if ln.strip()]

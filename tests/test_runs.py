@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -107,7 +108,8 @@ def test_saved_model_acts_like_the_trained_one(library: Path) -> None:
     # Acting with the loaded weights equals acting with the state dict's own actor.
     with torch.no_grad():
         obs_t = {k: torch.as_tensor(v[None], dtype=torch.float32) for k, v in obs.items()}
-        direct = fresh.policy.actor(obs_t).numpy()[0]
+        actor: Any = fresh.policy.actor
+        direct = actor(obs_t).numpy()[0]
     np.testing.assert_allclose(action, direct, atol=1e-6)
 
 
@@ -218,7 +220,8 @@ def test_checkpoint_zero_changes_nothing_that_follows(tmp_path: Path, monkeypatc
     spec = make_spec("ddpg-her-mgr", "push", "env-1", 0, "smoke", TINY)
     with_zero, rows = execute(spec, tmp_path / "a", log=lambda _: None)
     assert rows[0].label == 0 and rows[0].env_steps == 0
-    real = training.evaluate
+    from dmfbench.rl.training import evaluate as real  # what the trainer imports
+
     calls: list[int] = []
 
     def skip_the_first(model, env, episodes):

@@ -120,7 +120,9 @@ def test_step_parts_account_for_the_whole_env_step(tmp_path: Path) -> None:
                 "--append", str(out), script=STEP_PARTS)
     assert done.returncode == 0, done.stderr[-2000:]
     text = out.read_text()
-    total = float(re.search(r"env steps/s, ([\d.]+) ms an env step", text).group(1))
+    total_ms = re.search(r"env steps/s, ([\d.]+) ms an env step", text)
+    assert total_ms, text
+    total = float(total_ms.group(1))
     rows = {m.group(1): (float(m.group(2)), m.group(3))
             for m in re.finditer(r"^\| ([^|]+?) \| ([\d.]+) \| \d+% \|\s*(\d*)\s*\|", text,
                                  flags=re.M)}

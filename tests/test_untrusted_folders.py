@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -43,7 +44,7 @@ def test_a_pointer_outside_the_run_is_no_snapshot(tmp_path: Path, name: str) -> 
                                            "rows_sha256": "0" * 64}))
     assert read_pointer(run) is None
     with pytest.raises(ModelFileError, match="--restart"):
-        load_snapshot(None, run)  # type: ignore[arg-type]  # refused before the model is used
+        load_snapshot(None, run)  # refused before the model is used
 
     # Replacing it with a real snapshot deletes nothing outside the run.
     config = apply_overrides(get_profile("smoke"), TINY)
@@ -360,7 +361,8 @@ def test_the_mjcf_cache_is_verified_and_rebuilt(tmp_path: Path, damage: str) -> 
 
     path = materialise(get_variant("push", "env-1"))
     good = path.read_text()
-    ngeom = gym.make("dmfbench/Push-env-1-v0").unwrapped.model.ngeom
+    raw: Any = gym.make("dmfbench/Push-env-1-v0").unwrapped  # MuJoCo's model is no Env's
+    ngeom = raw.model.ngeom
     if damage == "extra geom":
         path.write_text(good.replace("</worldbody>", '<geom type="sphere" size="0.1"/>'
                                      "</worldbody>", 1))
@@ -372,7 +374,8 @@ def test_the_mjcf_cache_is_verified_and_rebuilt(tmp_path: Path, damage: str) -> 
         path.unlink()
         path.symlink_to(tmp_path / "other.xml")
     env = gym.make("dmfbench/Push-env-1-v0")
-    assert env.unwrapped.model.ngeom == ngeom
+    raw = env.unwrapped
+    assert raw.model.ngeom == ngeom
     assert path.read_text() == good and not path.is_symlink()
     env.close()
 
