@@ -28,8 +28,8 @@ def test_zero_shot_matrix_is_measured_recorded_and_reported(library: Path,
                                  "--envs", "env-1,env-3"])
     assert result.exit_code == 0, result.output
     table = read(results)
-    # Every complete primitive of the library (p1-p3 at seed 0, and whatever other tests of the
-    # session added), on each of the two targets.
+    # Every complete primitive of the library (p1-p3 at seed 0, and whatever other tests of
+    # this pytest run added), on each of the two targets.
     from dmfbench.experiments.rundir import RunFolder
 
     complete = [p.parent for p in (results / "primitives" / "push").glob("*/*/config.json")
