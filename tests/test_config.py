@@ -116,8 +116,8 @@ def test_options_an_algorithm_does_not_read_do_not_change_its_run() -> None:
 def test_run_identity_is_stable_across_code_versions() -> None:
     """The identity scheme names shipped and running results: it must not drift when the code
     is reorganised or options are added (these hashes are those of the ablation runs shipped
-    in ``results/ablations/`` on 2026-12-15, trained before ``quick`` had the primitives' competence rule, which their
-    records therefore lack)."""
+    in ``results/ablations/`` on 2026-12-15, trained before ``quick`` had the primitives'
+    competence rule, which their records therefore lack)."""
     from dmfbench.experiments.spec import make_spec
 
     def digest(method: str, *options: str) -> str:

@@ -12,9 +12,10 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from dmfbench.analysis.report import cell_statistics, table_latex, write_report
+from dmfbench.analysis.report import write_report
 from dmfbench.analysis.results import ResultsError, load_results
 from dmfbench.analysis.stats import mean_ci, stratified_iqm_ci
+from dmfbench.analysis.tables import cell_statistics, table_latex
 from dmfbench.analysis.verdicts import CONTRADICTED, NO_DATA, NOT_SUPPORTED, SUPPORTED
 from dmfbench.cli import app
 from dmfbench.experiments.rundir import RunFolder
@@ -470,7 +471,7 @@ def test_dmf_arms_are_compared_with_transfer_learning(tmp_path: Path) -> None:
 def test_table_columns_name_the_env_steps_behind_each_checkpoint() -> None:
     import pandas as pd
 
-    from dmfbench.analysis.report import checkpoint_titles
+    from dmfbench.analysis.tables import checkpoint_titles
 
     frame = pd.DataFrame({"label": [50, 50, 100, 100, 150],
                           "env_steps": [25_000, 25_000, 50_000, 50_100, 1_000_000]})
@@ -611,7 +612,7 @@ def test_compare_pools_cells_as_the_verdicts_do(tmp_path: Path) -> None:
 def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
     """The report's Compute section: per arm the runs, env steps, hours (wall times summed) and
     a run's median rate, the primitives on a row of their own, CPUs as the records name them."""
-    from dmfbench.analysis.report import compute_markdown, compute_table
+    from dmfbench.analysis.compute import compute_markdown, compute_table
 
     def record(method: str, steps: int, wall: float, cpu: str | None = None) -> dict:
         return {"method": method, "profile": "quick", "config": {},
@@ -684,7 +685,7 @@ def test_every_label_a_report_prints_can_be_asked_for() -> None:
 def test_table_one_shows_the_papers_cells_only_for_a_table_grid() -> None:
     """Results holding any of the paper's cells show every one of the tasks they hold (an empty
     cell is a gap to fill); results of other targets alone show only the cells they hold."""
-    from dmfbench.analysis.report import table_envs
+    from dmfbench.analysis.tables import table_envs
 
     shift = pd.DataFrame({"task": ["push", "push"], "env": ["shift-lemon", "shift-ice"]})
     assert table_envs(shift) == {"push": ["shift-ice", "shift-lemon"]}
