@@ -9,8 +9,8 @@ from stable_baselines3 import SAC, TD3
 from dmfbench.rl.algorithms import ALGORITHMS, get_algorithm
 from dmfbench.rl.config import ALGO_SECTIONS, ALGOS, apply_overrides, get_profile
 from dmfbench.rl.ddpg import HerDDPG
-from dmfbench.rl.fusion import GoalSACPolicy, GoalTD3Policy
 from dmfbench.rl.methods import parse_method
+from dmfbench.rl.policies import GoalSACPolicy, GoalTD3Policy
 from dmfbench.rl.training import build_model, make_env
 
 from .conftest import TINY

@@ -12,9 +12,10 @@ import pytest
 import torch
 from stable_baselines3 import DDPG
 
-from dmfbench.rl.fusion import DMFPolicy, GoalTD3Policy, PrimitiveWeights, critic_from_primitive
+from dmfbench.rl.fusion import DMFPolicy, PrimitiveWeights, critic_from_primitive
 from dmfbench.rl.mgr import MGRReplayBuffer, MGRWrapper, mgr_reward
 from dmfbench.rl.normalize import NormalizerCallback
+from dmfbench.rl.policies import GoalTD3Policy
 
 gym.register_envs(gymnasium_robotics)
 

@@ -17,7 +17,8 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from dmfbench.rl.config import ALGO_SECTIONS, TrainConfig
 from dmfbench.rl.ddpg import HerDDPG
-from dmfbench.rl.fusion import DMFPolicy, DMFSACPolicy, GoalSACPolicy, GoalTD3Policy
+from dmfbench.rl.fusion import DMFPolicy, DMFSACPolicy
+from dmfbench.rl.policies import GoalSACPolicy, GoalTD3Policy
 
 
 @dataclass(frozen=True)
