@@ -697,3 +697,21 @@ def test_table_one_shows_the_papers_cells_only_for_a_table_grid() -> None:
     both = pd.DataFrame({"task": ["slide", "push"], "env": ["env-1", "env-2"]})
     assert table_envs(both) == {"push": ["env-1", "env-2", "env-3"],
                                 "slide": ["env-1", "env-2", "env-3"]}
+
+
+def test_the_verdicts_table_gives_each_claim_and_task_its_status_and_seeds() -> None:
+    """A row per claim, a column per task in the order judged, each cell the status and the
+    seeds behind it (one count, or the fewest and most over the claim's cells); a claim not
+    judged on a task is a dash, and the claim's text is escaped as Markdown."""
+    from dmfbench.analysis.report import verdicts_table_markdown
+    from dmfbench.analysis.verdicts import Verdict
+
+    table = verdicts_table_markdown([
+        Verdict("(1) DMF | above", "push", SUPPORTED, "", seeds_per_cell={"a": 3, "b": 3}),
+        Verdict("(1) DMF | above", "slide", NO_DATA, "", seeds_per_cell={"a": 0, "b": 2}),
+        Verdict("(2) MGR", "push", NOT_SUPPORTED, "", seeds_per_cell={"a": 1})])
+    assert table.splitlines() == [
+        "| claim | Push | Sliding |", "|---|---|---|",
+        f"| (1) DMF \\| above | {SUPPORTED} (3 seeds) | {NO_DATA} (0-2 seeds) |",
+        f"| (2) MGR | {NOT_SUPPORTED} (1 seed) | – |"]
+    assert "No claim" in verdicts_table_markdown([])

@@ -25,7 +25,7 @@ TEXT_FILES = ("table.md", "table.tex", "table.csv", "arms.csv", "paper_vs_measur
               "table_first_last.md", "transfer_metrics.md", "transfer_metrics.csv",
               "time_to_threshold.md", "time_to_threshold.csv",
               "verdicts.json",
-              "verdicts.md", "compute.md", "report.md")
+              "verdicts.md", "verdicts_table.md", "compute.md", "report.md")
 
 
 def _run_folders(profile: str) -> list[Path]:

@@ -178,6 +178,32 @@ def verdicts_markdown(verdicts: list[Verdict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def verdicts_table_markdown(verdicts: list[Verdict]) -> str:
+    """The verdicts at a glance: a row per claim, a column per task, each cell its status and
+    the seeds behind it (the fewest and most over the claim's cells); ``verdicts.md`` says why.
+    A line saying so where nothing was judged (results without a cell of the paper's)."""
+    if not verdicts:
+        return "No claim of the paper's was judged: these results hold none of its cells.\n"
+    tasks = list(dict.fromkeys(v.task for v in verdicts))
+    claims = list(dict.fromkeys(v.claim for v in verdicts))
+    by_cell = {(v.claim, v.task): v for v in verdicts}
+    lines = ["| claim | " + " | ".join(task_title(t) for t in tasks) + " |",
+             "|" + "---|" * (1 + len(tasks))]
+    for claim in claims:
+        cells = []
+        for task in tasks:
+            v = by_cell.get((claim, task))
+            if v is None:
+                cells.append("–")
+                continue
+            seeds = sorted(set(v.seeds_per_cell.values()))
+            behind = ("" if not seeds else f" ({seeds[0]} seed{'s' * (seeds[0] != 1)})"
+                      if len(seeds) == 1 else f" ({seeds[0]}-{seeds[-1]} seeds)")
+            cells.append(f"{v.status}{behind}")
+        lines.append(f"| {md_text(claim)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _check_report_folder(out: Path) -> None:
     """A report is never written into a results folder or a run folder (``-o`` once named the
     folder ``report`` reads: an old command line must not scatter report files among runs)."""
@@ -266,6 +292,7 @@ def write_report(results_dir: Path, out_dir: Path | None = None,
     poi = improvement_probabilities(frame, labels[-1])
     judged = judge(frame, claim_envs(frame))
     write("verdicts.md", verdicts_markdown(judged))
+    write("verdicts_table.md", verdicts_table_markdown(judged))
     write("verdicts.json", json.dumps({
         "profile": profile,
         "budgets": {f"{t}/{m}": {"checkpoint_env_steps": dict(b.steps),
