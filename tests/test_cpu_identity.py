@@ -4,7 +4,7 @@ results follow the core. A record is data: what is not what dmfbench writes is l
 
 from __future__ import annotations
 
-from dmfbench.experiments.provenance import cpu_identity_of, cpu_label
+from dmfbench.experiments.provenance import cpu_identity_of, cpu_label, names_core
 
 ZEN2 = """processor\t: 0
 vendor_id\t: AuthenticAMD
@@ -44,3 +44,11 @@ def test_a_records_cpu_is_shown_with_its_core_where_it_names_one() -> None:
     assert cpu_label({"cpu": "AMD EPYC", "cpu_id": "family 23 model 49 | **x**"}) == "AMD EPYC"
     assert cpu_label({"cpu": 3, "cpu_id": ["x"]}) == ""
     assert cpu_label("AMD EPYC") == cpu_label(None) == ""
+
+
+def test_whether_a_record_names_its_core() -> None:
+    """The report's compute table warns where a CPU is shown by its model name alone."""
+    assert names_core({"cpu": "AMD EPYC", "cpu_id": "AuthenticAMD family 23 model 49"})
+    assert not names_core({"cpu": "AMD EPYC"})
+    assert not names_core({"cpu": "AMD EPYC", "cpu_id": "family 23 model 49 | **x**"})
+    assert not names_core({"cpu_id": 23}) and not names_core("AuthenticAMD family 23 model 49")

@@ -631,6 +631,11 @@ def test_compute_table_sums_recorded_wall_time_per_arm() -> None:
     text = compute_markdown(table.reset_index())
     assert "| primitives | 1 | 9,000 | 1.00 | 2 | CPU B |" in text
     assert "In all 4 trainings, 15,000 env steps, 1.0 hours" in text
+    # These records name no core: the table says what a model name alone cannot tell.
+    assert not table.cores_named.any() and "model name alone" in text
+    named = [{**record("ddpg-her", 100, 1.0),
+              "host": {"cpu": "AMD EPYC", "cpu_id": "AuthenticAMD family 23 model 49"}}]
+    assert "model name alone" not in compute_markdown(compute_table(named, []))
 
 
 def test_checkpoint_0_is_shown_but_never_judged(tmp_path: Path) -> None:

@@ -10,14 +10,15 @@ import pandas as pd
 
 from dmfbench.analysis.display import fmt, md_text, method_order
 from dmfbench.experiments.arms import ablation_label
-from dmfbench.experiments.provenance import cpu_label
+from dmfbench.experiments.provenance import cpu_label, names_core
 
 
 def compute_table(runs: list[dict[str, Any]], primitives: list[dict[str, Any]]) -> pd.DataFrame:
     """What the results cost: per arm (and for the primitives), runs, env steps, hours of
     training (each run's recorded wall time, summed: one process and one torch thread per run,
     so about core-hours; time spent waiting for a shared core is included) and the median
-    env steps per second of a run, with the CPUs the records name."""
+    env steps per second of a run, with the CPUs the records name and whether every record
+    names its CPU's core."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for record in runs:
         groups.setdefault(ablation_label(record), []).append(record)
@@ -34,8 +35,10 @@ def compute_table(runs: list[dict[str, Any]], primitives: list[dict[str, Any]]) 
         rows.append({"arm": name, "runs": len(steps), "env_steps": sum(steps),
                      "hours": sum(walls) / 3600,
                      "steps_per_s": float(np.median(rates)) if rates else float("nan"),
-                     "cpus": "; ".join(cpus)})
-    return pd.DataFrame(rows, columns=["arm", "runs", "env_steps", "hours", "steps_per_s", "cpus"])
+                     "cpus": "; ".join(cpus),
+                     "cores_named": all(names_core(r.get("host")) for r in groups[name])})
+    return pd.DataFrame(rows, columns=["arm", "runs", "env_steps", "hours", "steps_per_s", "cpus",
+                                       "cores_named"])
 
 
 def compute_markdown(table: pd.DataFrame) -> str:
@@ -48,4 +51,8 @@ def compute_markdown(table: pd.DataFrame) -> str:
     lines += ["", f"In all {table.runs.sum()} trainings, {table.env_steps.sum():,} env steps, "
               f"{total:.1f} hours of training (about core-hours: each run is one process with "
               "one torch thread; a run that shared its core counts its waiting too)."]
+    if not table.cores_named.all():
+        lines += ["", "A CPU shown by its model name alone comes from records made before they "
+                  "named the core: one model name can stand for several cores (a VM's \"AMD "
+                  "EPYC\" has been a Zen 2, a Zen 3 and a Zen 4), and their speeds differ."]
     return "\n".join(lines) + "\n"

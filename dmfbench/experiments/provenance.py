@@ -143,6 +143,13 @@ def cpu_label(host: object) -> str:
     return f"{name} ({numbers})" if name else f"{vendor} {numbers}"
 
 
+def names_core(host: object) -> bool:
+    """Whether a record's ``host`` names the CPU's core (vendor, family and model), as records
+    have since 2026-12-25; before, the model name alone, which one name shares across cores."""
+    said = host.get("cpu_id") if isinstance(host, dict) else None
+    return isinstance(said, str) and _CPU_ID.fullmatch(said) is not None
+
+
 def source_version(package_dir: Path) -> str:
     """``<version>+g<commit>`` for the git checkout holding ``package_dir``, ``.dirty`` appended
     when files under ``package_dir`` have uncommitted changes; the bare version outside git.
