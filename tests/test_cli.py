@@ -373,3 +373,30 @@ def test_reading_results_does_not_import_torch() -> None:
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_status_by_cell_gives_a_mark_a_seed_in_each_arms_row(tmp_path) -> None:
+    """``status --cells``: a row per arm, a column per target, one mark a seed in seed order (a
+    space where the arm has no job at that seed), the primitives under the table; a finished
+    run is ``x``, one planned but not started ``?``."""
+    from dmfbench.experiments.status import by_cell
+
+    def job(kind, env, label, seed):
+        return {"kind": kind, "folder": str(tmp_path / f"{env}-{label}-{seed}"), "task": "push",
+                "env": env, "method": label.split(" ")[0], "label": label, "seed": seed,
+                "total_env_steps": 10}
+
+    jobs = [job("primitive", "p1", "ddpg-her", 0), job("run", "env-1", "ddpg-her", 0),
+            job("run", "env-1", "ddpg-her", 2), job("run", "env-2", "dmf3 [x=1]", 1)]
+    (tmp_path / "grid.json").write_text(json.dumps({"jobs": jobs}))
+    view = by_cell([{**j, "state": s} for j, s in zip(jobs, ["done", "done", "failed",
+                                                               "running"])])
+    assert view.seeds == [0, 1, 2] and view.cells == ["push/env-1", "push/env-2"]
+    assert view.arms == {"ddpg-her": {"push/env-1": "x !"}, "dmf3 [x=1]": {"push/env-2": " > "}}
+    assert view.primitives == {"push/p1": "x  "}
+    result = runner.invoke(app, ["status", "-r", str(tmp_path), "--cells"], terminal_width=100)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert any(line.split() == ["ddpg-her", "?", "?"] for line in lines), result.output
+    assert any(line.startswith("dmf3 [x=1]") for line in lines)  # the label as written
+    assert "primitives: push/p1 ?" in result.output and "4 missing" in result.output

@@ -139,6 +139,9 @@ OnlyProfileOpt = Annotated[str | None, _choice(
 
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="JSON for scripts")]
+CellsOpt = Annotated[bool, typer.Option(
+    "--cells", help="the jobs by cell: a row per arm, a column per target, a mark a seed "
+                    "(x done, > running, . queued, ~ interrupted, ! failed, ? missing)")]
 
 
 GridMethods = Annotated[str | None, typer.Option(

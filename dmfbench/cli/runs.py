@@ -17,6 +17,7 @@ from dmfbench.cli.options import (
     Address,
     AlgoOpt,
     Backend,
+    CellsOpt,
     ConfigOpt,
     DryRunOpt,
     GpusPerRun,
@@ -61,6 +62,7 @@ if TYPE_CHECKING:  # imported where used, so that `dmfbench --help` starts fast
     from dmfbench.experiments.grid import GridSpec
     from dmfbench.experiments.jobs import Job, Outcome
     from dmfbench.experiments.rundir import CheckpointResult
+    from dmfbench.experiments.status import StatusSummary
 
 
 def _progress_runner(func: Callable[[Callable[[str, int, int], None]], Any]) -> Any:
@@ -342,15 +344,14 @@ def grid_command(methods: GridMethods = None, algos: GridAlgos = None, tasks: Gr
 @app.command("status")
 @user_errors
 def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None,
-                   as_json: JsonOpt = False) -> None:
+                   as_json: JsonOpt = False, cells: CellsOpt = False) -> None:
     """Show the state of the last grid (done, running, queued, failed, interrupted, missing).
 
-    Example: dmfbench status --results results
+    Example: dmfbench status --results results --cells
     """
     from dmfbench.analysis.display import steps_text
-    from dmfbench.experiments.jobs import job_name
     from dmfbench.experiments.rates import rates_text
-    from dmfbench.experiments.status import QUIET_AFTER_S, status_rows, summarize
+    from dmfbench.experiments.status import status_rows, summarize
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
     rows = status_rows(out)
@@ -358,6 +359,54 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
     if as_json:
         typer.echo(json.dumps({"jobs": rows, "summary": asdict(summary)}, indent=2))
         return
+    console.print(_cells_table(out, rows) if cells else _jobs_table(out, rows, summary))
+    typer.echo(", ".join(f"{n} {state}" for state, n in summary.states.items()) or "no runs")
+    if summary.code_versions:
+        unsaid = summary.jobs_without_code
+        typer.echo("code: " + ", ".join(_jobs(v, n) for v, n in summary.code_versions.items())
+                   + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
+    done, total = summary.env_steps_done, summary.env_steps_total
+    if total:
+        pace = (f"; at the running jobs' {summary.running_steps_per_s:,.0f} env steps/s "
+                f"together, the rest takes ~{summary.hours_at_running_rate:.1f} h"
+                if summary.hours_at_running_rate is not None else "")
+        typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
+                   + pace)
+    if summary.core_hours_left is not None:
+        source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
+                  + rates_text(summary.rates, summary.rates_scaled)
+                  ) if summary.rates else "the defaults"
+        typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
+                   f"run's median between checkpoints, weighted by its env steps, {source}), "
+                   f"the jobs left need "
+                   f"~{summary.core_hours_left:.1f} core-hours")
+
+
+def _cells_table(out: Path, rows: list[dict[str, Any]]) -> Table:
+    """``status --cells``: a row per arm, a column per target, a mark a seed (``by_cell``), and
+    the primitives under it; names are plain text (a plan's labels come from the folder)."""
+    from dmfbench.experiments.status import STATE_MARKS, by_cell
+
+    view = by_cell(rows)
+    legend = ", ".join(f"{mark} {state}" for state, mark in STATE_MARKS.items())
+    seeds = " ".join(map(str, view.seeds))
+    primitives = "  ".join(f"{p} {marks}" for p, marks in view.primitives.items())
+    table = _table(f"grid status in {out} by cell (seeds {seeds}; {legend})",
+                   caption=plain(f"primitives: {primitives}") if primitives else None,
+                   caption_justify="left")
+    for col in ("arm", *view.cells):
+        table.add_column(col, overflow="fold")
+    for arm, marks in view.arms.items():
+        _add_row(table, arm, *(marks.get(cell, "") for cell in view.cells))
+    return table
+
+
+def _jobs_table(out: Path, rows: list[dict[str, Any]], summary: StatusSummary) -> Table:
+    """A row a job: its state, name, env steps, live rate and time left, code, error."""
+    from dmfbench.analysis.display import steps_text
+    from dmfbench.experiments.jobs import job_name
+    from dmfbench.experiments.status import QUIET_AFTER_S
+
     table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") or r.get("since_report_s") for r in rows)
@@ -382,27 +431,7 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         _add_row(table, r["state"], name, steps, *((left,) if live else ()),
                  *((_commit(r["code_version"]),) if mixed else ()),
                  *((r["error"],) if errors else ()))
-    console.print(table)
-    typer.echo(", ".join(f"{n} {state}" for state, n in summary.states.items()) or "no runs")
-    if summary.code_versions:
-        unsaid = summary.jobs_without_code
-        typer.echo("code: " + ", ".join(_jobs(v, n) for v, n in summary.code_versions.items())
-                   + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
-    done, total = summary.env_steps_done, summary.env_steps_total
-    if total:
-        pace = (f"; at the running jobs' {summary.running_steps_per_s:,.0f} env steps/s "
-                f"together, the rest takes ~{summary.hours_at_running_rate:.1f} h"
-                if summary.hours_at_running_rate is not None else "")
-        typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
-                   + pace)
-    if summary.core_hours_left is not None:
-        source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
-                  + rates_text(summary.rates, summary.rates_scaled)
-                  ) if summary.rates else "the defaults"
-        typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
-                   f"run's median between checkpoints, weighted by its env steps, {source}), "
-                   f"the jobs left need "
-                   f"~{summary.core_hours_left:.1f} core-hours")
+    return table
 
 
 def _jobs(what: str, n: int) -> str:

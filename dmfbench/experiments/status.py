@@ -198,6 +198,45 @@ def status_rows(results: Path) -> list[dict[str, Any]]:
     return rows
 
 
+# One character a job's state, for ``status --cells``: a table's 60 jobs on one screen.
+STATE_MARKS = {"done": "x", "running": ">", "queued": ".", "interrupted": "~", "failed": "!",
+               "missing": "?"}
+
+
+@dataclass(frozen=True)
+class CellView:
+    """The jobs of ``status_rows`` by cell: a row per arm (its label), a column per target
+    (``task/env``, in plan order), and in each cell one mark a seed of ``seeds`` (the grid's,
+    in order; ``STATE_MARKS``, a space where the arm has no job at that seed); the primitives
+    by variant (``task/p1``) the same way."""
+
+    seeds: list[int]
+    cells: list[str]
+    arms: dict[str, dict[str, str]]
+    primitives: dict[str, str]
+
+
+def by_cell(rows: Sequence[dict[str, Any]]) -> CellView:
+    """``rows`` (``status_rows``) as a :class:`CellView`."""
+    seeds = sorted({int(r["seed"]) for r in rows})
+    at = {seed: i for i, seed in enumerate(seeds)}
+    cells: list[str] = []
+    arms: dict[str, dict[str, list[str]]] = {}
+    primitives: dict[str, list[str]] = {}
+    for r in rows:
+        where = f"{r['task']}/{r['env']}"
+        if r["kind"] == "primitive":
+            marks = primitives.setdefault(where, [" "] * len(seeds))
+        else:
+            cells += [where] if where not in cells else []
+            row = arms.setdefault(r.get("label") or r["method"], {})
+            marks = row.setdefault(where, [" "] * len(seeds))
+        marks[at[int(r["seed"])]] = STATE_MARKS.get(r["state"], "?")
+    return CellView(seeds, cells,
+                    {arm: {c: "".join(m) for c, m in row.items()} for arm, row in arms.items()},
+                    {p: "".join(m) for p, m in primitives.items()})
+
+
 @dataclass(frozen=True)
 class StatusSummary:
     """What ``dmfbench status`` says under its table, as data (``--json`` gives it whole)."""
