@@ -349,8 +349,6 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
 
     Example: dmfbench status --results results --cells
     """
-    from dmfbench.analysis.display import steps_text
-    from dmfbench.experiments.rates import rates_text
     from dmfbench.experiments.status import status_rows, summarize
 
     out = _renamed(results, old_out, "-o/--out", "-r/--results")
@@ -360,26 +358,36 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         typer.echo(json.dumps({"jobs": rows, "summary": asdict(summary)}, indent=2))
         return
     console.print(_cells_table(out, rows) if cells else _jobs_table(out, rows, summary))
-    typer.echo(", ".join(f"{n} {state}" for state, n in summary.states.items()) or "no runs")
+    for line in _summary_lines(summary):
+        typer.echo(line)
+
+
+def _summary_lines(summary: StatusSummary) -> list[str]:
+    """What ``status`` says under its table: the jobs in each state, the code versions, the env
+    steps done and the time the rest takes at the running jobs' pace, and its cost."""
+    from dmfbench.analysis.display import steps_text
+    from dmfbench.experiments.rates import rates_text
+
+    lines = [", ".join(f"{n} {state}" for state, n in summary.states.items()) or "no runs"]
     if summary.code_versions:
         unsaid = summary.jobs_without_code
-        typer.echo("code: " + ", ".join(_jobs(v, n) for v, n in summary.code_versions.items())
-                   + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
+        lines.append("code: " + ", ".join(_jobs(v, n) for v, n in summary.code_versions.items())
+                     + (f"; {unsaid} planned before plans named their code" if unsaid else ""))
     done, total = summary.env_steps_done, summary.env_steps_total
     if total:
         pace = (f"; at the running jobs' {summary.running_steps_per_s:,.0f} env steps/s "
                 f"together, the rest takes ~{summary.hours_at_running_rate:.1f} h"
                 if summary.hours_at_running_rate is not None else "")
-        typer.echo(f"env steps {steps_text(done)} of {steps_text(total)} ({done / total:.0%})"
-                   + pace)
+        lines.append(f"env steps {steps_text(done)} of {steps_text(total)} "
+                     f"({done / total:.0%})" + pace)
     if summary.core_hours_left is not None:
         source = (("this CPU's" if summary.rates_from_this_cpu else "all CPUs'") + " runs: "
                   + rates_text(summary.rates, summary.rates_scaled)
                   ) if summary.rates else "the defaults"
-        typer.echo(f"at the rates of this folder's runs so far (env steps/s a core, each "
-                   f"run's median between checkpoints, weighted by its env steps, {source}), "
-                   f"the jobs left need "
-                   f"~{summary.core_hours_left:.1f} core-hours")
+        lines.append(f"at the rates of this folder's runs so far (env steps/s a core, each "
+                     f"run's median between checkpoints, weighted by its env steps, {source}), "
+                     f"the jobs left need ~{summary.core_hours_left:.1f} core-hours")
+    return lines
 
 
 def _cells_table(out: Path, rows: list[dict[str, Any]]) -> Table:
