@@ -133,8 +133,7 @@ def cpu_label(host: object) -> str:
         return ""
     said_name = host.get("cpu")
     name = said_name if isinstance(said_name, str) else ""
-    said = host.get("cpu_id")
-    found = _CPU_ID.fullmatch(said) if isinstance(said, str) else None
+    found = _core_of(host)
     if found is None:
         return name
     vendor, family, model = found.group(1), int(found.group(2)), int(found.group(3))
@@ -146,8 +145,14 @@ def cpu_label(host: object) -> str:
 def names_core(host: object) -> bool:
     """Whether a record's ``host`` names the CPU's core (vendor, family and model), as records
     have since 2026-12-25; before, the model name alone, which one name shares across cores."""
+    return _core_of(host) is not None
+
+
+def _core_of(host: object) -> re.Match[str] | None:
+    """The vendor, family and model a record's ``host`` gives as ``cpu_id``, None where it gives
+    none or something dmfbench does not write."""
     said = host.get("cpu_id") if isinstance(host, dict) else None
-    return isinstance(said, str) and _CPU_ID.fullmatch(said) is not None
+    return _CPU_ID.fullmatch(said) if isinstance(said, str) else None
 
 
 def source_version(package_dir: Path) -> str:
