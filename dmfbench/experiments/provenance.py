@@ -93,6 +93,7 @@ CORES = {
     ("AuthenticAMD", 23, 49): "Zen 2", ("AuthenticAMD", 23, 113): "Zen 2",
     ("AuthenticAMD", 25, 1): "Zen 3", ("AuthenticAMD", 25, 33): "Zen 3",
     ("AuthenticAMD", 25, 17): "Zen 4", ("AuthenticAMD", 25, 160): "Zen 4c",
+    ("AuthenticAMD", 26, 2): "Zen 5",
     ("GenuineIntel", 6, 85): "Skylake-SP or Cascade Lake", ("GenuineIntel", 6, 106): "Ice Lake-SP",
     ("GenuineIntel", 6, 143): "Sapphire Rapids", ("GenuineIntel", 6, 207): "Emerald Rapids",
     ("GenuineIntel", 6, 173): "Granite Rapids",
