@@ -137,6 +137,36 @@ def test_a_report_without_figures_is_the_same_report_less_its_figures(tmp_path: 
     assert [p.name for p in (tmp_path / "blocked").iterdir()] == ["seeds_last.svg"]
 
 
+def test_a_curve_gets_its_band_from_three_seeds_and_the_caption_says_where_one_has_none(
+        tmp_path: Path) -> None:
+    import matplotlib
+
+    from dmfbench.analysis.figures import plot_curves
+
+    runs = tmp_path / "runs"
+    for seed in range(3):
+        make_run(runs, "push", "env-1", "ddpg-her", seed, [0.1, 0.2 + 0.1 * seed, 0.4, 0.5])
+    for seed in range(2):
+        make_run(runs, "push", "env-1", "dmf3-mgr", seed, [0.2, 0.4 - 0.2 * seed, 0.6, 0.7])
+
+    def drawn() -> str:
+        out = tmp_path / "out"
+        out.mkdir(exist_ok=True)
+        with matplotlib.rc_context({"svg.fonttype": "none"}):  # the caption as text
+            plot_curves(load_results(runs).frame, out, "success_rate", "success rate", "cap")
+        return (out / "curves_success_rate.svg").read_text()
+
+    # The 2-seed arm's interval would be its mean +- 12.7 standard errors: no band, and the
+    # caption says why; the 3-seed arm keeps its band.
+    svg = drawn()
+    assert svg.count('id="FillBetweenPolyCollection_') == 1
+    assert "drawn from 3 seeds" in svg and "12.7 standard" in svg
+    make_run(runs, "push", "env-1", "dmf3-mgr", 2, [0.2, 0.3, 0.6, 0.7])
+    svg = drawn()
+    assert svg.count('id="FillBetweenPolyCollection_') == 2
+    assert "drawn from" not in svg
+
+
 def test_ci_contains_mean_and_shrinks_with_more_seeds() -> None:
     rng = np.random.default_rng(1)
     widths = []

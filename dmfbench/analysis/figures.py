@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 
 from dmfbench.analysis.display import arm_title, method_order, seeds_text, steps_text
-from dmfbench.analysis.stats import mean_ci
+from dmfbench.analysis.stats import CONFIDENCE, mean_ci, t_multiplier
 from dmfbench.envs import suite_order, task_title
 
 
@@ -75,13 +75,18 @@ def _panel_title(panel: pd.DataFrame, task: str, env: str) -> str:
 
 # The 95% bands are faint, so that where several overlap the curves still read apart.
 BAND_ALPHA = 0.06
+# A band needs this many seeds at a checkpoint: from 2 seeds the Student-t interval is the mean
+# +- 12.7 standard errors, which fills a panel from 0 to 1 and hides every curve under it (a
+# table still being measured has 2-seed arms for months); from 3 it is +- 4.3.
+BAND_MIN_SEEDS = 3
 
 
 def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
                  caption: str, paper: pd.DataFrame | None = None) -> list[Path]:
-    """A panel per cell, a curve per arm (mean over seeds, 95% band); with ``paper`` (Table I
-    as data), the paper's values as hollow markers in the arm's colour at the same
-    checkpoints."""
+    """A panel per cell, a curve per arm (mean over seeds, 95% band from
+    :data:`BAND_MIN_SEEDS` seeds; the caption says where a 2-seed arm has none); with
+    ``paper`` (Table I as data), the paper's values as hollow markers in the arm's colour at
+    the same checkpoints."""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -93,16 +98,19 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
                              squeeze=False)
     methods = method_order(sorted(frame.method.unique()))
     handles: dict[str, Any] = {}
+    unbanded = False  # whether some arm's 2 seeds at a checkpoint got no band
     for ax, (task, env) in zip(axes.ravel(), panels):
         for index, method in enumerate(methods):
             rows = frame[(frame.task == task) & (frame.env == env) & (frame.method == method)]
             if rows.empty:
                 continue
             episodes = int(rows.eval_episodes.iloc[0]) if value == "success_rate" else None
-            stats_rows = [(int(g.env_steps.iloc[0]), *mean_ci(g[value].to_numpy(),
-                                                              episodes=episodes))
+            stats_rows = [(int(g.env_steps.iloc[0]), len(g), *mean_ci(g[value].to_numpy(),
+                                                                      episodes=episodes))
                           for _, g in rows.groupby("label")]
-            steps, means, lows, highs = map(np.asarray, zip(*stats_rows))
+            steps, seeds, means, lows, highs = map(np.asarray, zip(*stats_rows))
+            unbanded |= bool((seeds == 2).any())
+            lows = np.where(seeds >= BAND_MIN_SEEDS, lows, np.nan)
             style = _style(index)
             (line,) = ax.plot(steps, means, label=arm_title(method), **style)
             handles.setdefault(line.get_label(), line)
@@ -133,6 +141,10 @@ def plot_curves(frame: pd.DataFrame, out: Path, value: str, ylabel: str,
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(panels):]:
         ax.axis("off")
+    if unbanded:
+        caption += (f"\nbands: {CONFIDENCE:.0%} Student-t intervals, drawn from {BAND_MIN_SEEDS} "
+                    f"seeds (from 2 they span the mean \u00b1 {t_multiplier(2):.1f} standard "
+                    "errors)")
     fig.suptitle("\n".join(textwrap.fill(line, max(40 * ncols, 70)) for line in caption.splitlines()),
                  fontsize=9)
     # As many legend columns as the figure's width holds at the longest label (ablation labels

@@ -40,6 +40,12 @@ def _binomial_se(values: np.ndarray, episodes: int) -> float:
     return float(np.sqrt(p * (1.0 - p) / trials))
 
 
+def t_multiplier(values: int, confidence: float = CONFIDENCE) -> float:
+    """How many standard errors the Student-t interval over ``values`` values spans either side
+    of their mean (12.7 for 2 at 95%, 4.3 for 3)."""
+    return float(stats.t.ppf(0.5 + confidence / 2, values - 1))
+
+
 def mean_ci(values: ArrayLike, confidence: float = CONFIDENCE,
             episodes: int | None = None) -> tuple[float, float, float]:
     """Mean over seeds and its Student-t interval; (nan, nan) for fewer than 2 values.
@@ -53,7 +59,7 @@ def mean_ci(values: ArrayLike, confidence: float = CONFIDENCE,
     se = float(data.std(ddof=1) / np.sqrt(data.size))
     if episodes:
         se = max(se, _binomial_se(data, episodes))
-    half = float(stats.t.ppf(0.5 + confidence / 2, data.size - 1)) * se
+    half = t_multiplier(data.size, confidence) * se
     low, high = mean - half, mean + half
     if episodes:
         low, high = max(low, 0.0), min(high, 1.0)
