@@ -54,5 +54,6 @@ def compute_markdown(table: pd.DataFrame) -> str:
     if not table.cores_named.all():
         lines += ["", "A CPU shown by its model name alone comes from records made before they "
                   "named the core: one model name can stand for several cores (a VM's \"AMD "
-                  "EPYC\" has been a Zen 2, a Zen 3 and a Zen 4), and their speeds differ."]
+                  "EPYC\" has been a Zen 2, a Zen 3, a Zen 4 and a Zen 5), and their speeds "
+                  "differ."]
     return "\n".join(lines) + "\n"
