@@ -1,13 +1,14 @@
 """What one learner update costs against what the core can do: the update's GEMMs (recorded from a
 real update, so DMF's fused first layer counts as it runs), their FLOPs, the single-thread GEMM
-speed at each of those shapes (torch and numpy), and the GFLOP/s the update achieves.
+speed at each of those shapes (torch, numpy and XLA where the jax extra is installed), and the
+GFLOP/s the update achieves.
 
     python benchmarks/roofline.py --profile quick --method ddpg-her
     python benchmarks/roofline.py --profile quick --method dmf3-mgr
 
 ``throughput.py`` runs the same measurement in its own process and prints it beside the env
 steps per second. The roofline is the time the update's GEMMs would take each at the best speed
-measured for its shape (torch or numpy, one thread): the update cannot run faster than that
+measured for its shape (torch, numpy or XLA, one thread): the update cannot run faster than that
 without fewer FLOPs; "of roofline" is that time over the update's measured time.
 """
 
@@ -68,9 +69,40 @@ def _best_seconds(fn: Any, repeats: int) -> float:
     return best
 
 
+def _jax_gemm(a: Any, b: Any, inner: int) -> Any:
+    """``inner`` products ``a @ b`` in one jitted XLA loop, as the JAX learner runs its GEMMs
+    (one graph, no dispatch between them), returning a function that runs them once and waits.
+    Each product's left operand moves by 1e-30 of the last product (its first column), so XLA
+    cannot hoist a loop-invariant product out of the loop; that adds m x k additions to each
+    product's 2 x m x k x n FLOPs, so for a matrix-vector shape (n = 1) the speed it gives is a
+    lower bound."""
+    from dmfbench.rl.jax_update import _import_jax
+
+    jax = _import_jax()
+    jnp = jax.numpy
+
+    def products(x: Any, y: Any) -> Any:
+        def body(_: Any, x: Any) -> Any:
+            return x + jnp.matmul(x, y)[..., :1] * 1e-30
+
+        return jax.lax.fori_loop(0, inner, body, x)
+
+    run = jax.jit(products)
+    a_j, b_j = jnp.asarray(a), jnp.asarray(b)
+    return lambda: run(a_j, b_j).block_until_ready()
+
+
 def gemm_speed(shape: tuple[int, int, int, int], repeats: int = 200) -> dict[str, float]:
-    """Single-thread GFLOP/s of one GEMM shape in torch and in numpy (fp32), best of
-    ``repeats`` (each a batch of products, so a product of microseconds is timed well)."""
+    """Single-thread GFLOP/s of one GEMM shape in torch, in numpy and, where the jax extra is
+    installed, in XLA (fp32), best of ``repeats`` (each a batch of products, so a product of
+    microseconds is timed well).
+
+    XLA is measured because the core's GEMM speed is the best any backend reaches, and the
+    backends differ by core: on a Zen 5 with AVX-512, torch's MKL and numpy's OpenBLAS reached
+    ~95-110 GFLOP/s at 256 x 256 x 256 while the JAX learner's whole update ran at ~150, 1.4x a
+    roofline of torch and numpy alone (docs/PERFORMANCE.md)."""
+    import importlib.util
+
     import numpy as np
     import torch
 
@@ -90,8 +122,11 @@ def gemm_speed(shape: tuple[int, int, int, int], repeats: int = 200) -> dict[str
             np.matmul(a_n, b_n, out=out_n)
 
     flops = 2 * m * k * n * b * inner
-    return {"torch": flops / _best_seconds(torch_run, repeats) / 1e9,
-            "numpy": flops / _best_seconds(numpy_run, repeats) / 1e9}
+    speeds = {"torch": flops / _best_seconds(torch_run, repeats) / 1e9,
+              "numpy": flops / _best_seconds(numpy_run, repeats) / 1e9}
+    if importlib.util.find_spec("jax") is not None:
+        speeds["xla"] = flops / _best_seconds(_jax_gemm(a_n, b_n, inner), repeats) / 1e9
+    return speeds
 
 
 def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100,
@@ -162,7 +197,7 @@ def measure(profile: str = "quick", method: str = "ddpg-her", updates: int = 100
             "t_update_ms": t_update * 1e3, "achieved_gflops": flops / t_update / 1e9,
             "roofline_ms": roofline_s * 1e3, "roofline_gflops": flops / roofline_s / 1e9,
             "of_roofline": roofline_s / t_update,
-            "gemm256_torch_gflops": peak["torch"], "gemm256_numpy_gflops": peak["numpy"],
+            **{f"gemm256_{backend}_gflops": speed for backend, speed in peak.items()},
             "shapes": {f"{m}x{k}x{n}" + (f"x{b}" if b > 1 else ""): count
                        for (m, k, n, b), count in sorted(shapes.items())}}
 

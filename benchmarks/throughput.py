@@ -486,8 +486,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"{row.get('warmup_s', float('nan')):.1f} | {row['peak_rss_mb']:.0f} |")
     if roofs:
         lines += ["", "The update against the roofline (single-thread GEMM speed at the update's "
-                  "own shapes, the better of torch and numpy for each; fixed batch, median of "
-                  "100):", "",
+                  "own shapes, the best of torch, numpy and XLA where installed for each; fixed "
+                  "batch, median of 100):", "",
                   "| method | learner | GEMMs | MFLOP | update (ms) | GFLOP/s | roofline (ms) | "
                   "of roofline |", "|---|---|---|---|---|---|---|---|"]
         for (method, learner), roof in roofs.items():
@@ -499,9 +499,10 @@ def main(argv: list[str] | None = None) -> int:
                          f"{roof['roofline_ms']:.2f} | {roof['of_roofline']:.2f} |")
         first = next(iter(roofs.values()))
         if "error" not in first:
-            lines += ["", f"Single-thread fp32 GEMM 256x256x256: torch "
-                          f"{first['gemm256_torch_gflops']:.0f} GFLOP/s, numpy "
-                          f"{first['gemm256_numpy_gflops']:.0f} GFLOP/s."]
+            speeds = ", ".join(f"{key[len('gemm256_'):-len('_gflops')]} {value:.0f} GFLOP/s"
+                               for key, value in first.items()
+                               if key.startswith("gemm256_") and key.endswith("_gflops"))
+            lines += ["", f"Single-thread fp32 GEMM 256x256x256: {speeds}."]
     emit(lines, args.append)
     return 0
 

@@ -65,6 +65,9 @@ def test_the_jax_learner_is_timed_with_its_roofline_row(tmp_path: Path) -> None:
     text = out.read_text()
     assert re.search(r"^\| dmfbench ddpg-her, learner=jax \| \d+ \|", text, flags=re.M)
     assert re.search(r"^\| ddpg-her \| jax \| 28 \| ", text, flags=re.M)  # its roofline row
+    # Its GEMM speeds include XLA's, the backend the JAX learner computes with.
+    assert re.search(r"GEMM 256x256x256: torch \d+ GFLOP/s, numpy \d+ GFLOP/s, xla \d+ GFLOP/s",
+                     text)
     assert "learner=eager" not in text and "| eager |" not in text  # only what was asked
 
 
