@@ -638,6 +638,16 @@ def test_status_says_how_long_a_quiet_running_job_has_been_silent(tmp_path: Path
         assert shown.exit_code == 0, shown.output
         assert "no report for 20 min" in shown.output and "50/s, 0 min" in shown.output
         assert "at the running jobs' 50 env steps/s together" in shown.output, shown.output
+        # By cell, a line a running job says the same under the table.
+        cells = CliRunner().invoke(app, ["status", "--results", str(tmp_path), "--cells"],
+                                   env={"COLUMNS": "150"})
+        assert cells.exit_code == 0, cells.output
+        running = [line for line in cells.output.splitlines() if line.startswith("running: ")]
+        assert len(running) == 2, cells.output  # one line each, however long the label
+        assert running[0].startswith("running: push/env-1 ddpg-her [")
+        assert running[0].endswith("] s0 100/400, no report for 20 min")
+        assert running[1].startswith("running: push/env-2 ddpg-her [")
+        assert running[1].endswith("] s0 100/400, 50/s, 0 min")
 
 
 def test_a_runs_rate_is_what_it_held_for_half_its_training_not_its_slowed_whole() -> None:

@@ -358,6 +358,13 @@ def status_command(results: ReadOpt = Path("results"), old_out: OldOutOpt = None
         typer.echo(json.dumps({"jobs": rows, "summary": asdict(summary)}, indent=2))
         return
     console.print(_cells_table(out, rows) if cells else _jobs_table(out, rows, summary))
+    # A cell's mark says a job runs; how far it is and when it ends are the next questions.
+    for r in rows if cells else []:
+        if r["state"] == "running":
+            left = _pace_text(r)
+            console.print(plain(f"running: {_job_text(r)} {_steps_text(r)}"
+                                + (f", {left}" if left else "")), highlight=False,
+                          soft_wrap=True)  # one line a job, however long its label
     for line in _summary_lines(summary):
         typer.echo(line)
 
@@ -411,10 +418,6 @@ def _cells_table(out: Path, rows: list[dict[str, Any]]) -> Table:
 
 def _jobs_table(out: Path, rows: list[dict[str, Any]], summary: StatusSummary) -> Table:
     """A row a job: its state, name, env steps, live rate and time left, code, error."""
-    from dmfbench.analysis.display import steps_text
-    from dmfbench.experiments.jobs import job_name
-    from dmfbench.experiments.status import QUIET_AFTER_S
-
     table = _table(f"grid status in {out}")
     errors = any(r["error"] for r in rows)
     live = any(r.get("steps_per_s") or r.get("since_report_s") for r in rows)
@@ -426,20 +429,39 @@ def _jobs_table(out: Path, rows: list[dict[str, Any]], summary: StatusSummary) -
                 *(("code",) if mixed else ()), *(("error",) if errors else ())):
         table.add_column(col, overflow="fold")  # labels and errors whole, never cut with ...
     for r in rows:
-        steps = f"{steps_text(r['env_steps'])}/{steps_text(r['total_env_steps'])}"
-        rate, quiet = r.get("steps_per_s"), r.get("since_report_s")
-        if rate:
-            left_s = max(r["total_env_steps"] - r["env_steps"], 0) / rate
-            left = f"{rate:.0f}/s, {left_s / 60:.0f} min"
-        elif quiet is not None and quiet >= QUIET_AFTER_S:
-            left = f"no report for {quiet / 60:.0f} min"
-        else:
-            left = ""
-        name = job_name(r["kind"], r["task"], r["env"], r.get("label") or r["method"], r["seed"])
-        _add_row(table, r["state"], name, steps, *((left,) if live else ()),
+        _add_row(table, r["state"], _job_text(r), _steps_text(r),
+                 *((_pace_text(r),) if live else ()),
                  *((_commit(r["code_version"]),) if mixed else ()),
                  *((r["error"],) if errors else ()))
     return table
+
+
+def _job_text(row: dict[str, Any]) -> str:
+    """A status row's job as the grid's log names it: ``push/env-1 ddpg-her s0``."""
+    from dmfbench.experiments.jobs import job_name
+
+    return job_name(row["kind"], row["task"], row["env"], row.get("label") or row["method"],
+                    row["seed"])
+
+
+def _steps_text(row: dict[str, Any]) -> str:
+    from dmfbench.analysis.display import steps_text
+
+    return f"{steps_text(row['env_steps'])}/{steps_text(row['total_env_steps'])}"
+
+
+def _pace_text(row: dict[str, Any]) -> str:
+    """A running job's live rate and the time left at it (``155/s, 39 min``); how long it has
+    been silent where it has not reported for a while; '' otherwise."""
+    from dmfbench.experiments.status import QUIET_AFTER_S
+
+    rate, quiet = row.get("steps_per_s"), row.get("since_report_s")
+    if rate:
+        left_s = max(row["total_env_steps"] - row["env_steps"], 0) / rate
+        return f"{rate:.0f}/s, {left_s / 60:.0f} min"
+    if quiet is not None and quiet >= QUIET_AFTER_S:
+        return f"no report for {quiet / 60:.0f} min"
+    return ""
 
 
 def _jobs(what: str, n: int) -> str:
