@@ -76,9 +76,9 @@ def _jax_gemm(a: Any, b: Any, inner: int) -> Any:
     cannot hoist a loop-invariant product out of the loop; that adds m x k additions to each
     product's 2 x m x k x n FLOPs, so for a matrix-vector shape (n = 1) the speed it gives is a
     lower bound."""
-    from dmfbench.rl.jax_update import _import_jax
+    from dmfbench.rl.jax_update import import_jax
 
-    jax = _import_jax()
+    jax = import_jax()
     jnp = jax.numpy
 
     def products(x: Any, y: Any) -> Any:

@@ -168,8 +168,8 @@ _THREADS = """
 import os, torch
 torch.set_num_threads(1)
 before = os.sched_getaffinity(0)
-from dmfbench.rl.jax_update import _import_jax
-jax = _import_jax()
+from dmfbench.rl.jax_update import import_jax
+jax = import_jax()
 jnp = jax.numpy
 a = jnp.full((256, 256), 0.01)
 jax.jit(lambda a: jax.lax.fori_loop(0, 40, lambda i, x: jnp.tanh(x @ a), a))(a).block_until_ready()

@@ -45,7 +45,7 @@ _XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 Apply = Callable[[Sequence[Any], Sequence[Any], Any], Any]
 
 
-def _import_jax() -> Any:
+def import_jax() -> Any:
     """JAX, on one thread when the run has one torch thread (a grid gives each run a core).
 
     The flag above is not enough: XLA's CPU client sizes its thread pool from the CPUs the
@@ -201,7 +201,7 @@ class JaxCycleUpdate:
                              "update) with target_update=cycle; use learner=compiled or eager")
         if model.device.type != "cpu":
             raise ValueError("learner=jax runs on the CPU; use learner=auto on a GPU")
-        self.jax = _import_jax()
+        self.jax = import_jax()
         self.model = model
         self.actor = _Translation(self.jax, model.actor.mu, "actor")
         self.critic = _Translation(self.jax, model.critic.q_networks[0], "critic")
