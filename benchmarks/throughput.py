@@ -353,7 +353,7 @@ def emit(lines: list[str], append: Path | None) -> None:
 def versions_text(info: dict[str, str]) -> str:
     """The libraries and the CPU, as every measurement's header states them."""
     return (f"torch {info['torch']}, SB3 {info['stable_baselines3']}, MuJoCo {info['mujoco']}, "
-            f"Python {info['python']}, CPU: {info['cpu']} ({info['isa']}).")
+            f"Python {info['python']}, CPU: {info['cpu']} ({info['isa']}), BLAS: {info['blas']}.")
 
 
 def versions() -> dict[str, str]:
@@ -362,13 +362,14 @@ def versions() -> dict[str, str]:
     import stable_baselines3
     import torch
 
-    from dmfbench.experiments.provenance import cpu_label, host_cpu, isa_flags
+    from dmfbench.experiments.provenance import blas_version, cpu_label, host_cpu, isa_flags
 
     # The model name and the core (a VM's "AMD EPYC" may be a Zen 2 or a Zen 3).
     cpu = cpu_label(host_cpu()) or platform.processor() or platform.machine()
     return {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__,
             "mujoco": mujoco.__version__, "python": platform.python_version(), "cpu": cpu,
-            "isa": ", ".join(isa_flags()) or "not reported"}
+            "isa": ", ".join(isa_flags()) or "not reported",
+            "blas": blas_version()}  # says where the oneMKL shim was loaded: other kernels
 
 
 def main(argv: list[str] | None = None) -> int:

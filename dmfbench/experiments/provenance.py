@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from dmfbench import __version__
+from dmfbench.rl.mkl_shim import shim_loaded
 
 
 @functools.cache
@@ -36,6 +37,10 @@ def isa_flags() -> list[str]:
     return []
 
 
+# How a record's BLAS says the oneMKL shim was loaded (dmfbench/rl/mkl_shim.py).
+SHIM_NOTE = "Intel code paths forced (mkl_serv_intel_cpu_true preloaded: dmfbench mkl-shim)"
+
+
 @functools.cache
 def blas_version() -> str:
     """The BLAS torch's CPU GEMMs run on, as its build names it (MKL's version line, or the
@@ -43,11 +48,13 @@ def blas_version() -> str:
     import torch  # here, not at the top: ``status`` reads the code version without torch
 
     config = torch.__config__.show()
-    for line in config.splitlines():
-        if "Math Kernel Library" in line or "OpenBLAS" in line:
-            return line.strip(" -")
-    found = re.search(r"BLAS_INFO=([^,\s]+)", config)
-    return found.group(1) if found else "unknown"
+    blas = next((line.strip(" -") for line in config.splitlines()
+                 if "Math Kernel Library" in line or "OpenBLAS" in line), None)
+    if blas is None:
+        found = re.search(r"BLAS_INFO=([^,\s]+)", config)
+        blas = found.group(1) if found else "unknown"
+    # Other kernels, other float rounding: a run with the shim says so (mkl_shim.py).
+    return f"{blas}; {SHIM_NOTE}" if shim_loaded() else blas
 
 
 @functools.cache

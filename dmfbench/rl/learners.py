@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from dmfbench.rl.cache import cache_root
 from dmfbench.rl.config import TrainConfig
 from dmfbench.rl.errors import LearnerUnsupported
 
@@ -101,8 +102,6 @@ def use_learner(model: Any, config: TrainConfig, device: str,
 
 
 def compile_cache() -> Path:
-    """Where inductor keeps compiled kernels between processes (``$DMFBENCH_CACHE/inductor``,
-    default ``~/.cache/dmfbench/inductor``), so a machine compiles each update graph once."""
-
-    root = Path(os.environ.get("DMFBENCH_CACHE", Path.home() / ".cache" / "dmfbench"))
-    return root / "inductor"
+    """Where inductor keeps compiled kernels between processes (``inductor/`` of
+    :func:`cache_root`), so a machine compiles each update graph once."""
+    return cache_root() / "inductor"
